@@ -1,0 +1,87 @@
+//! Learned two-view matchers: grayscale images (and optional overlap masks) in,
+//! pixel correspondences with a confidence in [0, 1] out.
+//!
+//! Coordinates everywhere in this crate are pixels of the images passed in,
+//! OpenCV convention: the centre of the top-left pixel is (0, 0).
+
+use std::fmt;
+
+/// A grayscale image at working resolution, row-major, one byte per pixel.
+pub type GrayImage = image::GrayImage;
+
+/// A boolean mask over an image: `true` where the matcher may look.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mask {
+    pub width: u32,
+    pub height: u32,
+    /// Row-major, `width * height` entries.
+    pub data: Vec<bool>,
+}
+
+impl Mask {
+    pub fn full(width: u32, height: u32) -> Self {
+        Self { width, height, data: vec![true; (width * height) as usize] }
+    }
+    pub fn get(&self, x: u32, y: u32) -> bool {
+        self.data[(y * self.width + x) as usize]
+    }
+    /// Whether a sub-pixel position (OpenCV convention) falls on a `true` pixel.
+    pub fn contains(&self, x: f32, y: f32) -> bool {
+        let (xi, yi) = (x.round(), y.round());
+        if xi < 0.0 || yi < 0.0 || xi >= self.width as f32 || yi >= self.height as f32 {
+            return false;
+        }
+        self.get(xi as u32, yi as u32)
+    }
+}
+
+/// One correspondence between view a and view b.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Correspondence {
+    /// Pixel in image a (OpenCV convention).
+    pub pa: [f32; 2],
+    /// Pixel in image b (OpenCV convention).
+    pub pb: [f32; 2],
+    /// Match confidence in [0, 1].
+    pub confidence: f32,
+}
+
+/// Errors a matcher reports.
+#[derive(Debug, thiserror::Error)]
+pub enum MatchError {
+    #[error("{0}")]
+    Weights(String),
+    #[error("image size mismatch: {0}")]
+    Size(String),
+    #[error("model error: {0}")]
+    Model(String),
+}
+
+impl From<candle_core::Error> for MatchError {
+    fn from(e: candle_core::Error) -> Self {
+        MatchError::Model(e.to_string())
+    }
+}
+
+/// A two-view matcher.
+pub trait Matcher: Send + Sync {
+    /// Short name, e.g. `xfeat-sparse`.
+    fn name(&self) -> &str;
+    /// A string that changes whenever the output could change (weights hash,
+    /// configuration, mode). Used as part of correspondence cache keys.
+    fn fingerprint(&self) -> String;
+    /// Match two grayscale images. `masks`, when given, restrict where
+    /// correspondences may lie (SPEC §1.3); each mask has its image's size.
+    fn match_pair(
+        &self,
+        a: &GrayImage,
+        b: &GrayImage,
+        masks: Option<(&Mask, &Mask)>,
+    ) -> Result<Vec<Correspondence>, MatchError>;
+}
+
+impl fmt::Debug for dyn Matcher {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Matcher({})", self.name())
+    }
+}
