@@ -1,1 +1,27 @@
-//! placeholder
+//! Camera geometry for mvassoc: pinhole cameras (K, R, t) with explicit image
+//! sizes, projection and back-projection onto horizontal planes, plane-induced
+//! homographies between two views (closed form and the paper's grid + RANSAC
+//! fit), and a general robust `find_homography`.
+//!
+//! Conventions: world points are in the dataset's own unit (cm for WILDTRACK),
+//! Z up; pixels follow OpenCV (the centre of the top-left pixel is (0, 0)).
+
+mod camera;
+mod homography;
+mod types;
+
+pub use camera::{rodrigues, rotation_to_rvec, Camera};
+pub use homography::{
+    find_homography, max_transfer_difference, paper_homography, plane_homography, Homography,
+    RansacOptions,
+};
+pub use types::{ImageSize, Pixel, PixelBox, Resize, WorldPoint};
+
+/// Errors of this crate; each says what is wrong with the input.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum GeometryError {
+    #[error("degenerate geometry: {0}")]
+    Degenerate(String),
+    #[error("non-finite value: {0}")]
+    NonFinite(String),
+}

@@ -1,0 +1,201 @@
+use crate::types::{ImageSize, Pixel, Resize, WorldPoint};
+use crate::GeometryError;
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+/// Rodrigues' formula: the rotation matrix of a rotation vector (axis times
+/// angle in radians), as OpenCV's `cv::Rodrigues`.
+pub fn rodrigues(rvec: &Vector3<f64>) -> Matrix3<f64> {
+    // nalgebra's scaled-axis constructor is exactly Rodrigues' formula, with
+    // the small-angle case handled.
+    Rotation3::from_scaled_axis(*rvec).into_inner()
+}
+
+/// The inverse of [`rodrigues`]: the rotation vector of a rotation matrix.
+pub fn rotation_to_rvec(r: &Matrix3<f64>) -> Vector3<f64> {
+    Rotation3::from_matrix_unchecked(*r).scaled_axis()
+}
+
+/// A calibrated pinhole camera without distortion: `x ~ K (R X + t)`.
+///
+/// The intrinsics refer to `size`; use [`Camera::scaled_to`] to get the same
+/// camera at another (working) resolution.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Camera {
+    pub k: Matrix3<f64>,
+    pub r: Matrix3<f64>,
+    pub t: Vector3<f64>,
+    pub size: ImageSize,
+}
+
+impl Camera {
+    /// Builds a camera, rejecting non-finite numbers and singular intrinsics.
+    pub fn new(
+        k: Matrix3<f64>,
+        r: Matrix3<f64>,
+        t: Vector3<f64>,
+        size: ImageSize,
+    ) -> Result<Self, GeometryError> {
+        if k.iter().chain(r.iter()).chain(t.iter()).any(|v| !v.is_finite()) {
+            return Err(GeometryError::NonFinite("camera matrix contains NaN or infinity".into()));
+        }
+        if k.determinant().abs() < 1e-12 {
+            return Err(GeometryError::Degenerate("camera matrix K is singular".into()));
+        }
+        if (r.determinant() - 1.0).abs() > 1e-6 || (r.transpose() * r - Matrix3::identity()).norm() > 1e-6 {
+            return Err(GeometryError::Degenerate("R is not a rotation".into()));
+        }
+        Ok(Self { k, r, t, size })
+    }
+
+    /// Builds a camera from a Rodrigues vector and a translation.
+    pub fn from_rvec(
+        k: Matrix3<f64>,
+        rvec: Vector3<f64>,
+        tvec: Vector3<f64>,
+        size: ImageSize,
+    ) -> Result<Self, GeometryError> {
+        if rvec.iter().chain(tvec.iter()).any(|v| !v.is_finite()) {
+            return Err(GeometryError::NonFinite("rvec/tvec contains NaN or infinity".into()));
+        }
+        Self::new(k, rodrigues(&rvec), tvec, size)
+    }
+
+    /// The camera centre in world coordinates, `-R^T t`.
+    pub fn centre(&self) -> WorldPoint {
+        WorldPoint::from(-(self.r.transpose() * self.t))
+    }
+
+    /// A world point in the camera frame (Z along the optical axis).
+    pub fn to_camera_frame(&self, x: &WorldPoint) -> Vector3<f64> {
+        self.r * x.coords + self.t
+    }
+
+    /// Depth of a world point along the optical axis (negative: behind).
+    pub fn depth(&self, x: &WorldPoint) -> f64 {
+        self.to_camera_frame(x).z
+    }
+
+    /// Projects a world point; `None` when it is not in front of the camera.
+    /// The pixel may lie outside the image.
+    pub fn project(&self, x: &WorldPoint) -> Option<Pixel> {
+        let c = self.to_camera_frame(x);
+        if c.z <= 1e-9 {
+            return None;
+        }
+        let p = self.k * c;
+        Some(Pixel::new(p.x / p.z, p.y / p.z))
+    }
+
+    /// The same camera with intrinsics for another image size (the image
+    /// being resized, not cropped).
+    pub fn scaled_to(&self, size: ImageSize) -> Camera {
+        let s = Resize::new(self.size, size).matrix();
+        Camera { k: s * self.k, r: self.r, t: self.t, size }
+    }
+
+    /// The viewing ray of a pixel as a world direction (not normalised).
+    pub fn ray_direction(&self, p: &Pixel) -> Vector3<f64> {
+        let k_inv = self.k.try_inverse().expect("K was checked non-singular at construction");
+        self.r.transpose() * (k_inv * Vector3::new(p.x, p.y, 1.0))
+    }
+
+    /// Back-projects a pixel onto the horizontal plane Z = h: the point of the
+    /// plane that projects to `p`, or `None` if the ray meets the plane behind
+    /// the camera or runs parallel to it.
+    pub fn back_project_to_plane(&self, p: &Pixel, h: f64) -> Option<WorldPoint> {
+        let c = self.centre();
+        let d = self.ray_direction(p);
+        if d.z.abs() < 1e-12 {
+            return None;
+        }
+        let lambda = (h - c.z) / d.z;
+        if lambda <= 0.0 {
+            return None;
+        }
+        Some(c + d * lambda)
+    }
+
+    /// The 3x3 matrix that maps plane coordinates (X, Y, 1) of the plane
+    /// Z = h to pixels: `K [r1 r2 (h r3 + t)]`.
+    pub fn plane_to_image(&self, h: f64) -> Matrix3<f64> {
+        let mut m = Matrix3::zeros();
+        m.set_column(0, &self.r.column(0));
+        m.set_column(1, &self.r.column(1));
+        m.set_column(2, &(self.r.column(2) * h + self.t));
+        self.k * m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cam() -> Camera {
+        let k = Matrix3::new(1700.0, 0.0, 950.0, 0.0, 1700.0, 540.0, 0.0, 0.0, 1.0);
+        Camera::from_rvec(
+            k,
+            Vector3::new(1.76, 0.47, -0.33),
+            Vector3::new(-525.9, 45.4, 986.7),
+            ImageSize::new(1920, 1080),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn rodrigues_round_trip_and_known_values() {
+        let v = Vector3::new(0.3, -1.2, 0.5);
+        let r = rodrigues(&v);
+        assert!((rotation_to_rvec(&r) - v).norm() < 1e-12);
+        // A quarter turn about Z sends X to Y.
+        let rz = rodrigues(&Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2));
+        assert!((rz * Vector3::x() - Vector3::y()).norm() < 1e-12);
+        assert_eq!(rodrigues(&Vector3::zeros()), Matrix3::identity());
+    }
+
+    #[test]
+    fn back_projection_inverts_projection() {
+        let c = cam();
+        for &(x, y, h) in &[(0.0, 0.0, 0.0), (300.0, 800.0, 100.0), (-200.0, 2000.0, 50.0)] {
+            let w = WorldPoint::new(x, y, h);
+            let p = c.project(&w).expect("in front");
+            let back = c.back_project_to_plane(&p, h).unwrap();
+            assert!((back - w).norm() < 1e-6, "{back} vs {w}");
+            // The plane matrix agrees with full projection.
+            let q = c.plane_to_image(h) * Vector3::new(x, y, 1.0);
+            assert!((q.x / q.z - p.x).abs() < 1e-9 && (q.y / q.z - p.y).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn scaling_matches_resizing_the_image() {
+        let c = cam();
+        let small = c.scaled_to(ImageSize::new(1280, 720));
+        let w = WorldPoint::new(100.0, 900.0, 0.0);
+        let p = c.project(&w).unwrap();
+        let q = small.project(&w).unwrap();
+        let r = Resize::new(c.size, small.size).apply(&p);
+        assert!((q - r).norm() < 1e-9);
+        assert!((c.centre() - small.centre()).norm() < 1e-9);
+    }
+
+    #[test]
+    fn rejects_bad_cameras() {
+        let k = Matrix3::zeros();
+        let e = Camera::from_rvec(k, Vector3::zeros(), Vector3::zeros(), ImageSize::new(10, 10));
+        assert!(matches!(e, Err(GeometryError::Degenerate(_))));
+        let e = Camera::from_rvec(
+            Matrix3::identity(),
+            Vector3::new(f64::NAN, 0.0, 0.0),
+            Vector3::zeros(),
+            ImageSize::new(10, 10),
+        );
+        assert!(matches!(e, Err(GeometryError::NonFinite(_))));
+    }
+
+    #[test]
+    fn points_behind_do_not_project() {
+        let c = cam();
+        let behind = c.centre() - c.r.transpose() * Vector3::z() * 100.0;
+        assert!(c.project(&behind).is_none());
+    }
+}
