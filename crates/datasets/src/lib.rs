@@ -1,1 +1,19 @@
-//! placeholder
+//! Datasets in the WILDTRACK layout: calibrations (both XML styles of the
+//! family), per-frame person annotations, frame discovery, and the ground
+//! grid of each dataset kind (WILDTRACK, MultiviewX).
+//!
+//! Camera indices are 0-based here ([`CameraIndex`]); the CLI speaks the
+//! paper's 1-based numbers and converts with [`CameraIndex::from_one_based`].
+
+mod annotations;
+mod calibration;
+mod dataset;
+mod description;
+mod error;
+pub mod io;
+
+pub use annotations::{parse_annotations, write_annotations, FrameAnnotations, Person};
+pub use calibration::{parse_extrinsics, parse_intrinsics, write_extrinsics, write_intrinsics};
+pub use dataset::{load_rgb, CameraIndex, Dataset, FrameId};
+pub use description::{DatasetDescription, DatasetKind};
+pub use error::DatasetError;

@@ -1,0 +1,227 @@
+use crate::annotations::{parse_annotations, FrameAnnotations};
+use crate::calibration::{parse_extrinsics, parse_intrinsics};
+use crate::description::{DatasetDescription, DatasetKind};
+use crate::DatasetError;
+use mvassoc_geometry::{Camera, ImageSize};
+use std::collections::BTreeSet;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// A camera of a dataset, 0-based (C1 is `CameraIndex(0)`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct CameraIndex(pub usize);
+
+impl CameraIndex {
+    /// From the paper's 1-based camera number (C1..C7).
+    pub fn from_one_based(n: usize) -> Option<Self> {
+        n.checked_sub(1).map(CameraIndex)
+    }
+    /// The paper's 1-based camera number.
+    pub fn one_based(self) -> usize {
+        self.0 + 1
+    }
+}
+
+impl fmt::Display for CameraIndex {
+    /// Displays the 1-based number the user sees, e.g. `C1`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "C{}", self.one_based())
+    }
+}
+
+/// A frame id as in the file names (`00000005.png` is `FrameId(5)`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct FrameId(pub u32);
+
+impl fmt::Display for FrameId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{:08}", self.0)
+    }
+}
+
+/// A dataset on disk in the WILDTRACK layout.
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    pub root: PathBuf,
+    pub description: DatasetDescription,
+    /// Cameras at native resolution, in camera order.
+    pub cameras: Vec<Camera>,
+    /// Frames that have annotations (and images in every view, when the
+    /// dataset has `Image_subsets`), sorted.
+    pub frames: Vec<FrameId>,
+    /// Whether `Image_subsets` exists.
+    pub has_images: bool,
+}
+
+impl Dataset {
+    /// Opens a dataset: reads every calibration and lists the frames. The
+    /// kind is detected from the calibration file names unless given.
+    pub fn open(root: &Path, kind: Option<DatasetKind>) -> Result<Self, DatasetError> {
+        if !root.is_dir() {
+            return Err(DatasetError::new(root, "dataset folder not found"));
+        }
+        let intr_dir = root.join("calibrations/intrinsic_zero");
+        let extr_dir = root.join("calibrations/extrinsic");
+        if !intr_dir.is_dir() {
+            return Err(DatasetError::new(&intr_dir, "calibration folder not found"));
+        }
+        let kind = match kind {
+            Some(k) => k,
+            None => DatasetDescription::detect(&intr_dir).ok_or_else(|| {
+                DatasetError::new(
+                    &intr_dir,
+                    "cannot tell the dataset kind (no intr_CVLab1.xml or intr_Camera1.xml); pass --dataset-kind",
+                )
+            })?,
+        };
+        let description = DatasetDescription::of(kind);
+        let mut cameras = Vec::new();
+        for name in &description.camera_names {
+            let ip = intr_dir.join(format!("intr_{name}.xml"));
+            let ep = extr_dir.join(format!("extr_{name}.xml"));
+            for p in [&ip, &ep] {
+                if !p.is_file() {
+                    return Err(DatasetError::new(
+                        p,
+                        format!("calibration of camera {name} (C{}) is missing", cameras.len() + 1),
+                    ));
+                }
+            }
+            let k = parse_intrinsics(&ip)?;
+            let (r, t) = parse_extrinsics(&ep)?;
+            let cam = Camera::from_rvec(k, r, t, description.native_size).map_err(|e| DatasetError::new(&ep, e.to_string()))?;
+            cameras.push(cam);
+        }
+
+        let ann_dir = root.join("annotations_positions");
+        let annotated = list_frames(&ann_dir, &["json"])?;
+        let img_dir = root.join("Image_subsets");
+        let has_images = img_dir.is_dir();
+        let frames = if has_images {
+            let mut common = annotated;
+            for c in 0..cameras.len() {
+                let d = img_dir.join(format!("C{}", c + 1));
+                let imgs = list_frames(&d, &["png", "jpg", "jpeg"])?;
+                common = common.intersection(&imgs).copied().collect();
+            }
+            common
+        } else {
+            annotated
+        };
+        if frames.is_empty() {
+            return Err(DatasetError::new(
+                root,
+                "no frame has annotations (and images in every camera); nothing to evaluate",
+            ));
+        }
+        Ok(Self { root: root.to_path_buf(), description, cameras, frames: frames.into_iter().collect(), has_images })
+    }
+
+    pub fn num_cameras(&self) -> usize {
+        self.cameras.len()
+    }
+
+    /// The camera with a given index, or an error naming the dataset.
+    pub fn camera(&self, c: CameraIndex) -> Result<&Camera, DatasetError> {
+        self.cameras.get(c.0).ok_or_else(|| {
+            DatasetError::new(&self.root, format!("camera {c} does not exist (this dataset has C1..C{})", self.num_cameras()))
+        })
+    }
+
+    pub fn annotation_path(&self, f: FrameId) -> PathBuf {
+        self.root.join("annotations_positions").join(format!("{f}.json"))
+    }
+
+    pub fn annotations(&self, f: FrameId) -> Result<FrameAnnotations, DatasetError> {
+        parse_annotations(&self.annotation_path(f), f, self.num_cameras())
+    }
+
+    /// The image file of a camera and frame (PNG, or JPEG when that exists).
+    pub fn image_path(&self, c: CameraIndex, f: FrameId) -> PathBuf {
+        let dir = self.root.join("Image_subsets").join(format!("C{}", c.one_based()));
+        for ext in ["png", "jpg", "jpeg"] {
+            let p = dir.join(format!("{f}.{ext}"));
+            if p.is_file() {
+                return p;
+            }
+        }
+        dir.join(format!("{f}.png"))
+    }
+
+    /// Loads an image in colour, checking it has the calibration's size.
+    pub fn load_image(&self, c: CameraIndex, f: FrameId) -> Result<image::RgbImage, DatasetError> {
+        let p = self.image_path(c, f);
+        let img = load_rgb(&p)?;
+        let want = self.description.native_size;
+        if ImageSize::new(img.width(), img.height()) != want {
+            return Err(DatasetError::new(
+                &p,
+                format!("image is {}x{}, but the calibration is for {want}", img.width(), img.height()),
+            ));
+        }
+        Ok(img)
+    }
+
+    /// Selects frames by a user range: `A-B` (ids from A to B inclusive),
+    /// `A,B,C` (ids), or `first:N` (the first N frames). Errors when nothing
+    /// matches.
+    pub fn select_frames(&self, spec: &str) -> Result<Vec<FrameId>, String> {
+        let spec = spec.trim();
+        let chosen: Vec<FrameId> = if let Some(n) = spec.strip_prefix("first:") {
+            let n: usize = n.parse().map_err(|_| format!("--frames '{spec}': '{n}' is not a count"))?;
+            self.frames.iter().take(n).copied().collect()
+        } else if let Some((a, b)) = spec.split_once('-') {
+            let p = |s: &str| s.trim().parse::<u32>().map_err(|_| format!("--frames '{spec}': '{s}' is not a frame id"));
+            let (a, b) = (p(a)?, p(b)?);
+            self.frames.iter().filter(|f| f.0 >= a && f.0 <= b).copied().collect()
+        } else {
+            let ids: Result<Vec<u32>, String> = spec
+                .split(',')
+                .map(|s| s.trim().parse::<u32>().map_err(|_| format!("--frames '{spec}': '{s}' is not a frame id")))
+                .collect();
+            let ids = ids?;
+            for id in &ids {
+                if !self.frames.contains(&FrameId(*id)) {
+                    return Err(format!("--frames: frame {id} is not in the dataset"));
+                }
+            }
+            ids.into_iter().map(FrameId).collect()
+        };
+        if chosen.is_empty() {
+            let (lo, hi) = (self.frames[0], self.frames[self.frames.len() - 1]);
+            return Err(format!(
+                "--frames '{spec}' names no frame of the dataset (it has {} frames, ids {} to {})",
+                self.frames.len(),
+                lo.0,
+                hi.0
+            ));
+        }
+        Ok(chosen)
+    }
+}
+
+/// Loads an image file as RGB, with one-line errors naming the file.
+pub fn load_rgb(p: &Path) -> Result<image::RgbImage, DatasetError> {
+    let meta = std::fs::metadata(p).map_err(|_| DatasetError::new(p, "image file not found"))?;
+    if meta.len() == 0 {
+        return Err(DatasetError::new(p, "image file is empty"));
+    }
+    let img = image::open(p).map_err(|e| DatasetError::new(p, format!("cannot decode image: {e}")))?;
+    Ok(img.to_rgb8())
+}
+
+fn list_frames(dir: &Path, exts: &[&str]) -> Result<BTreeSet<FrameId>, DatasetError> {
+    let rd = std::fs::read_dir(dir).map_err(|_| DatasetError::new(dir, "folder not found"))?;
+    let mut out = BTreeSet::new();
+    for entry in rd.flatten() {
+        let p = entry.path();
+        let ok_ext = p.extension().and_then(|e| e.to_str()).is_some_and(|e| exts.contains(&e.to_ascii_lowercase().as_str()));
+        if !ok_ext {
+            continue;
+        }
+        if let Some(id) = p.file_stem().and_then(|s| s.to_str()).and_then(|s| s.parse::<u32>().ok()) {
+            out.insert(FrameId(id));
+        }
+    }
+    Ok(out)
+}

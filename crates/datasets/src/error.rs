@@ -1,0 +1,16 @@
+use std::path::{Path, PathBuf};
+
+/// An error about one file (or folder) of a dataset. Displays as one line:
+/// `path: what is wrong`.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {message}", path.display())]
+pub struct DatasetError {
+    pub path: PathBuf,
+    pub message: String,
+}
+
+impl DatasetError {
+    pub fn new(path: impl AsRef<Path>, message: impl Into<String>) -> Self {
+        Self { path: path.as_ref().to_path_buf(), message: message.into() }
+    }
+}
