@@ -6,6 +6,8 @@
 
 use std::fmt;
 
+pub mod weights;
+
 /// A grayscale image at working resolution, row-major, one byte per pixel.
 pub type GrayImage = image::GrayImage;
 
