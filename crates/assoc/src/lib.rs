@@ -1,1 +1,12 @@
-//! placeholder
+//! Association and evaluation: box-to-box affinity matrices between two
+//! views, their optimal assignment (Hungarian method with the tau gate of
+//! SPEC §1.8), the calibrated geometric affinity G (SPEC §4), and the
+//! evaluation protocol of SPEC §2 (per-frame TP/FP/FN, micro P/R/F1).
+
+mod affinity;
+mod assignment;
+pub mod eval;
+pub mod geometric;
+
+pub use affinity::AffinityMatrix;
+pub use assignment::{assign, hungarian_max, Assignment, AssignError};

@@ -61,7 +61,6 @@ impl Dataset {
             return Err(DatasetError::new(root, "dataset folder not found"));
         }
         let intr_dir = root.join("calibrations/intrinsic_zero");
-        let extr_dir = root.join("calibrations/extrinsic");
         if !intr_dir.is_dir() {
             return Err(DatasetError::new(&intr_dir, "calibration folder not found"));
         }
@@ -75,23 +74,7 @@ impl Dataset {
             })?,
         };
         let description = DatasetDescription::of(kind);
-        let mut cameras = Vec::new();
-        for name in &description.camera_names {
-            let ip = intr_dir.join(format!("intr_{name}.xml"));
-            let ep = extr_dir.join(format!("extr_{name}.xml"));
-            for p in [&ip, &ep] {
-                if !p.is_file() {
-                    return Err(DatasetError::new(
-                        p,
-                        format!("calibration of camera {name} (C{}) is missing", cameras.len() + 1),
-                    ));
-                }
-            }
-            let k = parse_intrinsics(&ip)?;
-            let (r, t) = parse_extrinsics(&ep)?;
-            let cam = Camera::from_rvec(k, r, t, description.native_size).map_err(|e| DatasetError::new(&ep, e.to_string()))?;
-            cameras.push(cam);
-        }
+        let cameras = load_cameras(&root.join("calibrations"), &description)?;
 
         let ann_dir = root.join("annotations_positions");
         let annotated = list_frames(&ann_dir, &["json"])?;
@@ -198,6 +181,30 @@ impl Dataset {
         }
         Ok(chosen)
     }
+}
+
+/// Reads the cameras of a dataset from its `calibrations` folder
+/// (`intrinsic_zero/intr_NAME.xml` and `extrinsic/extr_NAME.xml` for every
+/// camera of the description), at the description's native size.
+pub fn load_cameras(calib_dir: &Path, description: &DatasetDescription) -> Result<Vec<Camera>, DatasetError> {
+    let mut cameras = Vec::new();
+    for name in &description.camera_names {
+        let ip = calib_dir.join(format!("intrinsic_zero/intr_{name}.xml"));
+        let ep = calib_dir.join(format!("extrinsic/extr_{name}.xml"));
+        for p in [&ip, &ep] {
+            if !p.is_file() {
+                return Err(DatasetError::new(
+                    p,
+                    format!("calibration of camera {name} (C{}) is missing", cameras.len() + 1),
+                ));
+            }
+        }
+        let k = parse_intrinsics(&ip)?;
+        let (r, t) = parse_extrinsics(&ep)?;
+        let cam = Camera::from_rvec(k, r, t, description.native_size).map_err(|e| DatasetError::new(&ep, e.to_string()))?;
+        cameras.push(cam);
+    }
+    Ok(cameras)
 }
 
 /// Loads an image file as RGB, with one-line errors naming the file.

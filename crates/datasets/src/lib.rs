@@ -11,9 +11,10 @@ mod dataset;
 mod description;
 mod error;
 pub mod io;
+pub mod scene;
 
 pub use annotations::{parse_annotations, write_annotations, FrameAnnotations, Person};
 pub use calibration::{parse_extrinsics, parse_intrinsics, write_extrinsics, write_intrinsics};
-pub use dataset::{load_rgb, CameraIndex, Dataset, FrameId};
+pub use dataset::{load_cameras, load_rgb, CameraIndex, Dataset, FrameId};
 pub use description::{DatasetDescription, DatasetKind};
 pub use error::DatasetError;

@@ -60,6 +60,25 @@ impl Camera {
         Self::new(k, rodrigues(&rvec), tvec, size)
     }
 
+    /// A camera at `centre` looking at `target`, with image rows going
+    /// downwards in the world's -Z direction (Z is up).
+    pub fn look_at(
+        k: Matrix3<f64>,
+        centre: WorldPoint,
+        target: WorldPoint,
+        size: ImageSize,
+    ) -> Result<Self, GeometryError> {
+        let forward = (target - centre).normalize();
+        let right = forward.cross(&Vector3::z());
+        if right.norm() < 1e-9 {
+            return Err(GeometryError::Degenerate("look_at: viewing direction is vertical".into()));
+        }
+        let right = right.normalize();
+        let down = forward.cross(&right);
+        let r = Matrix3::from_rows(&[right.transpose(), down.transpose(), forward.transpose()]);
+        Self::new(k, r, -(r * centre.coords), size)
+    }
+
     /// The camera centre in world coordinates, `-R^T t`.
     pub fn centre(&self) -> WorldPoint {
         WorldPoint::from(-(self.r.transpose() * self.t))
@@ -190,6 +209,21 @@ mod tests {
             ImageSize::new(10, 10),
         );
         assert!(matches!(e, Err(GeometryError::NonFinite(_))));
+    }
+
+    #[test]
+    fn look_at_centres_the_target() {
+        let k = Matrix3::new(1000.0, 0.0, 960.0, 0.0, 1000.0, 540.0, 0.0, 0.0, 1.0);
+        let c = Camera::look_at(k, WorldPoint::new(0.0, -300.0, 300.0), WorldPoint::new(0.0, 200.0, 0.0), ImageSize::new(1920, 1080)).unwrap();
+        let p = c.project(&WorldPoint::new(0.0, 200.0, 0.0)).unwrap();
+        assert!((p.x - 960.0).abs() < 1e-9 && (p.y - 540.0).abs() < 1e-9);
+        // Higher world points appear higher in the image (smaller v).
+        let q = c.project(&WorldPoint::new(0.0, 200.0, 100.0)).unwrap();
+        assert!(q.y < p.y);
+        // A point to the camera's right (+X when looking along +Y) has larger u.
+        let r = c.project(&WorldPoint::new(50.0, 200.0, 0.0)).unwrap();
+        assert!(r.x > p.x);
+        assert!((c.centre() - WorldPoint::new(0.0, -300.0, 300.0)).norm() < 1e-9);
     }
 
     #[test]

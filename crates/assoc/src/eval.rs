@@ -1,0 +1,164 @@
+//! The evaluation protocol of SPEC §2: for a pair (a, b) and a frame, the
+//! ground-truth positives are the persons with a box in both views; a
+//! predicted pair is a true positive when both boxes carry the same
+//! personID. Counts are summed over frames before dividing (micro average).
+
+use mvassoc_datasets::{CameraIndex, FrameAnnotations};
+use serde::Serialize;
+
+/// True positives, false positives, false negatives.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Counts {
+    pub tp: u64,
+    pub fp: u64,
+    #[serde(rename = "fn")]
+    pub fn_: u64,
+}
+
+impl Counts {
+    pub fn add(&mut self, o: Counts) {
+        self.tp += o.tp;
+        self.fp += o.fp;
+        self.fn_ += o.fn_;
+    }
+    /// tp / (tp + fp); 0 when nothing was predicted.
+    pub fn precision(&self) -> f64 {
+        ratio(self.tp, self.tp + self.fp)
+    }
+    /// tp / (tp + fn); 0 when there is nothing to find.
+    pub fn recall(&self) -> f64 {
+        ratio(self.tp, self.tp + self.fn_)
+    }
+    pub fn f1(&self) -> f64 {
+        let (p, r) = (self.precision(), self.recall());
+        if p + r > 0.0 {
+            2.0 * p * r / (p + r)
+        } else {
+            0.0
+        }
+    }
+}
+
+fn ratio(a: u64, b: u64) -> f64 {
+    if b == 0 {
+        0.0
+    } else {
+        a as f64 / b as f64
+    }
+}
+
+/// The boxes of one frame in the two views of a pair, with the personID
+/// behind each box (used only for scoring, never for association).
+#[derive(Clone, Debug)]
+pub struct PairFrame {
+    pub boxes_a: Vec<mvassoc_geometry::PixelBox>,
+    pub boxes_b: Vec<mvassoc_geometry::PixelBox>,
+    pub ids_a: Vec<i64>,
+    pub ids_b: Vec<i64>,
+}
+
+impl PairFrame {
+    pub fn new(ann: &FrameAnnotations, a: CameraIndex, b: CameraIndex) -> Self {
+        let (ba, bb) = (ann.boxes_in(a), ann.boxes_in(b));
+        Self {
+            ids_a: ba.iter().map(|(k, _)| ann.persons[*k].person_id).collect(),
+            ids_b: bb.iter().map(|(k, _)| ann.persons[*k].person_id).collect(),
+            boxes_a: ba.into_iter().map(|(_, b)| b).collect(),
+            boxes_b: bb.into_iter().map(|(_, b)| b).collect(),
+        }
+    }
+
+    /// Scores predicted pairs `(i, j)` (indices into `boxes_a`, `boxes_b`).
+    pub fn score(&self, pairs: &[(usize, usize)]) -> Counts {
+        let positives = self.ids_a.iter().filter(|id| self.ids_b.contains(id)).count() as u64;
+        let tp = pairs.iter().filter(|&&(i, j)| self.ids_a[i] == self.ids_b[j]).count() as u64;
+        Counts { tp, fp: pairs.len() as u64 - tp, fn_: positives - tp }
+    }
+}
+
+/// Counts of one frame.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct FrameCounts {
+    pub frame: u32,
+    #[serde(flatten)]
+    pub counts: Counts,
+}
+
+/// The result of one method on one camera pair: what `results.json` lists.
+#[derive(Clone, Debug, Serialize)]
+pub struct PairResult {
+    /// 1-based camera numbers, as in the paper.
+    pub pair: [usize; 2],
+    pub frames: usize,
+    pub tp: u64,
+    pub fp: u64,
+    #[serde(rename = "fn")]
+    pub fn_: u64,
+    pub precision: f64,
+    pub recall: f64,
+    pub f1: f64,
+    pub method: String,
+    pub parameters: serde_json::Value,
+    pub per_frame: Vec<FrameCounts>,
+}
+
+impl PairResult {
+    pub fn new(
+        pair: (CameraIndex, CameraIndex),
+        method: &str,
+        parameters: serde_json::Value,
+        per_frame: Vec<FrameCounts>,
+    ) -> Self {
+        let mut total = Counts::default();
+        for f in &per_frame {
+            total.add(f.counts);
+        }
+        Self {
+            pair: [pair.0.one_based(), pair.1.one_based()],
+            frames: per_frame.len(),
+            tp: total.tp,
+            fp: total.fp,
+            fn_: total.fn_,
+            precision: total.precision(),
+            recall: total.recall(),
+            f1: total.f1(),
+            method: method.to_string(),
+            parameters,
+            per_frame,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mvassoc_geometry::PixelBox;
+
+    #[test]
+    fn scores_a_frame() {
+        let b = PixelBox { xmin: 0.0, ymin: 0.0, xmax: 1.0, ymax: 1.0 };
+        let f = PairFrame { boxes_a: vec![b; 3], boxes_b: vec![b; 3], ids_a: vec![1, 2, 3], ids_b: vec![2, 1, 9] };
+        // 1<->1 correct, 3<->9 wrong, person 2 missed.
+        let c = f.score(&[(0, 1), (2, 2)]);
+        assert_eq!(c, Counts { tp: 1, fp: 1, fn_: 1 });
+        assert_eq!(c.precision(), 0.5);
+        assert_eq!(c.recall(), 0.5);
+        assert_eq!(c.f1(), 0.5);
+    }
+
+    #[test]
+    fn micro_average_sums_before_dividing() {
+        let per_frame = vec![
+            FrameCounts { frame: 0, counts: Counts { tp: 9, fp: 1, fn_: 0 } },
+            FrameCounts { frame: 5, counts: Counts { tp: 0, fp: 0, fn_: 10 } },
+        ];
+        let r = PairResult::new((CameraIndex(0), CameraIndex(3)), "geometric", serde_json::json!({}), per_frame);
+        assert_eq!(r.pair, [1, 4]);
+        assert!((r.precision - 0.9).abs() < 1e-12);
+        assert!((r.recall - 9.0 / 19.0).abs() < 1e-12);
+        assert_eq!(Counts::default().f1(), 0.0);
+        let json = serde_json::to_value(&r).unwrap();
+        assert_eq!(json["fn"], 10);
+        assert_eq!(json["per_frame"][1]["fn"], 10);
+    }
+}
