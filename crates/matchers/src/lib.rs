@@ -7,6 +7,7 @@
 use std::fmt;
 
 pub mod weights;
+pub mod xfeat;
 
 /// A grayscale image at working resolution, row-major, one byte per pixel.
 pub type GrayImage = image::GrayImage;
@@ -85,5 +86,25 @@ pub trait Matcher: Send + Sync {
 impl fmt::Debug for dyn Matcher {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "Matcher({})", self.name())
+    }
+}
+
+/// The compute device for the neural matchers: `"cpu"` (default), `"cuda"` /
+/// `"cuda:N"` (needs the crate's `cuda` feature), or `"auto"` (CUDA device 0
+/// when available, else the CPU).
+pub fn select_device(spec: &str) -> Result<candle_core::Device, MatchError> {
+    use candle_core::Device;
+    let spec = spec.trim().to_ascii_lowercase();
+    match spec.as_str() {
+        "" | "cpu" => Ok(Device::Cpu),
+        "auto" => Ok(Device::cuda_if_available(0).unwrap_or(Device::Cpu)),
+        s if s == "cuda" || s.starts_with("cuda:") => {
+            let ord = s.strip_prefix("cuda:").map(|n| n.parse::<usize>()).unwrap_or(Ok(0));
+            let ord = ord.map_err(|_| MatchError::Model(format!("bad device '{spec}'")))?;
+            Device::new_cuda(ord).map_err(|e| {
+                MatchError::Model(format!("CUDA device {ord} unavailable ({e}); build with `--features cuda`"))
+            })
+        }
+        _ => Err(MatchError::Model(format!("unknown device '{spec}' (cpu, cuda, cuda:N, auto)"))),
     }
 }
