@@ -349,10 +349,10 @@ impl XFeat {
             let inv = (1.0 / s) as f32;
             let xs = ops::resize_bilinear(&x, oh, ow, inv, inv);
             let sf = s as f32;
-            let keep = |px: f32, py: f32| mask.is_none_or(|m| m.contains(px / sf, py / sf));
+            let keep = |px: f32, py: f32| mask.map_or(true, |m| m.contains(px / sf, py / sf));
             let (kps, desc) = self.extract_dense(&xs, (top_k as f64 * frac) as usize, &keep)?;
             out.keypoints.extend(kps.iter().map(|p| [p[0] / sf, p[1] / sf]));
-            out.scales.extend(std::iter::repeat_n(inv, kps.len()));
+            out.scales.extend(std::iter::repeat(inv).take(kps.len()));
             out.descriptors.extend_from_slice(&desc);
         }
         Ok(out)
