@@ -7,6 +7,7 @@ mod affinity;
 mod assignment;
 pub mod eval;
 pub mod geometric;
+pub mod report;
 
 pub use affinity::AffinityMatrix;
 pub use assignment::{assign, hungarian_max, Assignment, AssignError};

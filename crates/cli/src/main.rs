@@ -1,1 +1,51 @@
-fn main() {}
+//! `mvassoc`: which person boxes in several calibrated camera views are the
+//! same person. A thin binary over the workspace crates: argument parsing,
+//! progress and output files live here, the methods in the libraries.
+
+mod cmd_eval;
+mod cmd_geometry;
+mod common;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Multi-camera multi-person association (Kathein, Hernandez, Medeiros) and
+/// its evaluation on WILDTRACK-layout datasets.
+///
+/// Cameras are numbered 1..7 (C1..C7) as in the paper. Pixels follow OpenCV
+/// (the centre of the top-left pixel is (0, 0)); world points are in the
+/// dataset's unit (cm for WILDTRACK).
+#[derive(Parser, Debug)]
+#[command(name = "mvassoc", version, about, long_about, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Project a world point into a camera; prints `u v` at native resolution.
+    Project(cmd_geometry::ProjectArgs),
+    /// The paper's homography between two views for the plane Z = h, and its
+    /// largest difference to the closed form.
+    Homography(cmd_geometry::HomographyArgs),
+    /// Evaluate an association method on camera pairs (precision, recall, F1).
+    Eval(cmd_eval::EvalArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Project(a) => cmd_geometry::project(a),
+        Command::Homography(a) => cmd_geometry::homography(a),
+        Command::Eval(a) => cmd_eval::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the whole context chain, joined.
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
