@@ -1,0 +1,95 @@
+//! `mvassoc synth`: arguments and the command itself (the `mvassoc` binary
+//! wires [`SynthArgs`] and [`run`] in as a subcommand).
+
+use crate::calib::NUM_CAMERAS;
+use crate::dataset::{render_dataset, SynthConfig};
+use anyhow::Context;
+use mvassoc_geometry::ImageSize;
+use std::path::PathBuf;
+
+/// Render a synthetic WILDTRACK-layout dataset (images, annotations,
+/// calibrations) of pedestrians seen by the seven WILDTRACK cameras.
+/// The same arguments always give byte-identical files.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SynthArgs {
+    /// Dataset folder to write (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of annotated frames (ids 0, 5, 10, ...; 0.5 s apart).
+    #[arg(long, default_value_t = 10)]
+    pub frames: usize,
+    /// Number of pedestrians.
+    #[arg(long, default_value_t = 25)]
+    pub people: usize,
+    /// Seed of the scene, the walks and the sensor noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Image size WxH; the intrinsics are scaled to it.
+    #[arg(long, default_value = "1920x1080")]
+    pub size: ImageSize,
+    /// Cameras to render, 1-based, e.g. `1,4,6` (default: all seven).
+    #[arg(long, value_delimiter = ',')]
+    pub cameras: Option<Vec<String>>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Parses 1-based camera numbers into 0-based indices, with one-line errors.
+pub fn parse_cameras(list: &[String]) -> anyhow::Result<Vec<usize>> {
+    let mut out = Vec::new();
+    for s in list {
+        let s = s.trim();
+        let n: usize = s.parse().map_err(|_| anyhow::anyhow!("--cameras: '{s}' is not a camera number (1..{NUM_CAMERAS})"))?;
+        if n == 0 || n > NUM_CAMERAS {
+            anyhow::bail!("--cameras: camera {n} does not exist (WILDTRACK has cameras 1..{NUM_CAMERAS})");
+        }
+        if !out.contains(&(n - 1)) {
+            out.push(n - 1);
+        }
+    }
+    out.sort_unstable();
+    Ok(out)
+}
+
+impl SynthArgs {
+    /// The library configuration these arguments describe.
+    pub fn config(&self) -> anyhow::Result<SynthConfig> {
+        let cameras = match &self.cameras {
+            Some(list) => parse_cameras(list)?,
+            None => (0..NUM_CAMERAS).collect(),
+        };
+        let cfg = SynthConfig { out: self.out.clone(), frames: self.frames, people: self.people, seed: self.seed, size: self.size, cameras };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+/// Runs `mvassoc synth`.
+pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
+    let cfg = args.config()?;
+    let bar = if args.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::new(cfg.frames as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("rendering {bar:30} {pos}/{len} frames, {elapsed} elapsed, ETA {eta}")
+                .expect("valid template"),
+        );
+        b
+    };
+    render_dataset(&cfg, |done, _| bar.set_position(done as u64))
+        .with_context(|| format!("mvassoc synth --out {}", cfg.out.display()))?;
+    bar.finish_and_clear();
+    if !args.quiet {
+        eprintln!(
+            "wrote {} frames x {} cameras ({} people, {}) to {}",
+            cfg.frames,
+            cfg.cameras.len(),
+            cfg.people,
+            cfg.size,
+            cfg.out.display()
+        );
+    }
+    Ok(())
+}

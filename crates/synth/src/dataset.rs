@@ -1,0 +1,258 @@
+//! Writing a whole dataset in the WILDTRACK layout.
+
+use crate::calib::{wildtrack_calibration, wildtrack_cameras, NATIVE_SIZE, NUM_CAMERAS};
+use crate::render::{actors_at, render_view, Actor, Photometry, ViewRender};
+use crate::scene::{build_scene, Scene, FRAME_ID_STEP};
+use mvassoc_datasets::io::{create_dir_all, write_atomic};
+use mvassoc_datasets::{write_annotations, write_extrinsics, write_intrinsics, DatasetDescription, DatasetKind, Person};
+use mvassoc_geometry::{rotation_to_rvec, Camera, ImageSize, PixelBox};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Name of the metadata file written at the dataset root.
+pub const METADATA_FILE: &str = "mvassoc-synth.json";
+
+/// Fraction of a body's pixels that must be visible for it to get a box.
+pub const MIN_VISIBLE_FRACTION: f64 = 0.10;
+
+/// What to render.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SynthConfig {
+    /// Dataset root to write.
+    pub out: PathBuf,
+    /// Number of annotated frames (ids 0, 5, 10, ...).
+    pub frames: usize,
+    /// Number of pedestrians.
+    pub people: usize,
+    pub seed: u64,
+    /// Size of the written images; intrinsics are scaled to it.
+    pub size: ImageSize,
+    /// Cameras to render, 0-based (C1 is 0). Calibrations and annotation
+    /// entries are written for all seven; views not rendered get no boxes.
+    pub cameras: Vec<usize>,
+}
+
+impl SynthConfig {
+    /// The defaults: 25 people, seed 0, 1920x1080, all seven cameras.
+    pub fn new(out: impl Into<PathBuf>, frames: usize) -> Self {
+        Self { out: out.into(), frames, people: 25, seed: 0, size: NATIVE_SIZE, cameras: (0..NUM_CAMERAS).collect() }
+    }
+
+    /// Checks the configuration; errors are one line.
+    pub fn validate(&self) -> Result<(), SynthError> {
+        if self.frames == 0 {
+            return Err(SynthError::Config("--frames must be at least 1".into()));
+        }
+        if self.frames > 100_000 {
+            return Err(SynthError::Config(format!("--frames {} is more than 100000", self.frames)));
+        }
+        if self.people > 500 {
+            return Err(SynthError::Config(format!("--people {} is more than 500 (the grid holds fewer walkers)", self.people)));
+        }
+        if self.cameras.is_empty() {
+            return Err(SynthError::Config("--cameras names no camera".into()));
+        }
+        if let Some(c) = self.cameras.iter().find(|&&c| c >= NUM_CAMERAS) {
+            return Err(SynthError::Config(format!("camera {} does not exist (WILDTRACK has cameras 1..7)", c + 1)));
+        }
+        if self.size.width < 16 || self.size.height < 16 || self.size.width > 7680 || self.size.height > 4320 {
+            return Err(SynthError::Config(format!("--size {} is outside 16x16..7680x4320", self.size)));
+        }
+        Ok(())
+    }
+
+    /// The cameras at the configured size, all seven.
+    pub fn cameras_at_size(&self) -> Vec<Camera> {
+        wildtrack_cameras().into_iter().map(|c| if self.size == NATIVE_SIZE { c } else { c.scaled_to(self.size) }).collect()
+    }
+
+    /// The scene these settings describe (the same for the same settings).
+    pub fn scene(&self) -> Scene {
+        build_scene(&wildtrack_cameras(), self.people, self.frames, self.seed)
+    }
+}
+
+/// Errors of the renderer; one line each.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    #[error("{0}")]
+    Config(String),
+    #[error(transparent)]
+    Io(#[from] mvassoc_datasets::DatasetError),
+    #[error("{}: cannot encode image: {message}", path.display())]
+    Encode { path: PathBuf, message: String },
+}
+
+/// The frame id of annotated frame `k` (0, 5, 10, ...).
+pub fn frame_id(k: usize) -> u32 {
+    k as u32 * FRAME_ID_STEP
+}
+
+/// One rendered frame: the views asked for, and the annotations of all seven.
+pub struct FrameRender {
+    pub frame_id: u32,
+    /// `(camera index, render)` for each rendered camera.
+    pub views: Vec<(usize, ViewRender)>,
+    pub persons: Vec<Person>,
+}
+
+/// The annotation box of an actor in a camera, before visibility: the
+/// projected body's horizontal extent, mirrored about the projected foot
+/// point (so its bottom-centre is the foot, as the geometric method and
+/// WILDTRACK's cylinder boxes assume), from the head top down to the foot.
+/// `None` when part of the body is behind the camera or the box misses the image.
+pub fn body_box(actor: &Actor, cam: &Camera) -> Option<PixelBox> {
+    let foot = actor.foot();
+    if cam.depth(&foot) < 10.0 {
+        return None;
+    }
+    let f = cam.project(&foot)?;
+    let mut half: f64 = 0.0;
+    let mut ymin = f.y;
+    for p in actor.outline_points() {
+        if cam.depth(&p) < 10.0 {
+            return None;
+        }
+        let q = cam.project(&p)?;
+        half = half.max((q.x - f.x).abs());
+        ymin = ymin.min(q.y);
+    }
+    let b = PixelBox { xmin: f.x - half, ymin, xmax: f.x + half, ymax: f.y };
+    let (w, h) = (cam.size.width as f64, cam.size.height as f64);
+    let hits = b.xmax >= 0.0 && b.ymax >= 0.0 && b.xmin <= w - 1.0 && b.ymin <= h - 1.0;
+    hits.then_some(b)
+}
+
+fn in_image_fraction(b: &PixelBox, cam: &Camera) -> f64 {
+    let (w, h) = (cam.size.width as f64, cam.size.height as f64);
+    let iw = (b.xmax.min(w) - b.xmin.max(0.0)).max(0.0);
+    let ih = (b.ymax.min(h) - b.ymin.max(0.0)).max(0.0);
+    let a = b.area();
+    if a > 0.0 {
+        (iw * ih / a).clamp(0.0, 1.0)
+    } else {
+        0.0
+    }
+}
+
+/// Renders annotated frame `k` of a scene in memory.
+pub fn render_frame(cfg: &SynthConfig, scene: &Scene, cameras: &[Camera], k: usize, buffers: bool) -> FrameRender {
+    let fid = frame_id(k);
+    let actors = actors_at(scene, k);
+    let views: Vec<(usize, ViewRender)> = cfg
+        .cameras
+        .par_iter()
+        .map(|&c| (c, render_view(&scene.set, &actors, &cameras[c], &Photometry::for_camera(cfg.seed, c), fid, buffers)))
+        .collect();
+    let desc = DatasetDescription::of(DatasetKind::Wildtrack);
+    let persons = actors
+        .iter()
+        .enumerate()
+        .map(|(i, a)| {
+            let boxes = (0..NUM_CAMERAS)
+                .map(|c| {
+                    let v = &views.iter().find(|(vc, _)| *vc == c)?.1;
+                    let b = body_box(a, &cameras[c])?;
+                    let unocc = v.unoccluded_pixels[i] as f64;
+                    if unocc <= 0.0 {
+                        return None;
+                    }
+                    // The body's whole projected area, estimated from the part inside the image.
+                    let whole = unocc / in_image_fraction(&b, &cameras[c]).max(1e-6);
+                    (v.visible_pixels[i] as f64 >= MIN_VISIBLE_FRACTION * whole).then_some(b)
+                })
+                .collect();
+            let position_id = desc.world_to_position(a.cx, a.cy).expect("walkers stay on the grid");
+            Person { person_id: i as i64, position_id, boxes }
+        })
+        .collect();
+    FrameRender { frame_id: fid, views, persons }
+}
+
+fn encode_png(img: &image::RgbImage, path: &Path) -> Result<Vec<u8>, SynthError> {
+    use image::ImageEncoder;
+    let mut buf = Vec::with_capacity(img.len() / 2);
+    image::codecs::png::PngEncoder::new_with_quality(
+        &mut buf,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Sub,
+    )
+    .write_image(img.as_raw(), img.width(), img.height(), image::ExtendedColorType::Rgb8)
+    .map_err(|e| SynthError::Encode { path: path.to_path_buf(), message: e.to_string() })?;
+    Ok(buf)
+}
+
+/// Checks that the output folder can be created and written, before any work.
+fn check_writable(out: &Path) -> Result<(), SynthError> {
+    if out.exists() && !out.is_dir() {
+        return Err(SynthError::Config(format!("{}: --out exists and is not a folder", out.display())));
+    }
+    create_dir_all(out)?;
+    let probe = out.join(".mvassoc-synth-probe");
+    std::fs::write(&probe, b"")
+        .map_err(|e| SynthError::Config(format!("{}: output folder is not writable: {e}", out.display())))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// Writes the calibrations (all seven cameras, at the configured size).
+fn write_calibrations(cfg: &SynthConfig, cameras: &[Camera]) -> Result<(), SynthError> {
+    let desc = DatasetDescription::of(DatasetKind::Wildtrack);
+    let intr = cfg.out.join("calibrations/intrinsic_zero");
+    let extr = cfg.out.join("calibrations/extrinsic");
+    create_dir_all(&intr)?;
+    create_dir_all(&extr)?;
+    for (c, (name, cam)) in desc.camera_names.iter().zip(cameras).enumerate() {
+        write_intrinsics(&intr.join(format!("intr_{name}.xml")), &cam.k)?;
+        // The published rvec itself (not a round trip through R), so the
+        // written extrinsics are exactly WILDTRACK's.
+        let (_, rvec, tvec) = wildtrack_calibration(c);
+        debug_assert!((rotation_to_rvec(&cam.r) - rvec).norm() < 1e-9);
+        write_extrinsics(&extr.join(format!("extr_{name}.xml")), &rvec, &tvec)?;
+    }
+    Ok(())
+}
+
+fn write_metadata(cfg: &SynthConfig) -> Result<(), SynthError> {
+    let meta = serde_json::json!({
+        "generator": "mvassoc synth",
+        "image_size": cfg.size.to_string(),
+        "cameras": cfg.cameras.iter().map(|c| c + 1).collect::<Vec<_>>(),
+        "frames": cfg.frames,
+        "people": cfg.people,
+        "seed": cfg.seed,
+    });
+    let text = serde_json::to_string_pretty(&meta).expect("metadata serialises") + "\n";
+    write_atomic(&cfg.out.join(METADATA_FILE), text.as_bytes())?;
+    Ok(())
+}
+
+/// Renders and writes the whole dataset. `progress(done, total)` is called
+/// after each frame. Every file is written atomically (temporary file and
+/// rename), annotations last, so an interrupted run leaves only whole files.
+pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize)) -> Result<(), SynthError> {
+    cfg.validate()?;
+    check_writable(&cfg.out)?;
+    let cameras = cfg.cameras_at_size();
+    write_calibrations(cfg, &cameras)?;
+    write_metadata(cfg)?;
+    let ann_dir = cfg.out.join("annotations_positions");
+    create_dir_all(&ann_dir)?;
+    for &c in &cfg.cameras {
+        create_dir_all(&cfg.out.join(format!("Image_subsets/C{}", c + 1)))?;
+    }
+    let scene = cfg.scene();
+    progress(0, cfg.frames);
+    for k in 0..cfg.frames {
+        let fr = render_frame(cfg, &scene, &cameras, k, false);
+        fr.views.par_iter().try_for_each(|(c, v)| -> Result<(), SynthError> {
+            let path = cfg.out.join(format!("Image_subsets/C{}/{:08}.png", c + 1, fr.frame_id));
+            let bytes = encode_png(&v.rgb, &path)?;
+            write_atomic(&path, &bytes)?;
+            Ok(())
+        })?;
+        write_annotations(&ann_dir.join(format!("{:08}.json", fr.frame_id)), &fr.persons)?;
+        progress(k + 1, cfg.frames);
+    }
+    Ok(())
+}

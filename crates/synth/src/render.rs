@@ -1,0 +1,761 @@
+//! The ray caster: one ray per pixel against the ground plane, the
+//! enclosure's facades, the street furniture and the people (analytic
+//! vertical cylinders, elliptic cylinders and spheres), nearest hit wins.
+//! People and blocks are culled per view by their projected bounding
+//! rectangles, so a pixel only tests the few bodies that can cover it.
+//!
+//! Shading: Lambertian light from one sun direction plus ambient light, cast
+//! shadows of people on the ground, then per-camera gain, white balance,
+//! vignetting and seeded sensor noise.
+
+use crate::scene::{Look, Pattern, Pose, Scene, Set};
+use crate::texture::{hash3, mix, noise2, noise3, scale, unit};
+use image::RgbImage;
+use mvassoc_geometry::{Camera, WorldPoint};
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+/// What the renderer gives for one view.
+#[derive(Clone, Debug)]
+pub struct ViewRender {
+    pub rgb: RgbImage,
+    /// Per pixel (row-major), the index of the person seen there (the
+    /// scene's person index, which is also its `personID`), or -1. Only when asked for.
+    pub person_ids: Option<Vec<i32>>,
+    /// Per pixel, the depth (camera-frame Z, cm) of the nearest surface,
+    /// `f32::INFINITY` for sky. Only when asked for.
+    pub depth: Option<Vec<f32>>,
+    /// Per person, how many pixels show that person (after occlusion).
+    pub visible_pixels: Vec<u32>,
+    /// Per person, how many pixels of the image the body would cover with
+    /// nothing in front of it.
+    pub unoccluded_pixels: Vec<u32>,
+}
+
+/// Photometric differences between cameras.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Photometry {
+    pub gain: f32,
+    pub white_balance: [f32; 3],
+    pub vignetting: f32,
+    /// Standard deviation of the sensor noise, in 8-bit levels.
+    pub noise_sigma: f32,
+    /// Seed of this camera's noise (combine with the frame).
+    pub noise_seed: u32,
+}
+
+impl Photometry {
+    /// Camera `c`'s photometry for a scene seed.
+    pub fn for_camera(seed: u64, c: usize) -> Self {
+        let h = |k: i32| unit(hash3(c as i32, k, (seed >> 32) as i32, seed as u32 ^ 0x9e37_79b9));
+        Self {
+            gain: 0.88 + 0.24 * h(1),
+            white_balance: [0.93 + 0.14 * h(2), 1.0, 0.93 + 0.14 * h(3)],
+            vignetting: 0.15 + 0.2 * h(4),
+            noise_sigma: 1.8 + 1.4 * h(5),
+            noise_seed: hash3(c as i32, 77, 0, seed as u32 ^ (seed >> 32) as u32),
+        }
+    }
+}
+
+/// A person at one frame, in world coordinates.
+#[derive(Clone, Debug)]
+pub struct Actor<'a> {
+    pub look: &'a Look,
+    pub cx: f64,
+    pub cy: f64,
+    /// Forward (walking) and lateral (to the left) unit vectors.
+    pub fwd: (f64, f64),
+    pub lat: (f64, f64),
+    legs: [(f64, f64); 2],
+    arms: [(f64, f64); 2],
+    arm_z0: f64,
+    bound_r: f64,
+    /// Shadow capsule on the ground: from the foot to `shadow_end`.
+    shadow_end: (f64, f64),
+    shadow_r: f64,
+    shadow_box: [f64; 4],
+}
+
+impl<'a> Actor<'a> {
+    pub fn new(look: &'a Look, pose: &Pose, sun: &[f64; 3]) -> Self {
+        let fwd = (pose.heading.cos(), pose.heading.sin());
+        let lat = (-fwd.1, fwd.0);
+        let swing = pose.phase.sin() * look.stride;
+        let at = |l: f64, f: f64| (pose.x + lat.0 * l + fwd.0 * f, pose.y + lat.1 * l + fwd.1 * f);
+        let legs = [at(look.leg_offset, swing), at(-look.leg_offset, -swing)];
+        let arm_l = look.torso_a + look.arm_r + 0.5;
+        let arms = [at(arm_l, -0.6 * swing), at(-arm_l, 0.6 * swing)];
+        let sz = sun[2].max(0.2);
+        let h = look.height * 0.97;
+        let shadow_end = (pose.x - sun[0] / sz * h, pose.y - sun[1] / sz * h);
+        let shadow_r = look.torso_a * 0.95;
+        let shadow_box = [
+            pose.x.min(shadow_end.0) - shadow_r,
+            pose.x.max(shadow_end.0) + shadow_r,
+            pose.y.min(shadow_end.1) - shadow_r,
+            pose.y.max(shadow_end.1) + shadow_r,
+        ];
+        Self {
+            look,
+            cx: pose.x,
+            cy: pose.y,
+            fwd,
+            lat,
+            legs,
+            arms,
+            arm_z0: look.leg_top + 0.02 * look.height,
+            bound_r: look.bound_radius(),
+            shadow_end,
+            shadow_r,
+            shadow_box,
+        }
+    }
+
+    /// The foot point: the body axis on the ground.
+    pub fn foot(&self) -> WorldPoint {
+        WorldPoint::new(self.cx, self.cy, 0.0)
+    }
+
+    /// Points on the body's outline (for boxes): circles at the ends of every
+    /// limb and of the torso, and a dense set on the head.
+    pub fn outline_points(&self) -> Vec<WorldPoint> {
+        let l = self.look;
+        let mut pts = Vec::with_capacity(400);
+        let circle = |pts: &mut Vec<WorldPoint>, (x, y): (f64, f64), r: f64, z: f64, n: usize| {
+            for k in 0..n {
+                let a = k as f64 * std::f64::consts::TAU / n as f64;
+                pts.push(WorldPoint::new(x + r * a.cos(), y + r * a.sin(), z));
+            }
+        };
+        for &leg in &self.legs {
+            circle(&mut pts, leg, l.leg_r, 0.0, 16);
+            circle(&mut pts, leg, l.leg_r, l.leg_top, 16);
+        }
+        for &arm in &self.arms {
+            circle(&mut pts, arm, l.arm_r, self.arm_z0, 12);
+            circle(&mut pts, arm, l.arm_r, l.torso_top, 12);
+        }
+        for z in [l.leg_top, l.torso_top] {
+            for k in 0..32 {
+                let a = k as f64 * std::f64::consts::TAU / 32.0;
+                let (u, v) = (l.torso_a * a.cos(), l.torso_b * a.sin());
+                pts.push(WorldPoint::new(
+                    self.cx + self.lat.0 * u + self.fwd.0 * v,
+                    self.cy + self.lat.1 * u + self.fwd.1 * v,
+                    z,
+                ));
+            }
+        }
+        let hz = l.height - l.head_r;
+        for i in 0..=12 {
+            let th = i as f64 * std::f64::consts::PI / 12.0;
+            for k in 0..24 {
+                let a = k as f64 * std::f64::consts::TAU / 24.0;
+                pts.push(WorldPoint::new(
+                    self.cx + l.head_r * th.sin() * a.cos(),
+                    self.cy + l.head_r * th.sin() * a.sin(),
+                    hz + l.head_r * th.cos(),
+                ));
+            }
+        }
+        pts
+    }
+
+    /// Points that bound the whole body (for culling rectangles).
+    fn bound_points(&self) -> Vec<WorldPoint> {
+        let r = self.bound_r + 2.0;
+        let mut v = Vec::with_capacity(32);
+        for k in 0..16 {
+            let a = k as f64 * std::f64::consts::TAU / 16.0;
+            // Circumscribed polygon: radius / cos(pi / 16).
+            let rr = r / (std::f64::consts::PI / 16.0).cos();
+            for z in [0.0, self.look.height + 1.0] {
+                v.push(WorldPoint::new(self.cx + rr * a.cos(), self.cy + rr * a.sin(), z));
+            }
+        }
+        v
+    }
+
+    /// Nearest hit of a ray `o + t d` (t > 0) with the body: `(t, part, normal)`.
+    /// Parts: 0 leg, 1 arm, 2 torso side, 3 torso top (shoulders), 4 head.
+    #[inline]
+    fn intersect(&self, o: &Vector3<f64>, d: &Vector3<f64>, axy: f64) -> Option<(f64, u8, Vector3<f64>)> {
+        let l = self.look;
+        // Bounding cylinder first.
+        let (ox, oy) = (o.x - self.cx, o.y - self.cy);
+        let b = ox * d.x + oy * d.y;
+        let c = ox * ox + oy * oy - self.bound_r * self.bound_r;
+        if b * b - axy * c < 0.0 {
+            return None;
+        }
+        let mut best: Option<(f64, u8, Vector3<f64>)> = None;
+        let mut consider = |t: f64, part: u8, n: Vector3<f64>| {
+            if t > 1e-3 && best.is_none_or(|(bt, _, _)| t < bt) {
+                best = Some((t, part, n));
+            }
+        };
+        let vcyl = |(x, y): (f64, f64), r: f64, z0: f64, z1: f64| -> Option<(f64, Vector3<f64>)> {
+            let (ox, oy) = (o.x - x, o.y - y);
+            let b = ox * d.x + oy * d.y;
+            let c = ox * ox + oy * oy - r * r;
+            let disc = b * b - axy * c;
+            if disc < 0.0 {
+                return None;
+            }
+            let t = (-b - disc.sqrt()) / axy;
+            let z = o.z + t * d.z;
+            if z < z0 || z > z1 {
+                return None;
+            }
+            Some((t, Vector3::new((ox + t * d.x) / r, (oy + t * d.y) / r, 0.0)))
+        };
+        for &leg in &self.legs {
+            if let Some((t, n)) = vcyl(leg, l.leg_r, 0.0, l.leg_top + 2.0) {
+                consider(t, 0, n);
+            }
+        }
+        for &arm in &self.arms {
+            if let Some((t, n)) = vcyl(arm, l.arm_r, self.arm_z0, l.torso_top - 1.0) {
+                consider(t, 1, n);
+            }
+        }
+        // Torso: elliptic cylinder in the body frame, plus its top.
+        {
+            let (la, lb) = (l.torso_a, l.torso_b);
+            let ou = (ox * self.lat.0 + oy * self.lat.1) / la;
+            let ov = (ox * self.fwd.0 + oy * self.fwd.1) / lb;
+            let du = (d.x * self.lat.0 + d.y * self.lat.1) / la;
+            let dv = (d.x * self.fwd.0 + d.y * self.fwd.1) / lb;
+            let a2 = du * du + dv * dv;
+            let b2 = ou * du + ov * dv;
+            let c2 = ou * ou + ov * ov - 1.0;
+            let disc = b2 * b2 - a2 * c2;
+            if disc >= 0.0 && a2 > 1e-12 {
+                let t = (-b2 - disc.sqrt()) / a2;
+                let z = o.z + t * d.z;
+                if z >= l.leg_top && z <= l.torso_top {
+                    let (pu, pv) = (ou + t * du, ov + t * dv);
+                    // Normal of the ellipse (u/a^2, v/b^2) in world axes.
+                    let (nu, nv) = (pu / la, pv / lb);
+                    let n = Vector3::new(nu * self.lat.0 + nv * self.fwd.0, nu * self.lat.1 + nv * self.fwd.1, 0.0);
+                    consider(t, 2, n.normalize());
+                } else if z > l.torso_top && d.z < 0.0 {
+                    let t = (l.torso_top - o.z) / d.z;
+                    let (pu, pv) = (ou + t * du, ov + t * dv);
+                    if pu * pu + pv * pv <= 1.0 {
+                        consider(t, 3, Vector3::z());
+                    }
+                }
+            }
+        }
+        // Head.
+        {
+            let hz = l.height - l.head_r;
+            let oc = Vector3::new(ox, oy, o.z - hz);
+            let dd = axy + d.z * d.z;
+            let b = oc.dot(d);
+            let c = oc.norm_squared() - l.head_r * l.head_r;
+            let disc = b * b - dd * c;
+            if disc >= 0.0 {
+                let t = (-b - disc.sqrt()) / dd;
+                consider(t, 4, (oc + d * t) / l.head_r);
+            }
+        }
+        best
+    }
+
+    /// Whether the ground point (x, y) lies in this person's shadow.
+    #[inline]
+    fn shadows(&self, x: f64, y: f64) -> bool {
+        let sb = &self.shadow_box;
+        if x < sb[0] || x > sb[1] || y < sb[2] || y > sb[3] {
+            return false;
+        }
+        let (ex, ey) = (self.shadow_end.0 - self.cx, self.shadow_end.1 - self.cy);
+        let (px, py) = (x - self.cx, y - self.cy);
+        let len2 = ex * ex + ey * ey;
+        let s = if len2 > 0.0 { ((px * ex + py * ey) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        // Narrower towards the head's end, like a body's shadow.
+        let r = self.shadow_r * (1.0 - 0.45 * s);
+        let (qx, qy) = (px - s * ex, py - s * ey);
+        qx * qx + qy * qy < r * r
+    }
+
+    /// The albedo of a body point (world `p`, world normal `n`, part).
+    fn albedo(&self, part: u8, p: &Vector3<f64>, n: &Vector3<f64>) -> [f32; 3] {
+        let l = self.look;
+        let (rx, ry) = (p.x - self.cx, p.y - self.cy);
+        // The body's own surface coordinates: lateral, forward, height.
+        let bu = rx * self.lat.0 + ry * self.lat.1;
+        let bv = rx * self.fwd.0 + ry * self.fwd.1;
+        let z = p.z;
+        let fine = noise3(bu as f32 * 0.45, bv as f32 * 0.45, z as f32 * 0.45, l.tex_seed);
+        let weave = 0.9 + 0.2 * fine;
+        let base = match part {
+            0 => {
+                if z < 7.0 {
+                    l.shoes
+                } else {
+                    // Trousers with a crease-like shading along the legs.
+                    let k = 0.9 + 0.15 * noise2(bu as f32 * 0.2, z as f32 * 0.05, l.tex_seed ^ 5);
+                    scale(l.trousers, k)
+                }
+            }
+            1 => {
+                if z < l.sleeve_end {
+                    l.skin
+                } else {
+                    l.shirt
+                }
+            }
+            2 | 3 => {
+                let frac = ((z - l.leg_top) / (l.torso_top - l.leg_top)) as f32;
+                match l.pattern {
+                    Pattern::Plain => l.shirt,
+                    Pattern::Stripes(p) => {
+                        if (z as f32 / p).rem_euclid(1.0) < 0.5 {
+                            l.shirt
+                        } else {
+                            l.shirt2
+                        }
+                    }
+                    Pattern::Checks(p) => {
+                        let a = (z as f32 / p).floor() as i32 + ((bu + bv) as f32 / p).floor() as i32;
+                        if a.rem_euclid(2) == 0 {
+                            l.shirt
+                        } else {
+                            l.shirt2
+                        }
+                    }
+                    Pattern::TwoTone(f) => {
+                        if frac > f {
+                            l.shirt2
+                        } else {
+                            l.shirt
+                        }
+                    }
+                    Pattern::Logo => {
+                        if bv > 0.0 && bu.abs() < 0.45 * l.torso_a && (0.5..0.8).contains(&frac) {
+                            l.shirt2
+                        } else {
+                            l.shirt
+                        }
+                    }
+                    Pattern::Halves => {
+                        if bu > 0.0 {
+                            l.shirt
+                        } else {
+                            l.shirt2
+                        }
+                    }
+                    Pattern::OpenJacket => {
+                        if bv > 0.0 && bu.abs() < 0.25 * l.torso_a {
+                            l.shirt2
+                        } else {
+                            l.shirt
+                        }
+                    }
+                }
+            }
+            _ => {
+                // Head: hair on top and at the back, face in front.
+                let back = n.x * self.fwd.0 + n.y * self.fwd.1;
+                if n.z > 0.45 || (back < -0.15 && n.z > -0.55) {
+                    scale(l.hair, 0.85 + 0.3 * noise3(bu as f32, bv as f32, z as f32, l.tex_seed ^ 9))
+                } else {
+                    l.skin
+                }
+            }
+        };
+        scale(base, weave)
+    }
+}
+
+/// Ground albedo at world (x, y); `fp` is the pixel footprint (cm) used to
+/// fade detail that a pixel cannot resolve.
+fn ground_albedo(x: f64, y: f64, fp: f32) -> [f32; 3] {
+    let paved = x > crate::scene::GRID_X.0 - 400.0
+        && x < crate::scene::GRID_X.1 + 400.0
+        && y > crate::scene::GRID_Y.0 - 400.0
+        && y < crate::scene::GRID_Y.1 + 400.0;
+    let (xf, yf) = (x as f32, y as f32);
+    let large = noise2(xf * (1.0 / 450.0), yf * (1.0 / 450.0), 11);
+    let fine_w = (6.0 / fp).min(1.0);
+    let fine = (noise2(xf * 0.35, yf * 0.35, 12) - 0.5) * fine_w;
+    let mid = noise2(xf * (1.0 / 18.0), yf * (1.0 / 18.0), 13) - 0.5;
+    if paved {
+        // Running-bond pavers, 60 x 30 cm, each slightly different.
+        let (tw, th) = (60.0f32, 30.0f32);
+        let row = (yf / th).floor();
+        let off = if (row as i32) & 1 == 1 { tw * 0.5 } else { 0.0 };
+        let col = ((xf + off) / tw).floor();
+        let (lx, ly) = ((xf + off) - col * tw, yf - row * th);
+        let edge = lx.min(tw - lx).min(ly).min(th - ly);
+        let h = hash3(col as i32, row as i32, 1, 21);
+        let tint = 0.85 + 0.3 * unit(h);
+        let warm = unit(h.rotate_left(11)) * 0.08;
+        let zone = large;
+        let mut c = [
+            (0.55 + 0.12 * zone + warm) * tint,
+            (0.52 + 0.08 * zone) * tint,
+            (0.47 + 0.02 * zone - warm * 0.5) * tint,
+        ];
+        // A darker zone pattern of tiles (decorative bands), for large-scale structure.
+        if (col as i32).rem_euclid(9) == 0 || (row as i32).rem_euclid(16) == 0 {
+            c = scale(c, 0.72);
+        }
+        c = scale(c, 1.0 + 0.22 * fine + 0.1 * mid);
+        let hw = 0.9f32;
+        let band = hw.max(0.5 * fp);
+        if edge < band {
+            let k = (hw / band).min(1.0);
+            c = mix(c, [0.25, 0.24, 0.22], 0.8 * k);
+        }
+        c
+    } else {
+        // Asphalt with painted stripes.
+        let g = 0.22 + 0.06 * large + 0.12 * fine + 0.05 * mid;
+        let mut c = [g, g, g * 1.03];
+        let stripe = (xf / 250.0).rem_euclid(1.0) < 0.06 && (yf / 900.0).rem_euclid(1.0) < 0.5;
+        if stripe {
+            c = mix(c, [0.8, 0.8, 0.75], 0.85);
+        }
+        c
+    }
+}
+
+fn facade_albedo(f: &crate::scene::Facade, s: f64, z: f64, wall: usize) -> [f32; 3] {
+    let ls = s - f.s0;
+    let bay = (ls / f.bay).floor();
+    let fl = (z / f.floor).floor();
+    let (bx, bz) = ((ls - bay * f.bay) / f.bay, (z - fl * f.floor) / f.floor);
+    let (sf, zf) = (s as f32, z as f32);
+    let grain = 0.9 + 0.2 * noise2(sf * 0.3, zf * 0.3, 31 + wall as u32);
+    let big = 0.92 + 0.16 * noise2(sf * 0.01, zf * 0.01, 32 + wall as u32);
+    let mut c = scale(f.colour, grain * big);
+    let top = f.height - z < 45.0;
+    if top {
+        return scale(c, 0.65);
+    }
+    let window = if fl < 1.0 {
+        (0.08..0.92).contains(&bx) && (0.12..0.82).contains(&bz)
+    } else {
+        (0.25..0.75).contains(&bx) && (0.3..0.8).contains(&bz)
+    };
+    if window && z < f.height - 80.0 {
+        let h = hash3(bay as i32, fl as i32, wall as i32, 41);
+        let lit = 0.7 + 0.6 * unit(h);
+        c = scale(f.window, lit);
+        // Window frame bars.
+        if (bx - 0.5).abs() < 0.012 || (bz - 0.55).abs() < 0.01 {
+            c = [0.75, 0.75, 0.72];
+        }
+    } else if fl >= 1.0 && bz < 0.06 {
+        c = scale(c, 0.8); // floor ledges
+    }
+    c
+}
+
+fn sky(d: &Vector3<f64>) -> [f32; 3] {
+    let up = (d.z / d.norm()).clamp(-1.0, 1.0) as f32;
+    let t = up.max(0.0).sqrt();
+    mix([0.85, 0.88, 0.92], [0.35, 0.55, 0.85], t)
+}
+
+enum Hit {
+    Sky,
+    Ground,
+    Wall(usize, usize),
+    Block(usize, Vector3<f64>),
+    Person(usize, u8, Vector3<f64>),
+}
+
+/// Everything a view needs for one frame.
+struct ViewSetup<'a> {
+    set: &'a Set,
+    actors: &'a [Actor<'a>],
+    /// Culling rectangles (x0, x1, y0, y1) in pixels, inclusive.
+    person_rects: Vec<Option<[i32; 4]>>,
+    block_rects: Vec<Option<[i32; 4]>>,
+    o: Vector3<f64>,
+    m0: Vector3<f64>,
+    m1: Vector3<f64>,
+    m2: Vector3<f64>,
+    focal: f64,
+    sun: Vector3<f64>,
+}
+
+fn rect_of(cam: &Camera, pts: &[WorldPoint]) -> Option<[i32; 4]> {
+    let (w, h) = (cam.size.width as i32, cam.size.height as i32);
+    let mut r = [f64::MAX, f64::MIN, f64::MAX, f64::MIN];
+    for p in pts {
+        if cam.depth(p) < 1.0 {
+            // Reaches behind the camera: test it everywhere.
+            return Some([0, w - 1, 0, h - 1]);
+        }
+        let q = cam.project(p)?;
+        r[0] = r[0].min(q.x);
+        r[1] = r[1].max(q.x);
+        r[2] = r[2].min(q.y);
+        r[3] = r[3].max(q.y);
+    }
+    let x0 = (r[0].floor() as i64 - 2).max(0);
+    let x1 = (r[1].ceil() as i64 + 2).min(w as i64 - 1);
+    let y0 = (r[2].floor() as i64 - 2).max(0);
+    let y1 = (r[3].ceil() as i64 + 2).min(h as i64 - 1);
+    (x0 <= x1 && y0 <= y1).then_some([x0 as i32, x1 as i32, y0 as i32, y1 as i32])
+}
+
+/// The actors of one frame of a scene.
+pub fn actors_at<'a>(scene: &'a Scene, frame: usize) -> Vec<Actor<'a>> {
+    scene.looks.iter().zip(&scene.poses[frame]).map(|(l, p)| Actor::new(l, p, &scene.set.sun)).collect()
+}
+
+/// Renders one view of one frame. `frame_id` seeds the sensor noise;
+/// `buffers` asks for the per-pixel person ids and depths.
+pub fn render_view(
+    set: &Set,
+    actors: &[Actor],
+    cam: &Camera,
+    photo: &Photometry,
+    frame_id: u32,
+    buffers: bool,
+) -> ViewRender {
+    let (w, h) = (cam.size.width as usize, cam.size.height as usize);
+    let k_inv = cam.k.try_inverse().expect("K is invertible");
+    let m = cam.r.transpose() * k_inv;
+    let setup = ViewSetup {
+        set,
+        actors,
+        person_rects: actors.iter().map(|a| rect_of(cam, &a.bound_points())).collect(),
+        block_rects: set
+            .blocks
+            .iter()
+            .map(|b| {
+                let mut pts = Vec::with_capacity(8);
+                for i in 0..8 {
+                    pts.push(WorldPoint::new(
+                        if i & 1 == 0 { b.min[0] } else { b.max[0] },
+                        if i & 2 == 0 { b.min[1] } else { b.max[1] },
+                        if i & 4 == 0 { b.min[2] } else { b.max[2] },
+                    ));
+                }
+                rect_of(cam, &pts)
+            })
+            .collect(),
+        o: cam.centre().coords,
+        m0: m.column(0).into_owned(),
+        m1: m.column(1).into_owned(),
+        m2: m.column(2).into_owned(),
+        focal: 0.5 * (cam.k[(0, 0)] + cam.k[(1, 1)]),
+        sun: Vector3::new(set.sun[0], set.sun[1], set.sun[2]),
+    };
+    let n = actors.len();
+    let mut rgb = vec![0u8; w * h * 3];
+    let mut ids = if buffers { vec![-1i32; w * h] } else { Vec::new() };
+    let mut depth = if buffers { vec![f32::INFINITY; w * h] } else { Vec::new() };
+    const BAND: usize = 8;
+    let counts: Vec<u32> = {
+        let rgb_chunks = rgb.par_chunks_mut(w * 3 * BAND);
+        let work = |(band, (rgb_band, mut id_band, mut depth_band)): (usize, (&mut [u8], Option<&mut [i32]>, Option<&mut [f32]>))| {
+            let mut counts = vec![0u32; 2 * n];
+            let rows = rgb_band.len() / (w * 3);
+            for r in 0..rows {
+                let y = band * BAND + r;
+                let id_row = id_band.as_deref_mut().map(|s| &mut s[r * w..(r + 1) * w]);
+                let depth_row = depth_band.as_deref_mut().map(|s| &mut s[r * w..(r + 1) * w]);
+                render_row(&setup, photo, frame_id, cam, y, &mut rgb_band[r * w * 3..(r + 1) * w * 3], id_row, depth_row, &mut counts);
+            }
+            counts
+        };
+        let sum = |mut a: Vec<u32>, b: Vec<u32>| {
+            for (x, y) in a.iter_mut().zip(b) {
+                *x += y;
+            }
+            a
+        };
+        if buffers {
+            rgb_chunks
+                .zip(ids.par_chunks_mut(w * BAND))
+                .zip(depth.par_chunks_mut(w * BAND))
+                .enumerate()
+                .map(|(i, ((a, b), c))| work((i, (a, Some(b), Some(c)))))
+                .reduce(|| vec![0u32; 2 * n], sum)
+        } else {
+            rgb_chunks.enumerate().map(|(i, a)| work((i, (a, None, None)))).reduce(|| vec![0u32; 2 * n], sum)
+        }
+    };
+    ViewRender {
+        rgb: RgbImage::from_raw(w as u32, h as u32, rgb).expect("buffer size"),
+        person_ids: buffers.then_some(ids),
+        depth: buffers.then_some(depth),
+        visible_pixels: counts[..n].to_vec(),
+        unoccluded_pixels: counts[n..].to_vec(),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn render_row(
+    s: &ViewSetup,
+    photo: &Photometry,
+    frame_id: u32,
+    cam: &Camera,
+    y: usize,
+    out: &mut [u8],
+    mut ids: Option<&mut [i32]>,
+    mut depth: Option<&mut [f32]>,
+    counts: &mut [u32],
+) {
+    let n = s.actors.len();
+    let (w, h) = (cam.size.width as usize, cam.size.height as usize);
+    let yi = y as i32;
+    let people: Vec<(usize, i32, i32)> = s
+        .person_rects
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| r.filter(|r| yi >= r[2] && yi <= r[3]).map(|r| (i, r[0], r[1])))
+        .collect();
+    let blocks: Vec<(usize, i32, i32)> = s
+        .block_rects
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| r.filter(|r| yi >= r[2] && yi <= r[3]).map(|r| (i, r[0], r[1])))
+        .collect();
+    let row_d = s.m1 * y as f64 + s.m2;
+    let o = s.o;
+    let set = s.set;
+    let (cxp, cyp) = (w as f32 * 0.5, h as f32 * 0.5);
+    let inv_r2 = 1.0 / (cxp * cxp + cyp * cyp);
+    let fseed = photo.noise_seed ^ frame_id.wrapping_mul(0x2545_f491);
+    for x in 0..w {
+        let d = row_d + s.m0 * x as f64;
+        let axy = d.x * d.x + d.y * d.y;
+        let xi = x as i32;
+        let mut best_t = f64::INFINITY;
+        let mut hit = Hit::Sky;
+        for &(i, x0, x1) in &people {
+            if xi < x0 || xi > x1 {
+                continue;
+            }
+            if let Some((t, part, nrm)) = s.actors[i].intersect(&o, &d, axy) {
+                counts[n + i] += 1;
+                if t < best_t {
+                    best_t = t;
+                    hit = Hit::Person(i, part, nrm);
+                }
+            }
+        }
+        for &(i, x0, x1) in &blocks {
+            if xi < x0 || xi > x1 {
+                continue;
+            }
+            let b = &set.blocks[i];
+            let (mut t0, mut t1) = (1e-3f64, best_t);
+            let mut axis = 0usize;
+            let mut ok = true;
+            for a in 0..3 {
+                let inv = 1.0 / d[a];
+                let (mut ta, mut tb) = ((b.min[a] - o[a]) * inv, (b.max[a] - o[a]) * inv);
+                if ta > tb {
+                    std::mem::swap(&mut ta, &mut tb);
+                }
+                if ta > t0 {
+                    t0 = ta;
+                    axis = a;
+                }
+                t1 = t1.min(tb);
+                if t0 > t1 {
+                    ok = false;
+                    break;
+                }
+            }
+            if ok && t0 < best_t {
+                best_t = t0;
+                let mut nrm = Vector3::zeros();
+                nrm[axis] = -d[axis].signum();
+                hit = Hit::Block(i, nrm);
+            }
+        }
+        if d.z < 0.0 {
+            let t = -o.z / d.z;
+            if t < best_t {
+                best_t = t;
+                hit = Hit::Ground;
+            }
+        }
+        if best_t.is_infinite() || matches!(hit, Hit::Ground) {
+            // The enclosure: where the ray leaves the rectangle.
+            let tx = if d.x > 0.0 { (set.x1 - o.x) / d.x } else if d.x < 0.0 { (set.x0 - o.x) / d.x } else { f64::INFINITY };
+            let ty = if d.y > 0.0 { (set.y1 - o.y) / d.y } else if d.y < 0.0 { (set.y0 - o.y) / d.y } else { f64::INFINITY };
+            let (t, wall) = if tx < ty { (tx, if d.x > 0.0 { 1 } else { 0 }) } else { (ty, if d.y > 0.0 { 3 } else { 2 }) };
+            if t < best_t {
+                let p = o + d * t;
+                let sc = if wall < 2 { p.y } else { p.x };
+                let segs = &set.walls[wall];
+                if let Some(k) = segs.iter().position(|f| sc >= f.s0 && sc < f.s1) {
+                    if p.z >= 0.0 && p.z <= segs[k].height {
+                        best_t = t;
+                        hit = Hit::Wall(wall, k);
+                    }
+                }
+            }
+        }
+        // Shade.
+        let p = o + d * best_t;
+        let (albedo, nrm, shadowed) = match &hit {
+            Hit::Sky => (sky(&d), None, false),
+            Hit::Ground => {
+                let dn = d.norm();
+                let fp = (best_t * dn / s.focal / (-d.z / dn).max(0.05)) as f32;
+                let sh = s.actors.iter().any(|a| a.shadows(p.x, p.y));
+                (ground_albedo(p.x, p.y, fp), Some(Vector3::z()), sh)
+            }
+            Hit::Wall(wall, k) => {
+                let f = &set.walls[*wall][*k];
+                let sc = if *wall < 2 { p.y } else { p.x };
+                let nrm = match wall {
+                    0 => Vector3::x(),
+                    1 => -Vector3::x(),
+                    2 => Vector3::y(),
+                    _ => -Vector3::y(),
+                };
+                (facade_albedo(f, sc, p.z, *wall), Some(nrm), false)
+            }
+            Hit::Block(i, nrm) => {
+                let b = &set.blocks[*i];
+                let base = if nrm.z > 0.5 { b.top } else { b.colour };
+                let g = noise3(p.x as f32 * 0.2, p.y as f32 * 0.2, p.z as f32 * 0.2, 51 + *i as u32);
+                (scale(base, 0.8 + 0.4 * g), Some(*nrm), false)
+            }
+            Hit::Person(i, part, nrm) => (s.actors[*i].albedo(*part, &p, nrm), Some(*nrm), false),
+        };
+        let light = match nrm {
+            None => 1.0,
+            Some(nv) => {
+                let lam = nv.dot(&s.sun).max(0.0) as f32;
+                0.42 + if shadowed { 0.0 } else { 0.72 * lam }
+            }
+        };
+        let (dxp, dyp) = (x as f32 - cxp, y as f32 - cyp);
+        let vig = 1.0 - photo.vignetting * (dxp * dxp + dyp * dyp) * inv_r2;
+        let k = light * photo.gain * vig * 255.0;
+        let hn = hash3(x as i32, y as i32, 0, fseed);
+        let lum_noise = (unit(hn) + unit(hn.rotate_left(13)) - 1.0) * 2.45 * photo.noise_sigma;
+        for ch in 0..3 {
+            let hc = hash3(x as i32, y as i32, ch as i32 + 1, fseed);
+            let nz = (unit(hc) + unit(hc.rotate_left(16)) - 1.0) * 1.7 * photo.noise_sigma;
+            let v = albedo[ch] * photo.white_balance[ch] * k + nz + lum_noise * 0.6;
+            out[x * 3 + ch] = v.round().clamp(0.0, 255.0) as u8;
+        }
+        if let Hit::Person(i, _, _) = hit {
+            counts[i] += 1;
+            if let Some(ids) = ids.as_deref_mut() {
+                ids[x] = i as i32;
+            }
+        }
+        if let Some(dep) = depth.as_deref_mut() {
+            dep[x] = if best_t.is_finite() { best_t as f32 } else { f32::INFINITY };
+        }
+    }
+}

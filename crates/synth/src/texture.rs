@@ -1,0 +1,94 @@
+//! Procedural textures: integer hashing and value noise. Everything is a pure
+//! function of its coordinates and seeds, so rendering order (threads) does
+//! not matter and the output is deterministic.
+
+/// A 32-bit integer hash of three coordinates and a seed.
+#[inline]
+pub fn hash3(x: i32, y: i32, z: i32, seed: u32) -> u32 {
+    let mut h = seed
+        ^ (x as u32).wrapping_mul(0x8da6_b343)
+        ^ (y as u32).wrapping_mul(0xd816_3841)
+        ^ (z as u32).wrapping_mul(0xcb1a_b31f);
+    h ^= h >> 16;
+    h = h.wrapping_mul(0x7feb_352d);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x846c_a68b);
+    h ^= h >> 16;
+    h
+}
+
+/// A hash as a float in [0, 1).
+#[inline]
+pub fn unit(h: u32) -> f32 {
+    (h >> 8) as f32 * (1.0 / 16_777_216.0)
+}
+
+#[inline]
+fn smooth(t: f32) -> f32 {
+    t * t * (3.0 - 2.0 * t)
+}
+
+#[inline]
+fn lerp(a: f32, b: f32, t: f32) -> f32 {
+    a + (b - a) * t
+}
+
+/// 2-D value noise in [0, 1), one lattice cell per unit.
+#[inline]
+pub fn noise2(x: f32, y: f32, seed: u32) -> f32 {
+    let (fx, fy) = (x.floor(), y.floor());
+    let (ix, iy) = (fx as i32, fy as i32);
+    let (tx, ty) = (smooth(x - fx), smooth(y - fy));
+    let a = unit(hash3(ix, iy, 0, seed));
+    let b = unit(hash3(ix + 1, iy, 0, seed));
+    let c = unit(hash3(ix, iy + 1, 0, seed));
+    let d = unit(hash3(ix + 1, iy + 1, 0, seed));
+    lerp(lerp(a, b, tx), lerp(c, d, tx), ty)
+}
+
+/// 3-D value noise in [0, 1), one lattice cell per unit.
+#[inline]
+pub fn noise3(x: f32, y: f32, z: f32, seed: u32) -> f32 {
+    let (fx, fy, fz) = (x.floor(), y.floor(), z.floor());
+    let (ix, iy, iz) = (fx as i32, fy as i32, fz as i32);
+    let (tx, ty, tz) = (smooth(x - fx), smooth(y - fy), smooth(z - fz));
+    let v = |dx: i32, dy: i32, dz: i32| unit(hash3(ix + dx, iy + dy, iz + dz, seed));
+    let x00 = lerp(v(0, 0, 0), v(1, 0, 0), tx);
+    let x10 = lerp(v(0, 1, 0), v(1, 1, 0), tx);
+    let x01 = lerp(v(0, 0, 1), v(1, 0, 1), tx);
+    let x11 = lerp(v(0, 1, 1), v(1, 1, 1), tx);
+    lerp(lerp(x00, x10, ty), lerp(x01, x11, ty), tz)
+}
+
+/// Mixes two colours.
+#[inline]
+pub fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
+    [lerp(a[0], b[0], t), lerp(a[1], b[1], t), lerp(a[2], b[2], t)]
+}
+
+/// Scales a colour.
+#[inline]
+pub fn scale(a: [f32; 3], k: f32) -> [f32; 3] {
+    [a[0] * k, a[1] * k, a[2] * k]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn noise_is_bounded_continuous_and_seeded() {
+        let mut prev = noise2(0.0, 0.3, 7);
+        for k in 1..1000 {
+            let x = k as f32 * 0.01;
+            let v = noise2(x, 0.3, 7);
+            assert!((0.0..1.0).contains(&v));
+            assert!((v - prev).abs() < 0.05, "continuous");
+            prev = v;
+            let w = noise3(x, 1.7, -2.2, 9);
+            assert!((0.0..1.0).contains(&w));
+        }
+        assert_ne!(noise2(0.5, 0.5, 1), noise2(0.5, 0.5, 2));
+        assert_eq!(hash3(1, 2, 3, 4), hash3(1, 2, 3, 4));
+    }
+}
