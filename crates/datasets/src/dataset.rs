@@ -73,7 +73,8 @@ impl Dataset {
                 )
             })?,
         };
-        let description = DatasetDescription::of(kind);
+        let mut description = DatasetDescription::of(kind);
+        let rendered = read_synth_metadata(root, &mut description)?;
         let cameras = load_cameras(&root.join("calibrations"), &description)?;
 
         let ann_dir = root.join("annotations_positions");
@@ -83,6 +84,9 @@ impl Dataset {
         let frames = if has_images {
             let mut common = annotated;
             for c in 0..cameras.len() {
+                if rendered.as_ref().is_some_and(|r| !r.contains(&c)) {
+                    continue;
+                }
                 let d = img_dir.join(format!("C{}", c + 1));
                 let imgs = list_frames(&d, &["png", "jpg", "jpeg"])?;
                 common = common.intersection(&imgs).copied().collect();
@@ -183,6 +187,38 @@ impl Dataset {
     }
 }
 
+/// Name of the metadata file `mvassoc synth` writes at a dataset's root.
+pub const SYNTH_METADATA_FILE: &str = "mvassoc-synth.json";
+
+/// Reads `mvassoc-synth.json` when the dataset has one (a dataset rendered by
+/// `mvassoc synth`): its `"image_size"` ("WxH") replaces the description's
+/// native size (the calibrations were written for it), and its `"cameras"`
+/// (1-based) are the only ones with images; returned 0-based. Real datasets
+/// have no such file and are read exactly as before.
+fn read_synth_metadata(root: &Path, description: &mut DatasetDescription) -> Result<Option<Vec<usize>>, DatasetError> {
+    let path = root.join(SYNTH_METADATA_FILE);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = crate::io::read_text(&path)?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| DatasetError::new(&path, format!("malformed JSON: {e}")))?;
+    if let Some(size) = v.get("image_size") {
+        let s = size.as_str().ok_or_else(|| DatasetError::new(&path, "image_size is not a \"WxH\" string"))?;
+        description.native_size = s.parse::<ImageSize>().map_err(|e| DatasetError::new(&path, e))?;
+    }
+    let Some(cams) = v.get("cameras") else { return Ok(None) };
+    let list = cams.as_array().ok_or_else(|| DatasetError::new(&path, "cameras is not a list"))?;
+    let mut out = Vec::new();
+    for c in list {
+        match c.as_u64() {
+            Some(n) if n >= 1 && (n as usize) <= description.num_cameras() => out.push(n as usize - 1),
+            _ => return Err(DatasetError::new(&path, format!("cameras: {c} is not a camera of this dataset"))),
+        }
+    }
+    Ok(Some(out))
+}
+
 /// Reads the cameras of a dataset from its `calibrations` folder
 /// (`intrinsic_zero/intr_NAME.xml` and `extrinsic/extr_NAME.xml` for every
 /// camera of the description), at the description's native size.
@@ -231,4 +267,58 @@ fn list_frames(dir: &Path, exts: &[&str]) -> Result<BTreeSet<FrameId>, DatasetEr
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod synth_metadata_tests {
+    use super::*;
+
+    fn write_dataset(dir: &Path, meta: Option<&str>, image_cams: &[usize]) {
+        let d = DatasetDescription::of(DatasetKind::Wildtrack);
+        let k = nalgebra::Matrix3::new(435.0, 0.0, 240.0, 0.0, 435.0, 135.0, 0.0, 0.0, 1.0);
+        for name in &d.camera_names {
+            std::fs::create_dir_all(dir.join("calibrations/intrinsic_zero")).unwrap();
+            std::fs::create_dir_all(dir.join("calibrations/extrinsic")).unwrap();
+            crate::write_intrinsics(&dir.join(format!("calibrations/intrinsic_zero/intr_{name}.xml")), &k).unwrap();
+            crate::write_extrinsics(
+                &dir.join(format!("calibrations/extrinsic/extr_{name}.xml")),
+                &nalgebra::Vector3::new(1.7, 0.4, -0.3),
+                &nalgebra::Vector3::new(0.0, 0.0, 1000.0),
+            )
+            .unwrap();
+        }
+        std::fs::create_dir_all(dir.join("annotations_positions")).unwrap();
+        std::fs::write(dir.join("annotations_positions/00000000.json"), "[]").unwrap();
+        for c in image_cams {
+            let p = dir.join(format!("Image_subsets/C{}", c + 1));
+            std::fs::create_dir_all(&p).unwrap();
+            image::RgbImage::new(480, 270).save(p.join("00000000.png")).unwrap();
+        }
+        if let Some(m) = meta {
+            std::fs::write(dir.join(SYNTH_METADATA_FILE), m).unwrap();
+        }
+    }
+
+    #[test]
+    fn synth_metadata_sets_the_image_size_and_the_rendered_cameras() {
+        let t = tempfile::tempdir().unwrap();
+        write_dataset(t.path(), Some(r#"{"image_size": "480x270", "cameras": [1, 4]}"#), &[0, 3]);
+        let ds = Dataset::open(t.path(), None).unwrap();
+        assert_eq!(ds.description.native_size, ImageSize::new(480, 270));
+        assert!(ds.cameras.iter().all(|c| c.size == ImageSize::new(480, 270)));
+        assert_eq!(ds.frames, vec![FrameId(0)]);
+        assert_eq!(ds.load_image(CameraIndex(3), FrameId(0)).unwrap().width(), 480);
+        assert!(ds.load_image(CameraIndex(1), FrameId(0)).is_err());
+    }
+
+    #[test]
+    fn without_metadata_every_camera_needs_images_at_native_size() {
+        let t = tempfile::tempdir().unwrap();
+        write_dataset(t.path(), None, &[0, 3]);
+        assert!(Dataset::open(t.path(), None).is_err(), "C2 has no images");
+        let t = tempfile::tempdir().unwrap();
+        write_dataset(t.path(), Some(r#"{"image_size": "480 by 270"}"#), &[0, 3]);
+        let e = Dataset::open(t.path(), None).unwrap_err().to_string();
+        assert!(e.contains(SYNTH_METADATA_FILE), "{e}");
+    }
 }
