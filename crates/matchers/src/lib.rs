@@ -6,6 +6,7 @@
 
 use std::fmt;
 
+pub mod loftr;
 pub mod weights;
 pub mod xfeat;
 

@@ -1,0 +1,323 @@
+//! ResNet-FPN 8/2 backbone: `ResNetFPN_8_2` and `BasicBlock` of kornia's
+//! `kornia/feature/loftr/backbone/resnet_fpn.py`. Eval mode: BatchNorm uses its running
+//! statistics, applied as `x * scale + shift` like PyTorch's CPU inference kernel.
+
+use candle_core::{Result, Tensor};
+use candle_nn::VarBuilder;
+
+use super::conv;
+
+/// `nn.BatchNorm2d` in eval mode.
+#[derive(Clone, Debug)]
+pub struct BatchNorm {
+    scale: Tensor,
+    shift: Tensor,
+}
+
+impl BatchNorm {
+    pub fn load(vb: VarBuilder, c: usize) -> Result<Self> {
+        let w = vb.get(c, "weight")?;
+        let b = vb.get(c, "bias")?;
+        let mean = vb.get(c, "running_mean")?;
+        let var = vb.get(c, "running_var")?;
+        // alpha = weight / sqrt(var + eps), beta = bias - mean * alpha (eps = 1e-5)
+        let scale = w.div(&(var + 1e-5)?.sqrt()?)?;
+        let shift = b.sub(&mean.mul(&scale)?)?;
+        Ok(Self { scale: scale.reshape((1, c, 1, 1))?, shift: shift.reshape((1, c, 1, 1))? })
+    }
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        x.broadcast_mul(&self.scale)?.broadcast_add(&self.shift)
+    }
+    pub fn scale(&self) -> &Tensor {
+        &self.scale
+    }
+    pub fn shift(&self) -> &Tensor {
+        &self.shift
+    }
+}
+
+/// A bias-free `nn.Conv2d` (`conv1x1`, `conv3x3`, or the 7x7 stem).
+#[derive(Clone, Debug)]
+pub struct Conv {
+    pub weight: Tensor,
+    pub stride: usize,
+    pub padding: usize,
+}
+
+impl Conv {
+    pub fn load(vb: VarBuilder, cin: usize, cout: usize, k: usize, stride: usize) -> Result<Self> {
+        let weight = vb.get((cout, cin, k, k), "weight")?;
+        Ok(Self { weight, stride, padding: k / 2 })
+    }
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        conv::conv2d(x, &self.weight, self.padding, self.stride)
+    }
+    /// Unpadded ("valid") convolution, for crops that already carry their halo.
+    pub fn forward_valid(&self, x: &Tensor) -> Result<Tensor> {
+        conv::conv2d(x, &self.weight, 0, self.stride)
+    }
+}
+
+/// `BasicBlock` (two 3x3 convs, optional 1x1 downsample).
+#[derive(Clone, Debug)]
+pub struct BasicBlock {
+    conv1: Conv,
+    bn1: BatchNorm,
+    conv2: Conv,
+    bn2: BatchNorm,
+    downsample: Option<(Conv, BatchNorm)>,
+}
+
+impl BasicBlock {
+    pub fn load(vb: VarBuilder, cin: usize, planes: usize, stride: usize) -> Result<Self> {
+        let conv1 = Conv::load(vb.pp("conv1"), cin, planes, 3, stride)?;
+        let bn1 = BatchNorm::load(vb.pp("bn1"), planes)?;
+        let conv2 = Conv::load(vb.pp("conv2"), planes, planes, 3, 1)?;
+        let bn2 = BatchNorm::load(vb.pp("bn2"), planes)?;
+        let downsample = if stride == 1 {
+            None
+        } else {
+            let d = vb.pp("downsample");
+            Some((Conv::load(d.pp("0"), cin, planes, 1, stride)?, BatchNorm::load(d.pp("1"), planes)?))
+        };
+        Ok(Self { conv1, bn1, conv2, bn2, downsample })
+    }
+
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.bn1.forward(&self.conv1.forward(x)?)?.relu()?;
+        let y = self.bn2.forward(&self.conv2.forward(&y)?)?;
+        let x = match &self.downsample {
+            Some((c, bn)) => bn.forward(&c.forward(x)?)?,
+            None => x.clone(),
+        };
+        (x + y)?.relu()
+    }
+}
+
+/// `layer{1,2}_outconv2`: conv3x3, BatchNorm, LeakyReLU(0.01), conv3x3.
+#[derive(Clone, Debug)]
+pub struct OutConv2 {
+    pub conv0: Conv,
+    pub bn: BatchNorm,
+    pub conv3: Conv,
+}
+
+impl OutConv2 {
+    pub fn load(vb: VarBuilder, cin: usize, cout: usize) -> Result<Self> {
+        Ok(Self {
+            conv0: Conv::load(vb.pp("0"), cin, cin, 3, 1)?,
+            bn: BatchNorm::load(vb.pp("1"), cin)?,
+            conv3: Conv::load(vb.pp("3"), cin, cout, 3, 1)?,
+        })
+    }
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.bn.forward(&self.conv0.forward(x)?)?;
+        let y = candle_nn::ops::leaky_relu(&y, 0.01)?;
+        self.conv3.forward(&y)
+    }
+}
+
+/// What the coarse path computes; the fine FPN branch continues from it.
+pub struct CoarseOut {
+    /// layer1 output, 1/2 resolution.
+    pub x1: Tensor,
+    /// layer2 output, 1/4 resolution.
+    pub x2: Tensor,
+    /// `layer3_outconv(layer3(x2))`, 1/8 resolution: the coarse feature map.
+    pub x3_out: Tensor,
+}
+
+/// `ResNetFPN_8_2`.
+#[derive(Clone, Debug)]
+pub struct ResNetFpn82 {
+    conv1: Conv,
+    bn1: BatchNorm,
+    layer1: [BasicBlock; 2],
+    layer2: [BasicBlock; 2],
+    layer3: [BasicBlock; 2],
+    pub layer3_outconv: Conv,
+    pub layer2_outconv: Conv,
+    pub layer2_outconv2: OutConv2,
+    pub layer1_outconv: Conv,
+    pub layer1_outconv2: OutConv2,
+}
+
+impl ResNetFpn82 {
+    pub fn load(vb: VarBuilder, initial_dim: usize, dims: &[usize]) -> Result<Self> {
+        let (d1, d2, d3) = (dims[0], dims[1], dims[2]);
+        let layer = |name: &str, cin: usize, d: usize, stride: usize| -> Result<[BasicBlock; 2]> {
+            let v = vb.pp(name);
+            Ok([BasicBlock::load(v.pp("0"), cin, d, stride)?, BasicBlock::load(v.pp("1"), d, d, 1)?])
+        };
+        Ok(Self {
+            conv1: Conv::load(vb.pp("conv1"), 1, initial_dim, 7, 2)?,
+            bn1: BatchNorm::load(vb.pp("bn1"), initial_dim)?,
+            layer1: layer("layer1", initial_dim, d1, 1)?,
+            layer2: layer("layer2", d1, d2, 2)?,
+            layer3: layer("layer3", d2, d3, 2)?,
+            layer3_outconv: Conv::load(vb.pp("layer3_outconv"), d3, d3, 1, 1)?,
+            layer2_outconv: Conv::load(vb.pp("layer2_outconv"), d2, d3, 1, 1)?,
+            layer2_outconv2: OutConv2::load(vb.pp("layer2_outconv2"), d3, d2)?,
+            layer1_outconv: Conv::load(vb.pp("layer1_outconv"), d1, d2, 1, 1)?,
+            layer1_outconv2: OutConv2::load(vb.pp("layer1_outconv2"), d2, d1)?,
+        })
+    }
+
+    /// The ResNet part and the 1/8 output conv.
+    pub fn forward_coarse(&self, x: &Tensor) -> Result<CoarseOut> {
+        let x0 = self.bn1.forward(&self.conv1.forward(x)?)?.relu()?;
+        let x1 = self.layer1[1].forward(&self.layer1[0].forward(&x0)?)?;
+        drop(x0);
+        let x2 = self.layer2[1].forward(&self.layer2[0].forward(&x1)?)?;
+        let x3 = self.layer3[1].forward(&self.layer3[0].forward(&x2)?)?;
+        let x3_out = self.layer3_outconv.forward(&x3)?;
+        Ok(CoarseOut { x1, x2, x3_out })
+    }
+
+    /// The FPN top-down branch over the whole image: the 1/2-resolution fine map.
+    /// Upsample by 2 (bilinear, align_corners) and crop to the skip size, as kornia does.
+    pub fn forward_fine(&self, c: &CoarseOut) -> Result<Tensor> {
+        let (_, _, h2, w2) = c.x2.dims4()?;
+        let (_, _, h1, w1) = c.x1.dims4()?;
+        let x2_out = self.layer2_outconv.forward(&c.x2)?;
+        let up = conv::upsample2x_align_corners(&c.x3_out, h2, w2)?;
+        let x2_out = self.layer2_outconv2.forward(&(x2_out + up)?)?;
+        let x1_out = self.layer1_outconv.forward(&c.x1)?;
+        let up = conv::upsample2x_align_corners(&x2_out, h1, w1)?;
+        self.layer1_outconv2.forward(&(x1_out + up)?)
+    }
+
+    /// Both outputs `[coarse (B, C3, H/8, W/8), fine (B, C1, H/2, W/2)]` as kornia's forward.
+    pub fn forward(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
+        let c = self.forward_coarse(x)?;
+        let f = self.forward_fine(&c)?;
+        Ok((c.x3_out, f))
+    }
+}
+
+type R = std::ops::Range<usize>;
+
+fn grow(r: &R, by: usize, n: usize) -> R {
+    r.start.saturating_sub(by)..(r.end + by).min(n)
+}
+
+fn crop(x: &Tensor, rows: &R, cols: &R) -> Result<Tensor> {
+    x.narrow(2, rows.start, rows.len())?.narrow(3, cols.start, cols.len())
+}
+
+/// Zero-pad `x`, which holds rows `have` / cols `have_c`, to rows `want` / cols `want_c`
+/// (`want` may start below 0: the zero padding of the whole map).
+fn pad_to(x: &Tensor, have: &R, have_c: &R, want: (i64, i64), want_c: (i64, i64)) -> Result<Tensor> {
+    let x = x.pad_with_zeros(2, (have.start as i64 - want.0) as usize, (want.1 - have.end as i64) as usize)?;
+    x.pad_with_zeros(3, (have_c.start as i64 - want_c.0) as usize, (want_c.1 - have_c.end as i64) as usize)
+}
+
+impl OutConv2 {
+    /// Output rows `r` / cols `c` (of an `h x w` map) from the input `t` given on
+    /// `grow(r, 2)` x `grow(c, 2)`; the same values as [`OutConv2::forward`] on the whole map.
+    fn forward_region(&self, t: &Tensor, r: &R, c: &R, h: usize, w: usize) -> Result<Tensor> {
+        let (r2, c2) = (grow(r, 2, h), grow(c, 2, w));
+        let (ri, ci) = ((r.start as i64, r.end as i64), (c.start as i64, c.end as i64));
+        let tp = pad_to(t, &r2, &c2, (ri.0 - 2, ri.1 + 2), (ci.0 - 2, ci.1 + 2))?;
+        let y = self.bn.forward(&self.conv0.forward_valid(&tp)?)?;
+        let y = candle_nn::ops::leaky_relu(&y, 0.01)?;
+        // y holds rows r.start-1 .. r.end+1; outside the map the whole-map conv sees zeros
+        let (r1, c1) = (grow(r, 1, h), grow(c, 1, w));
+        let y = y.narrow(2, (r1.start as i64 - (ri.0 - 1)) as usize, r1.len())?;
+        let y = y.narrow(3, (c1.start as i64 - (ci.0 - 1)) as usize, c1.len())?;
+        let y = pad_to(&y, &r1, &c1, (ri.0 - 1, ri.1 + 1), (ci.0 - 1, ci.1 + 1))?;
+        self.conv3.forward_valid(&y)
+    }
+}
+
+impl ResNetFpn82 {
+    /// One FPN level on a region: `outconv2(skip_conv(skip) + up2x(coarser))` at rows `r` /
+    /// cols `c` of the skip map; `coarser` holds rows/cols from `c_off` of a map of size `c_full`.
+    #[allow(clippy::too_many_arguments)]
+    fn level_region(
+        skip: &Tensor,
+        skip_conv: &Conv,
+        coarser: &Tensor,
+        c_off: (usize, usize),
+        c_full: (usize, usize),
+        oc: &OutConv2,
+        r: &R,
+        c: &R,
+    ) -> Result<Tensor> {
+        let (_, _, h, w) = skip.dims4()?;
+        let (r2, c2) = (grow(r, 2, h), grow(c, 2, w));
+        let t = skip_conv.forward(&crop(skip, &r2, &c2)?)?;
+        let up = conv::upsample2x_region(coarser, c_off, c_full, r2.clone(), c2.clone())?;
+        oc.forward_region(&(t + up)?, r, c, h, w)
+    }
+
+    /// The fine (1/2) map on rows `r` / cols `c` only, with the values of [`Self::forward_fine`].
+    pub fn fine_region(&self, co: &CoarseOut, r: &R, c: &R) -> Result<Tensor> {
+        let (_, _, h1, w1) = co.x1.dims4()?;
+        let (_, _, h2, w2) = co.x2.dims4()?;
+        let (_, _, h3, w3) = co.x3_out.dims4()?;
+        let (r2, c2) = (grow(r, 2, h1), grow(c, 2, w1));
+        let q = conv::upsample_src_range(h2, &r2);
+        let qc = conv::upsample_src_range(w2, &c2);
+        let x2_out = Self::level_region(
+            &co.x2,
+            &self.layer2_outconv,
+            &co.x3_out,
+            (0, 0),
+            (h3, w3),
+            &self.layer2_outconv2,
+            &q,
+            &qc,
+        )?;
+        Self::level_region(
+            &co.x1,
+            &self.layer1_outconv,
+            &x2_out,
+            (q.start, qc.start),
+            (h2, w2),
+            &self.layer1_outconv2,
+            r,
+            c,
+        )
+    }
+
+    /// Fine map regions covering the `win x win` windows of the coarse cells `cells` (y, x):
+    /// cells are grouped in blocks of 8 x 8 coarse cells, one region per block.
+    pub fn fine_regions(
+        &self,
+        co: &CoarseOut,
+        cells: &[(usize, usize)],
+        stride: usize,
+        win: usize,
+    ) -> Result<super::fine_preprocess::FineMap> {
+        let (_, _, h1, w1) = co.x1.dims4()?;
+        let mut blocks: std::collections::BTreeMap<(usize, usize), (usize, usize, usize, usize)> = Default::default();
+        for &(y, x) in cells {
+            let e = blocks.entry((y / 8, x / 8)).or_insert((y, y, x, x));
+            e.0 = e.0.min(y);
+            e.1 = e.1.max(y);
+            e.2 = e.2.min(x);
+            e.3 = e.3.max(x);
+        }
+        let r = win / 2;
+        let mut regions = vec![];
+        for (_, (ya, yb, xa, xb)) in blocks {
+            let rows = (ya * stride).saturating_sub(r)..(yb * stride + r + 1).min(h1);
+            let cols = (xa * stride).saturating_sub(r)..(xb * stride + r + 1).min(w1);
+            if rows.is_empty() || cols.is_empty() {
+                continue;
+            }
+            let t = self.fine_region(co, &rows, &cols)?;
+            let (_, ch, hh, ww) = t.dims4()?;
+            regions.push(super::fine_preprocess::FineRegion {
+                data: t.flatten_all()?.to_vec1::<f32>()?,
+                c: ch,
+                y0: rows.start,
+                x0: cols.start,
+                h: hh,
+                w: ww,
+            });
+        }
+        Ok(super::fine_preprocess::FineMap { full_h: h1, full_w: w1, regions })
+    }
+}

@@ -1,0 +1,465 @@
+//! LoFTR (Sun et al., CVPR 2021) in candle: a port of `kornia.feature.LoFTR` (kornia 0.9.x).
+//!
+//! Parts (one file each, following kornia's files):
+//! - [`config`]: `default_cfg` of `loftr.py` (the outdoor model) and JSON loading;
+//! - [`backbone`]: `ResNetFPN_8_2` (`backbone/resnet_fpn.py`);
+//! - [`position_encoding`]: `PositionEncodingSine` (`utils/position_encoding.py`);
+//! - [`transformer`]: `LocalFeatureTransformer` + `LinearAttention` (`loftr_module/`);
+//! - [`coarse_matching`]: dual-softmax `CoarseMatching` (`utils/coarse_matching.py`), tiled;
+//! - [`fine_preprocess`]: `FinePreprocess` (`loftr_module/fine_preprocess.py`);
+//! - [`fine_matching`]: `FineMatching` (`utils/fine_matching.py`).
+//!
+//! # Coordinates
+//! kornia's `keypoints0/1` are `8 * (column, row)` of a coarse cell (plus the fine offset for
+//! image 1) "in the frame of the reference implementation, in which the pretrained models put
+//! the centre of pixel (x, y) at (x + 0.5, y + 0.5)" (kornia's LoFTR docstring): the models were
+//! supervised with MegaDepth/COLMAP intrinsics, whose pixel centres sit at +0.5. This crate's
+//! convention is OpenCV's (centre of the top-left pixel at (0, 0)), so [`Loftr`]'s
+//! [`Matcher`] output is kornia's keypoints minus 0.5 on both axes. [`LoftrOutput`] keeps
+//! kornia's raw values.
+//!
+//! # Masks
+//! As kornia: the pixel masks are sampled at the coarse cell positions
+//! (`mask[..., ::8, ::8]`), masked cells take no part in attention or matching, and border
+//! removal measures the valid extent from the coarse masks (`mask_border_with_padding`).
+//! Masked coarse tokens are dropped before the transformer instead of being zeroed.
+
+pub mod backbone;
+pub mod coarse_matching;
+pub mod config;
+pub mod conv;
+pub mod fine_matching;
+pub mod fine_preprocess;
+pub mod position_encoding;
+pub mod transformer;
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+use std::sync::Mutex;
+
+use candle_core::{DType, Device, Shape, Tensor};
+use candle_nn::VarBuilder;
+
+pub use config::LoftrConfig;
+
+use crate::{Correspondence, GrayImage, Mask, MatchError, Matcher};
+use backbone::{CoarseOut, ResNetFpn82};
+use coarse_matching::CoarseMatch;
+use fine_preprocess::{FineMap, FinePreprocess};
+use transformer::LocalFeatureTransformer;
+
+/// Records the tensors a model asks for (name, shape), answering with zeros.
+struct ShapeRecorder(Mutex<Vec<(String, Shape)>>);
+
+impl candle_nn::var_builder::SimpleBackend for ShapeRecorder {
+    fn get(&self, s: Shape, name: &str, _: candle_nn::Init, dtype: DType, dev: &Device) -> candle_core::Result<Tensor> {
+        self.0.lock().unwrap().push((name.to_string(), s.clone()));
+        Tensor::zeros(s, dtype, dev)
+    }
+    fn get_unchecked(&self, name: &str, _: DType, _: &Device) -> candle_core::Result<Tensor> {
+        candle_core::bail!("ShapeRecorder: unchecked get of {name}")
+    }
+    fn contains_tensor(&self, _: &str) -> bool {
+        true
+    }
+}
+
+/// All parameter tensors (name, shape) a configuration needs, as named in kornia's state dict.
+pub fn expected_tensors(cfg: &LoftrConfig) -> Result<Vec<(String, Vec<usize>)>, MatchError> {
+    let rec = std::sync::Arc::new(ShapeRecorder(Mutex::new(vec![])));
+    struct Shared(std::sync::Arc<ShapeRecorder>);
+    impl candle_nn::var_builder::SimpleBackend for Shared {
+        fn get(&self, s: Shape, n: &str, h: candle_nn::Init, d: DType, dev: &Device) -> candle_core::Result<Tensor> {
+            self.0.get(s, n, h, d, dev)
+        }
+        fn get_unchecked(&self, n: &str, d: DType, dev: &Device) -> candle_core::Result<Tensor> {
+            self.0.get_unchecked(n, d, dev)
+        }
+        fn contains_tensor(&self, n: &str) -> bool {
+            self.0.contains_tensor(n)
+        }
+    }
+    let vb = VarBuilder::from_backend(Box::new(Shared(rec.clone())), DType::F32, Device::Cpu);
+    Parts::load(vb, cfg)?;
+    let v = rec.0.lock().unwrap().iter().map(|(n, s)| (n.clone(), s.dims().to_vec())).collect();
+    Ok(v)
+}
+
+/// Read a checkpoint: a Lightning-style `.ckpt` (`state_dict` inside, keys possibly prefixed
+/// with `matcher.`) or a plain state dict (`.pt`/`.pth`), or a `.safetensors` file.
+pub fn read_checkpoint(path: &Path) -> Result<HashMap<String, Tensor>, MatchError> {
+    let err = |e: candle_core::Error| MatchError::Weights(format!("LoFTR weights {}: {e}", path.display()));
+    let raw: Vec<(String, Tensor)> = if path.extension().is_some_and(|e| e == "safetensors") {
+        candle_core::safetensors::load(path, &Device::Cpu).map_err(err)?.into_iter().collect()
+    } else {
+        match candle_core::pickle::read_all_with_key(path, Some("state_dict")) {
+            Ok(v) if !v.is_empty() => v,
+            _ => candle_core::pickle::read_all_with_key(path, None).map_err(err)?,
+        }
+    };
+    let mut out = HashMap::new();
+    for (k, t) in raw {
+        let k = k.strip_prefix("matcher.").map(str::to_string).unwrap_or(k);
+        out.insert(k, t);
+    }
+    Ok(out)
+}
+
+/// Compare a state dict with what `cfg` needs; the error lists every missing, unexpected
+/// and mis-shaped tensor (`num_batches_tracked` counters are accepted and ignored).
+pub fn check_state_dict(sd: &HashMap<String, Tensor>, cfg: &LoftrConfig) -> Result<(), MatchError> {
+    let exp = expected_tensors(cfg)?;
+    let expm: BTreeMap<_, _> = exp.iter().cloned().collect();
+    let mut missing = vec![];
+    let mut shape = vec![];
+    for (n, s) in &exp {
+        match sd.get(n) {
+            None => missing.push(n.clone()),
+            Some(t) if t.dims() != s.as_slice() => shape.push(format!("{n}: file {:?}, model {:?}", t.dims(), s)),
+            _ => {}
+        }
+    }
+    let mut unexpected: Vec<_> =
+        sd.keys().filter(|k| !expm.contains_key(*k) && !k.ends_with(".num_batches_tracked")).cloned().collect();
+    unexpected.sort();
+    missing.sort();
+    shape.sort();
+    if missing.is_empty() && unexpected.is_empty() && shape.is_empty() {
+        return Ok(());
+    }
+    let mut msg = String::from("LoFTR weights do not fit the configuration:");
+    for (t, l) in [("missing", &missing), ("unexpected", &unexpected), ("mis-shaped", &shape)] {
+        if !l.is_empty() {
+            msg.push_str(&format!("\n  {} {t}: {}", l.len(), l.join(", ")));
+        }
+    }
+    Err(MatchError::Weights(msg))
+}
+
+/// The modules, loaded from a VarBuilder with kornia's names.
+#[derive(Clone, Debug)]
+pub struct Parts {
+    pub backbone: ResNetFpn82,
+    pub loftr_coarse: LocalFeatureTransformer,
+    pub fine_preprocess: FinePreprocess,
+    pub loftr_fine: LocalFeatureTransformer,
+}
+
+impl Parts {
+    pub fn load(vb: VarBuilder, cfg: &LoftrConfig) -> Result<Self, MatchError> {
+        cfg.validate().map_err(MatchError::Weights)?;
+        let r = &cfg.resnetfpn;
+        Ok(Self {
+            backbone: ResNetFpn82::load(vb.pp("backbone"), r.initial_dim, &r.block_dims)?,
+            loftr_coarse: LocalFeatureTransformer::load(
+                vb.pp("loftr_coarse"),
+                cfg.coarse.d_model,
+                cfg.coarse.nhead,
+                &cfg.coarse.layer_names,
+            )?,
+            fine_preprocess: FinePreprocess::load(
+                vb.pp("fine_preprocess"),
+                cfg.coarse.d_model,
+                cfg.fine.d_model,
+                cfg.fine_window_size,
+                cfg.fine_concat_coarse_feat,
+            )?,
+            loftr_fine: LocalFeatureTransformer::load(
+                vb.pp("loftr_fine"),
+                cfg.fine.d_model,
+                cfg.fine.nhead,
+                &cfg.fine.layer_names,
+            )?,
+        })
+    }
+}
+
+/// Matches as kornia returns them (reference frame, see the module docs) plus the coarse indices.
+#[derive(Clone, Debug, Default)]
+pub struct LoftrOutput {
+    /// kornia `keypoints0`: `8 * (x, y)` of the coarse cell.
+    pub keypoints0: Vec<[f32; 2]>,
+    /// kornia `keypoints1`.
+    pub keypoints1: Vec<[f32; 2]>,
+    /// kornia `confidence` (coarse `mconf`).
+    pub confidence: Vec<f32>,
+    /// Coarse cell indices (row-major over the coarse grids).
+    pub i_ids: Vec<usize>,
+    pub j_ids: Vec<usize>,
+    /// Heatmap std of the fine stage (kornia `expec_f[:, 2]`).
+    pub std: Vec<f32>,
+}
+
+/// Intermediate tensors of one run, for tests.
+#[derive(Default)]
+pub struct Trace {
+    pub coarse0: Option<Tensor>,
+    pub coarse1: Option<Tensor>,
+    pub fine0: Option<Tensor>,
+    pub fine1: Option<Tensor>,
+    /// Transformer outputs of the unmasked tokens and their grid ids.
+    pub tr0: Option<(Tensor, Vec<usize>)>,
+    pub tr1: Option<(Tensor, Vec<usize>)>,
+    pub fine_tr: Option<(Tensor, Tensor)>,
+}
+
+/// A LoFTR matcher.
+pub struct Loftr {
+    pub cfg: LoftrConfig,
+    pub parts: Parts,
+    device: Device,
+    fingerprint: String,
+}
+
+fn fnv(h: &mut u64, bytes: &[u8]) {
+    for b in bytes {
+        *h ^= *b as u64;
+        *h = h.wrapping_mul(0x100000001b3);
+    }
+}
+
+/// Coarse grid size of an image side (kornia: `ceil(n / 8)` for any size).
+fn coarse_len(n: usize) -> usize {
+    n.div_ceil(8)
+}
+
+impl Loftr {
+    /// Load a checkpoint (see [`read_checkpoint`]) for a configuration.
+    pub fn load(weights: &Path, cfg: LoftrConfig, device: &Device) -> Result<Self, MatchError> {
+        let sd = read_checkpoint(weights)?;
+        Self::from_state_dict(sd, cfg, device)
+    }
+
+    pub fn from_state_dict(sd: HashMap<String, Tensor>, cfg: LoftrConfig, device: &Device) -> Result<Self, MatchError> {
+        check_state_dict(&sd, &cfg)?;
+        let mut names: Vec<_> = sd.keys().filter(|k| !k.ends_with("num_batches_tracked")).cloned().collect();
+        names.sort();
+        let mut h = 0xcbf29ce484222325u64;
+        let mut sd32 = HashMap::new();
+        for n in names {
+            let t = sd[&n].to_dtype(DType::F32)?;
+            fnv(&mut h, n.as_bytes());
+            for v in t.flatten_all()?.to_vec1::<f32>()? {
+                fnv(&mut h, &v.to_le_bytes());
+            }
+            sd32.insert(n, t.to_device(device)?);
+        }
+        let cfg_json = serde_json::to_string(&cfg).unwrap_or_default();
+        let mut hc = 0xcbf29ce484222325u64;
+        fnv(&mut hc, cfg_json.as_bytes());
+        let vb = VarBuilder::from_tensors(sd32, DType::F32, device);
+        let parts = Parts::load(vb, &cfg)?;
+        Ok(Self { cfg, parts, device: device.clone(), fingerprint: format!("loftr-w{h:016x}-c{hc:016x}-v1") })
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// `(1, 1, H, W)` image in [0, 1] (kornia's input: `img / 255`).
+    pub fn image_tensor(&self, img: &GrayImage) -> Result<Tensor, MatchError> {
+        let (w, h) = img.dimensions();
+        let v: Vec<f32> = img.as_raw().iter().map(|&p| p as f32 / 255.0).collect();
+        Ok(Tensor::from_vec(v, (1, 1, h as usize, w as usize), &self.device)?)
+    }
+
+    /// Coarse cells kept by a pixel mask: kornia's `mask[..., ::8, ::8]`.
+    pub fn coarse_mask(mask: &Mask) -> Vec<bool> {
+        let (hc, wc) = (coarse_len(mask.height as usize), coarse_len(mask.width as usize));
+        let mut m = vec![false; hc * wc];
+        for y in 0..hc {
+            for x in 0..wc {
+                m[y * wc + x] = mask.get((x * 8) as u32, (y * 8) as u32);
+            }
+        }
+        m
+    }
+
+    /// The whole pipeline as `LoFTR.forward` for one pair. `pix_masks` as kornia's
+    /// `mask0`/`mask1`; `boxes0` (OpenCV pixels `[x0, y0, x1, y1]` of image 0), when given,
+    /// keeps only the coarse matches whose keypoint lies in a box and computes the fine FPN
+    /// branch only where those matches need it (same values as the full computation).
+    pub fn run(
+        &self,
+        img0: &Tensor,
+        img1: &Tensor,
+        pix_masks: Option<(&Mask, &Mask)>,
+        boxes0: Option<&[[f32; 4]]>,
+        mut trace: Option<&mut Trace>,
+    ) -> Result<LoftrOutput, MatchError> {
+        let p = &self.parts;
+        let bb = &p.backbone;
+        let c0 = bb.forward_coarse(img0)?;
+        let c1 = bb.forward_coarse(img1)?;
+        // Full runs compute the fine maps now; box-restricted runs after coarse matching.
+        let full_fine = |c: &CoarseOut| -> Result<Tensor, MatchError> { Ok(bb.forward_fine(c)?) };
+        let (mut fine0, mut fine1) = (None, None);
+        if boxes0.is_none() {
+            fine0 = Some(full_fine(&c0)?);
+            fine1 = Some(full_fine(&c1)?);
+        }
+        if let Some(t) = trace.as_deref_mut() {
+            t.coarse0 = Some(c0.x3_out.clone());
+            t.coarse1 = Some(c1.x3_out.clone());
+            t.fine0 = fine0.clone();
+            t.fine1 = fine1.clone();
+        }
+        let (_, cc, h0c, w0c) = c0.x3_out.dims4()?;
+        let (_, _, h1c, w1c) = c1.x3_out.dims4()?;
+        let tokens = |x: &Tensor, h: usize, w: usize| -> Result<Tensor, MatchError> {
+            let pe = position_encoding::position_encoding(cc, h, w, self.cfg.coarse.temp_bug_fix, &self.device)?;
+            Ok(x.squeeze(0)?.add(&pe)?.reshape((cc, h * w))?.t()?.contiguous()?)
+        };
+        let t0 = tokens(&c0.x3_out, h0c, w0c)?;
+        let t1 = tokens(&c1.x3_out, h1c, w1c)?;
+        let (cm0, cm1) = match pix_masks {
+            Some((m0, m1)) => (Some(Self::coarse_mask(m0)), Some(Self::coarse_mask(m1))),
+            None => (None, None),
+        };
+        let ids = |m: &Option<Vec<bool>>, n: usize| -> Vec<usize> {
+            match m {
+                Some(m) => (0..n).filter(|&i| m[i]).collect(),
+                None => (0..n).collect(),
+            }
+        };
+        let ids0 = ids(&cm0, h0c * w0c);
+        let ids1 = ids(&cm1, h1c * w1c);
+        let sel = |t: &Tensor, ids: &[usize], n: usize| -> Result<Tensor, MatchError> {
+            if ids.len() == n {
+                return Ok(t.unsqueeze(0)?);
+            }
+            let ix = Tensor::from_vec(ids.iter().map(|&i| i as u32).collect::<Vec<_>>(), ids.len(), &self.device)?;
+            Ok(t.index_select(&ix, 0)?.unsqueeze(0)?)
+        };
+        if ids0.is_empty() || ids1.is_empty() {
+            return Ok(LoftrOutput::default());
+        }
+        let (f0, f1) = p.loftr_coarse.forward(&sel(&t0, &ids0, h0c * w0c)?, &sel(&t1, &ids1, h1c * w1c)?)?;
+        let (f0, f1) = (f0.squeeze(0)?, f1.squeeze(0)?);
+        if let Some(t) = trace.as_deref_mut() {
+            t.tr0 = Some((f0.clone(), ids0.clone()));
+            t.tr1 = Some((f1.clone(), ids1.clone()));
+        }
+        let mc = &self.cfg.match_coarse;
+        let border0 = coarse_matching::off_border(h0c, w0c, mc.border_rm, cm0.as_deref());
+        let border1 = coarse_matching::off_border(h1c, w1c, mc.border_rm, cm1.as_deref());
+        let mut matches: Vec<CoarseMatch> =
+            coarse_matching::coarse_match(&f0, &f1, &ids0, &ids1, &border0, &border1, mc.dsmax_temperature, mc.thr)?;
+        if let Some(boxes) = boxes0 {
+            matches.retain(|m| {
+                let (x, y) = (((m.i % w0c) * 8) as f32 - 0.5, ((m.i / w0c) * 8) as f32 - 0.5);
+                boxes.iter().any(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
+            });
+        }
+        let mut out = LoftrOutput::default();
+        if matches.is_empty() {
+            return Ok(out);
+        }
+        let stride = self.cfg.resolution[0] / self.cfg.resolution[1];
+        let cells0: Vec<(usize, usize)> = matches.iter().map(|m| (m.i / w0c, m.i % w0c)).collect();
+        let cells1: Vec<(usize, usize)> = matches.iter().map(|m| (m.j / w1c, m.j % w1c)).collect();
+        let win = self.cfg.fine_window_size;
+        let (fm0, fm1) = match (fine0, fine1) {
+            (Some(a), Some(b)) => (FineMap::whole(&a)?, FineMap::whole(&b)?),
+            _ => (
+                bb.fine_regions(&c0, &cells0, stride, win)?,
+                bb.fine_regions(&c1, &cells1, stride, win)?,
+            ),
+        };
+        drop((c0, c1));
+        let w0 = fm0.windows(&cells0, stride, win, &self.device)?;
+        let w1 = fm1.windows(&cells1, stride, win, &self.device)?;
+        // coarse tokens of the matched cells: row of grid id in the unmasked token list
+        let rowmap = |ids: &[usize], n: usize| {
+            let mut r = vec![u32::MAX; n];
+            for (k, &i) in ids.iter().enumerate() {
+                r[i] = k as u32;
+            }
+            r
+        };
+        let (rm0, rm1) = (rowmap(&ids0, h0c * w0c), rowmap(&ids1, h1c * w1c));
+        let ix0 = Tensor::from_vec(matches.iter().map(|m| rm0[m.i]).collect::<Vec<_>>(), matches.len(), &self.device)?;
+        let ix1 = Tensor::from_vec(matches.iter().map(|m| rm1[m.j]).collect::<Vec<_>>(), matches.len(), &self.device)?;
+        let (fw0, fw1) = p.fine_preprocess.forward(&w0, &w1, &f0.index_select(&ix0, 0)?, &f1.index_select(&ix1, 0)?)?;
+        let (fw0, fw1) = p.loftr_fine.forward(&fw0, &fw1)?;
+        if let Some(t) = trace.as_deref_mut() {
+            t.fine_tr = Some((fw0.clone(), fw1.clone()));
+        }
+        let (offs, stds) = fine_matching::fine_offsets(&fw0, &fw1)?;
+        let half = (win / 2) as f32 * self.cfg.resolution[1] as f32;
+        let sc = self.cfg.resolution[0] as f32;
+        for (k, m) in matches.iter().enumerate() {
+            let k0 = [(m.i % w0c) as f32 * sc, (m.i / w0c) as f32 * sc];
+            let k1c = [(m.j % w1c) as f32 * sc, (m.j / w1c) as f32 * sc];
+            out.keypoints0.push(k0);
+            out.keypoints1.push([k1c[0] + offs[k][0] * half, k1c[1] + offs[k][1] * half]);
+            out.confidence.push(m.conf);
+            out.i_ids.push(m.i);
+            out.j_ids.push(m.j);
+            out.std.push(stds[k]);
+        }
+        Ok(out)
+    }
+
+    fn check_inputs(a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<(), MatchError> {
+        if let Some((m0, m1)) = masks {
+            if (m0.width, m0.height) != a.dimensions() || (m1.width, m1.height) != b.dimensions() {
+                return Err(MatchError::Size(format!(
+                    "masks {}x{} / {}x{} vs images {:?} / {:?}",
+                    m0.width,
+                    m0.height,
+                    m1.width,
+                    m1.height,
+                    a.dimensions(),
+                    b.dimensions()
+                )));
+            }
+        }
+        for (n, i) in [("a", a), ("b", b)] {
+            if i.width() < 16 || i.height() < 16 {
+                return Err(MatchError::Size(format!("image {n} {:?} is too small for LoFTR", i.dimensions())));
+            }
+        }
+        Ok(())
+    }
+
+    fn to_correspondences(o: &LoftrOutput) -> Vec<Correspondence> {
+        // kornia's reference frame -> OpenCV convention (module docs)
+        (0..o.confidence.len())
+            .map(|k| Correspondence {
+                pa: [o.keypoints0[k][0] - 0.5, o.keypoints0[k][1] - 0.5],
+                pb: [o.keypoints1[k][0] - 0.5, o.keypoints1[k][1] - 0.5],
+                confidence: o.confidence[k].clamp(0.0, 1.0),
+            })
+            .collect()
+    }
+
+    /// The association setting: the matches of [`Matcher::match_pair`] whose point in `a` lies
+    /// inside one of `boxes_a` (`[x0, y0, x1, y1]`, OpenCV pixels, inclusive), computing the
+    /// fine stage only for those. Identical to filtering the full call's output.
+    pub fn match_pair_in_boxes(
+        &self,
+        a: &GrayImage,
+        b: &GrayImage,
+        masks: Option<(&Mask, &Mask)>,
+        boxes_a: &[[f32; 4]],
+    ) -> Result<Vec<Correspondence>, MatchError> {
+        Self::check_inputs(a, b, masks)?;
+        let o = self.run(&self.image_tensor(a)?, &self.image_tensor(b)?, masks, Some(boxes_a), None)?;
+        Ok(Self::to_correspondences(&o))
+    }
+}
+
+impl Matcher for Loftr {
+    fn name(&self) -> &str {
+        "loftr"
+    }
+    fn fingerprint(&self) -> String {
+        self.fingerprint.clone()
+    }
+    fn match_pair(&self, a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+        Self::check_inputs(a, b, masks)?;
+        let o = self.run(&self.image_tensor(a)?, &self.image_tensor(b)?, masks, None, None)?;
+        Ok(Self::to_correspondences(&o))
+    }
+}

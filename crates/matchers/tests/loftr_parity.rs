@@ -1,0 +1,239 @@
+//! LoFTR parity against kornia 0.9.x (fixtures written by `tools/loftr_fixtures.py`, random
+//! weights from a fixed seed, real image pair). The reduced configuration runs in CI; the full
+//! outdoor configuration is `#[ignore]`d and runs where /work/fixtures-loftr-full exists.
+//!
+//! Tolerances (issue 5): maps within 1e-4 relative (max |a - b| / max |b|), identical coarse
+//! match sets, fine keypoints within 0.05 px, confidences within 1e-4 relative.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, IndexOp, Tensor};
+use mvassoc_matchers::loftr::{coarse_matching, position_encoding, Loftr, LoftrConfig, LoftrOutput, Trace};
+use mvassoc_matchers::{Mask, Matcher};
+
+fn red_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/loftr")
+}
+
+fn npy(dir: &Path, name: &str) -> Tensor {
+    Tensor::read_npy(dir.join(format!("{name}.npy"))).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+fn f32s(t: &Tensor) -> Vec<f32> {
+    t.to_dtype(candle_core::DType::F32).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap()
+}
+
+fn ints(t: &Tensor) -> Vec<usize> {
+    t.to_dtype(candle_core::DType::I64).unwrap().flatten_all().unwrap().to_vec1::<i64>().unwrap().iter().map(|&v| v as usize).collect()
+}
+
+/// max |a - b| / max |b|
+fn rel(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    let m = b.iter().fold(0f32, |p, &q| p.max(q.abs())).max(1e-30);
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max) / m
+}
+
+fn check(name: &str, a: &[f32], b: &[f32], tol: f32) -> f32 {
+    let r = rel(a, b);
+    eprintln!("{name}: rel {r:.3e}");
+    assert!(r <= tol, "{name}: relative difference {r:e} > {tol:e}");
+    r
+}
+
+fn load_gray(p: &Path) -> image::GrayImage {
+    image::open(p).unwrap().to_luma8()
+}
+
+fn load_mask(p: &Path) -> Mask {
+    let g = load_gray(p);
+    Mask { width: g.width(), height: g.height(), data: g.as_raw().iter().map(|&v| v > 127).collect() }
+}
+
+struct Fx {
+    dir: PathBuf,
+    model: Loftr,
+    a: image::GrayImage,
+    b: image::GrayImage,
+    m0: Mask,
+    m1: Mask,
+}
+
+fn fixture(dir: PathBuf, weights: &str) -> Fx {
+    let cfg = LoftrConfig::from_json_file(&dir.join("config.json")).unwrap();
+    let model = Loftr::load(&dir.join(weights), cfg, &Device::Cpu).unwrap();
+    let a = load_gray(&dir.join("img0.png"));
+    let b = load_gray(&dir.join("img1.png"));
+    let m0 = load_mask(&dir.join("mask0.png"));
+    let m1 = load_mask(&dir.join("mask1.png"));
+    Fx { dir, model, a, b, m0, m1 }
+}
+
+fn run(fx: &Fx, masked: bool) -> (LoftrOutput, Trace) {
+    let mut tr = Trace::default();
+    let i0 = fx.model.image_tensor(&fx.a).unwrap();
+    let i1 = fx.model.image_tensor(&fx.b).unwrap();
+    let masks = if masked { Some((&fx.m0, &fx.m1)) } else { None };
+    let o = fx.model.run(&i0, &i1, masks, None, Some(&mut tr)).unwrap();
+    (o, tr)
+}
+
+fn check_all(fx: &Fx, crop: (usize, usize, usize)) {
+    let d = &fx.dir;
+    for masked in [false, true] {
+        let tag = if masked { "_masked" } else { "" };
+        let (o, tr) = run(fx, masked);
+        if !masked {
+            // backbone coarse (2, C, Hc, Wc), fine crop and statistics
+            let bc = npy(d, "backbone_coarse");
+            check("backbone coarse 0", &f32s(tr.coarse0.as_ref().unwrap()), &f32s(&bc.i(0..1).unwrap()), 1e-4);
+            check("backbone coarse 1", &f32s(tr.coarse1.as_ref().unwrap()), &f32s(&bc.i(1..2).unwrap()), 1e-4);
+            let fc = npy(d, "backbone_fine_crop");
+            let (y0, x0, s) = crop;
+            for (k, f) in [tr.fine0.as_ref().unwrap(), tr.fine1.as_ref().unwrap()].iter().enumerate() {
+                let c = f.narrow(2, y0, s).unwrap().narrow(3, x0, s).unwrap();
+                check(&format!("backbone fine crop {k}"), &f32s(&c), &f32s(&fc.i(k..k + 1).unwrap()), 1e-4);
+            }
+            let st = f32s(&npy(d, "backbone_fine_stats"));
+            let both = Tensor::cat(&[tr.fine0.as_ref().unwrap(), tr.fine1.as_ref().unwrap()], 0).unwrap();
+            let mine = [
+                f32s(&both.sum_all().unwrap())[0],
+                f32s(&both.abs().unwrap().sum_all().unwrap())[0],
+                f32s(&both.sqr().unwrap().sum_all().unwrap())[0],
+            ];
+            for k in 1..3 {
+                let r = (mine[k] - st[k]).abs() / st[k].abs();
+                eprintln!("backbone fine stat {k}: rel {r:.3e}");
+                assert!(r < 1e-4);
+            }
+        }
+        // transformer outputs of the unmasked tokens
+        let (t0, ids0) = tr.tr0.as_ref().unwrap();
+        let (t1, ids1) = tr.tr1.as_ref().unwrap();
+        let sel = |t: Tensor, ids: &[usize]| {
+            let ix = Tensor::from_vec(ids.iter().map(|&i| i as u32).collect::<Vec<_>>(), ids.len(), &Device::Cpu).unwrap();
+            t.index_select(&ix, 0).unwrap()
+        };
+        let r0 = sel(npy(d, &format!("coarse_tr0{tag}")), ids0);
+        let r1 = sel(npy(d, &format!("coarse_tr1{tag}")), ids1);
+        check(&format!("coarse transformer 0{tag}"), &f32s(t0), &f32s(&r0), 1e-4);
+        check(&format!("coarse transformer 1{tag}"), &f32s(t1), &f32s(&r1), 1e-4);
+        // rows of the confidence matrix (masked cells: kornia 0, absent here)
+        let (f0s, f1t) = coarse_matching::scaled_features(t0, t1).unwrap();
+        let temp = fx.model.cfg.match_coarse.dsmax_temperature as f32;
+        let stt = coarse_matching::dual_softmax_stats(&f0s, &f1t, temp).unwrap();
+        let rows_idx = ints(&npy(d, &format!("conf_rows_idx{tag}")));
+        let ref_rows = npy(d, &format!("conf_rows{tag}"));
+        let s_full = ref_rows.dim(1).unwrap();
+        let mut mine_rows = vec![];
+        let mut ref_sel = vec![];
+        for (k, &gi) in rows_idx.iter().enumerate() {
+            let rr = f32s(&ref_rows.i(k).unwrap());
+            match ids0.iter().position(|&v| v == gi) {
+                Some(a) => {
+                    let row = coarse_matching::conf_rows(&f0s, &f1t, temp, &stt, &[a]).unwrap().remove(0);
+                    let mut full = vec![0f32; s_full];
+                    for (b, &j) in ids1.iter().enumerate() {
+                        full[j] = row[b];
+                    }
+                    mine_rows.extend(full);
+                    ref_sel.extend(rr);
+                }
+                None => assert!(rr.iter().all(|&v| v == 0.0), "masked row {gi} not zero in kornia"),
+            }
+        }
+        check(&format!("confidence rows{tag}"), &mine_rows, &ref_sel, 1e-4);
+        // coarse match sets
+        let ri = ints(&npy(d, &format!("i_ids{tag}")));
+        let rj = ints(&npy(d, &format!("j_ids{tag}")));
+        assert_eq!(o.i_ids, ri, "i_ids{tag}");
+        assert_eq!(o.j_ids, rj, "j_ids{tag}");
+        eprintln!("{} coarse matches{tag} identical", ri.len());
+        assert!(!ri.is_empty());
+        check(&format!("mconf{tag}"), &o.confidence, &f32s(&npy(d, &format!("mconf{tag}"))), 1e-4);
+        // Per match the relative difference is larger: conf = exp(2 sim - ...) with sim up to
+        // |<f0, f1>| / (C T) ~ 50, so a 1e-6 relative feature difference moves log(conf) by ~1e-4.
+        let pm = o
+            .confidence
+            .iter()
+            .zip(f32s(&npy(d, &format!("mconf{tag}"))))
+            .map(|(a, b)| (a - b).abs() / b.abs())
+            .fold(0f32, f32::max);
+        eprintln!("mconf{tag}: max per-match relative difference {pm:.3e}");
+        assert!(pm <= 5e-4, "mconf per match {pm}");
+        let k0 = f32s(&npy(d, &format!("kpts0{tag}")));
+        let k1 = f32s(&npy(d, &format!("kpts1{tag}")));
+        let mine0: Vec<f32> = o.keypoints0.iter().flatten().copied().collect();
+        let mine1: Vec<f32> = o.keypoints1.iter().flatten().copied().collect();
+        assert_eq!(mine0, k0);
+        let dmax = mine1.iter().zip(&k1).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        eprintln!("fine keypoints{tag}: max |diff| {dmax:.3e} px");
+        assert!(dmax <= 0.05, "fine keypoints differ by {dmax} px");
+        let (ft0, ft1) = tr.fine_tr.as_ref().unwrap();
+        let n = ft0.dim(0).unwrap().min(16);
+        check(&format!("fine transformer 0{tag}"), &f32s(&ft0.narrow(0, 0, n).unwrap()), &f32s(&npy(d, &format!("fine_tr0{tag}"))), 1e-4);
+        check(&format!("fine transformer 1{tag}"), &f32s(&ft1.narrow(0, 0, n).unwrap()), &f32s(&npy(d, &format!("fine_tr1{tag}"))), 1e-4);
+
+        // Matcher output: OpenCV convention = kornia's reference frame - 0.5
+        let masks = if masked { Some((&fx.m0, &fx.m1)) } else { None };
+        let c = fx.model.match_pair(&fx.a, &fx.b, masks).unwrap();
+        assert_eq!(c.len(), o.confidence.len());
+        for (k, m) in c.iter().enumerate() {
+            assert_eq!(m.pa, [o.keypoints0[k][0] - 0.5, o.keypoints0[k][1] - 0.5]);
+            assert_eq!(m.pb, [o.keypoints1[k][0] - 0.5, o.keypoints1[k][1] - 0.5]);
+            assert!((0.0..=1.0).contains(&m.confidence));
+        }
+        // association setting: boxes over part of image a, fine stage only there
+        let (w, h) = (fx.a.width() as f32, fx.a.height() as f32);
+        let boxes = [[0.1 * w, 0.2 * h, 0.45 * w, 0.9 * h], [0.5 * w, 0.1 * h, 0.8 * w, 0.5 * h]];
+        let inb: Vec<_> = c
+            .iter()
+            .filter(|m| boxes.iter().any(|b| m.pa[0] >= b[0] && m.pa[0] <= b[2] && m.pa[1] >= b[1] && m.pa[1] <= b[3]))
+            .copied()
+            .collect();
+        let rb = fx.model.match_pair_in_boxes(&fx.a, &fx.b, masks, &boxes).unwrap();
+        assert_eq!(rb.len(), inb.len());
+        let dd = rb.iter().zip(&inb).map(|(x, y)| (x.pb[0] - y.pb[0]).abs().max((x.pb[1] - y.pb[1]).abs())).fold(0f32, f32::max);
+        eprintln!("box-restricted{tag}: {} of {} matches, max |pb diff| {dd:e}", rb.len(), c.len());
+        for (x, y) in rb.iter().zip(&inb) {
+            assert_eq!(x.pa, y.pa);
+            assert_eq!(x.confidence, y.confidence);
+        }
+        assert!(dd <= 1e-4, "box-restricted fine keypoints differ by {dd}");
+    }
+}
+
+#[test]
+fn position_encoding_both_settings() {
+    let d = red_dir();
+    for fix in [false, true] {
+        let r = npy(&d, &format!("pe64_fix{}", fix as u8));
+        let m = position_encoding::position_encoding(64, 30, 40, fix, &Device::Cpu).unwrap();
+        let diff = f32s(&m).iter().zip(f32s(&r)).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        eprintln!("pe temp_bug_fix={fix}: max abs diff {diff:e}");
+        assert!(diff < 2e-5);
+    }
+}
+
+#[test]
+fn reduced_config_parity() {
+    let fx = fixture(red_dir(), "loftr_random.pt");
+    check_all(&fx, (20, 30, 32));
+}
+
+#[test]
+#[ignore = "needs /work/fixtures-loftr-full (tools/loftr_fixtures.py --full)"]
+fn full_outdoor_config_parity() {
+    let d = PathBuf::from("/work/fixtures-loftr-full");
+    if !d.join("loftr_random.pt").exists() {
+        eprintln!("skipped: no full fixture");
+        return;
+    }
+    let fx = fixture(d, "loftr_random.pt");
+    assert_eq!(fx.model.cfg, {
+        let mut c = LoftrConfig::default();
+        c.match_coarse.thr = fx.model.cfg.match_coarse.thr;
+        c
+    });
+    check_all(&fx, (40, 60, 32));
+}

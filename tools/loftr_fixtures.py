@@ -1,0 +1,208 @@
+#!/usr/bin/env python3
+"""Parity fixtures for the candle LoFTR port (crates/matchers/src/loftr/).
+
+Not run by CI. Builds kornia's LoFTR (kornia 0.9.x) with random weights from a
+fixed seed, runs it on a real image pair (a scikit-image sample photo and a
+homography-warped copy) with the coarse threshold lowered so that matches exist,
+and stores the intermediate tensors and the final matches as .npy files.
+
+  reduced config -> crates/matchers/tests/fixtures/loftr/   (committed; weights ~1.5 MB)
+  full outdoor   -> /work/fixtures-loftr-full/              (not committed)
+
+Usage: /work/venv/bin/python tools/loftr_fixtures.py [--full] [--reduced]
+"""
+import argparse
+import copy
+import json
+import os
+
+import cv2
+import numpy as np
+import torch
+from kornia.feature.loftr.loftr import LoFTR, default_cfg
+from kornia.feature.loftr.utils.position_encoding import PositionEncodingSine
+from skimage import data as skdata
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RED_DIR = os.path.join(REPO, "crates/matchers/tests/fixtures/loftr")
+FULL_DIR = "/work/fixtures-loftr-full"
+
+
+def reduced_cfg():
+    cfg = copy.deepcopy(default_cfg)
+    cfg["resnetfpn"] = {"initial_dim": 24, "block_dims": [24, 40, 64]}
+    cfg["coarse"].update({"d_model": 64, "d_ffn": 64, "nhead": 8, "layer_names": ["self", "cross"] * 2})
+    cfg["fine"].update({"d_model": 24, "d_ffn": 24, "nhead": 4, "layer_names": ["self", "cross"]})
+    return cfg
+
+
+def make_pair(w, h):
+    """Grayscale astronaut photo at w x h and a homography-warped copy."""
+    img = cv2.cvtColor(skdata.astronaut(), cv2.COLOR_RGB2GRAY)
+    img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    hm = np.array([[0.95, 0.06, 0.04 * w], [-0.04, 0.97, 0.03 * h], [0.00008 * 640 / w, -0.00005 * 480 / h, 1.0]])
+    warped = cv2.warpPerspective(img, hm, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    return img, warped, hm
+
+
+def overlap_masks(w, h, hm):
+    """Pixels of a whose homography image lies in b, and vice versa (like SPEC 1.3)."""
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    pts = np.stack([xs.ravel(), ys.ravel(), np.ones(w * h)])
+
+    def inside(hh):
+        q = hh @ pts
+        u, v = q[0] / q[2], q[1] / q[2]
+        return ((u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)).reshape(h, w)
+
+    m0 = inside(hm)
+    m1 = inside(np.linalg.inv(hm))
+    # carve a hole as well, so that the mask is not a padding rectangle
+    m0[h // 3 : h // 2, w // 4 : w // 3] = False
+    return m0, m1
+
+
+def randomize(model, seed):
+    g = torch.Generator().manual_seed(seed + 1)
+    with torch.no_grad():
+        for name, m in model.named_modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                c = m.num_features
+                m.weight.copy_(0.5 + torch.rand(c, generator=g))
+                m.bias.copy_(0.1 * torch.randn(c, generator=g))
+                m.running_mean.copy_(0.1 * torch.randn(c, generator=g))
+                m.running_var.copy_(0.5 + torch.rand(c, generator=g))
+            if isinstance(m, torch.nn.LayerNorm):
+                c = m.normalized_shape[0]
+                m.weight.copy_(0.5 + torch.rand(c, generator=g))
+                m.bias.copy_(0.1 * torch.randn(c, generator=g))
+            if isinstance(m, torch.nn.Linear) and m.bias is not None:
+                m.bias.copy_(0.05 * torch.randn(m.bias.shape, generator=g))
+
+
+def build(cfg, seed, calib_images, sharpen):
+    """Random LoFTR; the coarse/fine output convs are rescaled on the calibration pair so the
+    features have unit std, and the last coarse norm2 gain is multiplied by `sharpen`, so that a
+    random model gives a non-degenerate dual softmax (otherwise one hub cell takes every row)."""
+    torch.manual_seed(seed)
+    model = LoFTR(pretrained=None, config=cfg)
+    randomize(model, seed)
+    model.eval()
+    with torch.no_grad():
+        t = torch.cat([torch.from_numpy(i).float()[None, None] / 255.0 for i in calib_images], 0)
+        fc, ff = model.backbone(t)
+        model.backbone.layer3_outconv.weight.div_(fc.std())
+        model.backbone.layer1_outconv2[3].weight.div_(ff.std())
+        model.loftr_coarse.layers[-1].norm2.weight.mul_(sharpen)
+    return model
+
+
+def save(d, name, t):
+    a = t.detach().cpu().numpy() if isinstance(t, torch.Tensor) else np.asarray(t)
+    if a.dtype == np.float64:
+        a = a.astype(np.float32)
+    if a.dtype == np.bool_:
+        a = a.astype(np.uint8)
+    np.save(os.path.join(d, name + ".npy"), a)
+
+
+def run(model, cfg, img0, img1, masks, out, tag, crop):
+    """Run kornia step by step (same calls as LoFTR.forward) and store intermediates."""
+    t0 = torch.from_numpy(img0).float()[None, None] / 255.0
+    t1 = torch.from_numpy(img1).float()[None, None] / 255.0
+    batch = {"image0": t0, "image1": t1}
+    if masks is not None:
+        batch["mask0"] = torch.from_numpy(masks[0])[None]
+        batch["mask1"] = torch.from_numpy(masks[1])[None]
+    with torch.no_grad():
+        ref = model(batch)
+        feat_c, feat_f = model.backbone(torch.cat([t0, t1], 0))
+        if tag == "":
+            save(out, "backbone_coarse", feat_c)
+            y0, x0, s = crop
+            save(out, "backbone_fine_crop", feat_f[:, :, y0 : y0 + s, x0 : x0 + s])
+            save(out, "backbone_fine_stats", torch.stack([feat_f.sum(), feat_f.abs().sum(), feat_f.square().sum()]))
+        # capture internal state with hooks on submodules
+        cap = {}
+        h1 = model.loftr_coarse.register_forward_hook(lambda m, i, o: cap.__setitem__("coarse_tr", o))
+        h2 = model.loftr_fine.register_forward_hook(lambda m, i, o: cap.__setitem__("fine_tr", o))
+        h3 = model.coarse_matching.register_forward_hook(lambda m, i, o: cap.__setitem__("cm_data", i[2]))
+        out2 = model(batch)
+        for h in (h1, h2, h3):
+            h.remove()
+    for k in ref:
+        assert torch.equal(ref[k], out2[k])
+    c0, c1 = cap["coarse_tr"]
+    d = cap["cm_data"]
+    save(out, f"coarse_tr0{tag}", c0[0])
+    save(out, f"coarse_tr1{tag}", c1[0])
+    conf = d["conf_matrix"][0]
+    rows = torch.arange(0, conf.shape[0], 29)
+    save(out, f"conf_rows_idx{tag}", rows.int())
+    save(out, f"conf_rows{tag}", conf[rows])
+    save(out, f"i_ids{tag}", d["i_ids"].int())
+    save(out, f"j_ids{tag}", d["j_ids"].int())
+    save(out, f"mconf{tag}", ref["confidence"])
+    save(out, f"kpts0{tag}", ref["keypoints0"])
+    save(out, f"kpts1{tag}", ref["keypoints1"])
+    if "fine_tr" in cap:
+        f0, f1 = cap["fine_tr"]
+        save(out, f"fine_tr0{tag}", f0[:16])
+        save(out, f"fine_tr1{tag}", f1[:16])
+    print(f"{out} {tag or 'nomask'}: {len(ref['confidence'])} matches, conf max {conf.max().item():.4g}")
+    return ref
+
+
+def to_json_cfg(cfg):
+    c = copy.deepcopy(cfg)
+    c["resolution"] = list(c["resolution"])
+    return c
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--full", action="store_true")
+    ap.add_argument("--reduced", action="store_true")
+    a = ap.parse_args()
+    if not (a.full or a.reduced):
+        a.full = a.reduced = True
+    torch.set_num_threads(2)
+
+    # position encodings, both temp_bug_fix settings
+    os.makedirs(RED_DIR, exist_ok=True)
+    for fix in (False, True):
+        pe = PositionEncodingSine(64, max_shape=(30, 40), temp_bug_fix=fix).pe[0]
+        save(RED_DIR, f"pe64_fix{int(fix)}", pe)
+
+    jobs = []
+    if a.reduced:
+        jobs.append(("reduced", RED_DIR, 320, 240, 1e-7, (20, 30, 32), 4.0))
+    if a.full:
+        jobs.append(("full", FULL_DIR, 640, 480, 1e-7, (40, 60, 32), 8.0))
+    for kind, out, w, h, thr, crop, sharpen in jobs:
+        os.makedirs(out, exist_ok=True)
+        cfg = reduced_cfg() if kind == "reduced" else copy.deepcopy(default_cfg)
+        cfg["match_coarse"]["thr"] = thr
+        img0, img1, hm = make_pair(w, h)
+        model = build(cfg, 5, (img0, img1), sharpen)
+        sd = {k: v.contiguous() for k, v in model.state_dict().items()}
+        torch.save(sd, os.path.join(out, "loftr_random.pt"))
+        # also a Lightning-style file with a `matcher.` prefix (checkpoint-loading test; not committed)
+        if kind == "reduced":
+            torch.save({"epoch": 1, "state_dict": {"matcher." + k: v for k, v in sd.items()}},
+                       os.path.join(out, "loftr_random_lightning.ckpt"))
+        with open(os.path.join(out, "config.json"), "w") as f:
+            json.dump(to_json_cfg(cfg), f, indent=1)
+        cv2.imwrite(os.path.join(out, "img0.png"), img0)
+        cv2.imwrite(os.path.join(out, "img1.png"), img1)
+        run(model, cfg, img0, img1, None, out, "", crop)
+        m0, m1 = overlap_masks(w, h, hm)
+        cv2.imwrite(os.path.join(out, "mask0.png"), m0.astype(np.uint8) * 255)
+        cv2.imwrite(os.path.join(out, "mask1.png"), m1.astype(np.uint8) * 255)
+        run(model, cfg, img0, img1, (m0, m1), out, "_masked", crop)
+        n = sum(v.numel() for v in sd.values())
+        print(f"{kind}: {n} parameters, {os.path.getsize(os.path.join(out, 'loftr_random.pt')) / 1e6:.2f} MB")
+
+
+if __name__ == "__main__":
+    main()
