@@ -5,9 +5,11 @@
 
 mod affinity;
 mod assignment;
+pub mod bayes;
 pub mod eval;
 pub mod geometric;
 pub mod report;
+pub mod tracklets;
 
 pub use affinity::AffinityMatrix;
 pub use assignment::{assign, hungarian_max, Assignment, AssignError};
