@@ -12,6 +12,8 @@ use super::conv;
 pub struct BatchNorm {
     scale: Tensor,
     shift: Tensor,
+    scale_v: Vec<f32>,
+    shift_v: Vec<f32>,
 }
 
 impl BatchNorm {
@@ -23,16 +25,18 @@ impl BatchNorm {
         // alpha = weight / sqrt(var + eps), beta = bias - mean * alpha (eps = 1e-5)
         let scale = w.div(&(var + 1e-5)?.sqrt()?)?;
         let shift = b.sub(&mean.mul(&scale)?)?;
-        Ok(Self { scale: scale.reshape((1, c, 1, 1))?, shift: shift.reshape((1, c, 1, 1))? })
+        Ok(Self {
+            scale_v: scale.to_vec1::<f32>()?,
+            shift_v: shift.to_vec1::<f32>()?,
+            scale: scale.reshape((1, c, 1, 1))?,
+            shift: shift.reshape((1, c, 1, 1))?,
+        })
     }
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         x.broadcast_mul(&self.scale)?.broadcast_add(&self.shift)
     }
-    pub fn scale(&self) -> &Tensor {
-        &self.scale
-    }
-    pub fn shift(&self) -> &Tensor {
-        &self.shift
+    fn vecs(&self) -> (&[f32], &[f32]) {
+        (&self.scale_v, &self.shift_v)
     }
 }
 
@@ -55,6 +59,18 @@ impl Conv {
     /// Unpadded ("valid") convolution, for crops that already carry their halo.
     pub fn forward_valid(&self, x: &Tensor) -> Result<Tensor> {
         conv::conv2d(x, &self.weight, 0, self.stride)
+    }
+    /// `act(bn(conv(x)) [+ residual])` in one pass.
+    pub fn forward_fused(
+        &self,
+        x: &Tensor,
+        bn: Option<&BatchNorm>,
+        residual: Option<&Tensor>,
+        act: conv::Act,
+        valid: bool,
+    ) -> Result<Tensor> {
+        let ep = conv::Epilogue { bn: bn.map(|b| b.vecs()), residual, act };
+        conv::conv2d_fused(x, &self.weight, if valid { 0 } else { self.padding }, self.stride, &ep)
     }
 }
 
@@ -84,13 +100,14 @@ impl BasicBlock {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = self.bn1.forward(&self.conv1.forward(x)?)?.relu()?;
-        let y = self.bn2.forward(&self.conv2.forward(&y)?)?;
+        use conv::Act;
+        let y = self.conv1.forward_fused(x, Some(&self.bn1), None, Act::Relu, false)?;
         let x = match &self.downsample {
-            Some((c, bn)) => bn.forward(&c.forward(x)?)?,
+            Some((c, bn)) => c.forward_fused(x, Some(bn), None, Act::None, false)?,
             None => x.clone(),
         };
-        (x + y)?.relu()
+        // relu(x + bn2(conv2(y)))
+        self.conv2.forward_fused(&y, Some(&self.bn2), Some(&x), Act::Relu, false)
     }
 }
 
@@ -111,8 +128,7 @@ impl OutConv2 {
         })
     }
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = self.bn.forward(&self.conv0.forward(x)?)?;
-        let y = candle_nn::ops::leaky_relu(&y, 0.01)?;
+        let y = self.conv0.forward_fused(x, Some(&self.bn), None, conv::Act::Leaky(0.01), false)?;
         self.conv3.forward(&y)
     }
 }
@@ -165,7 +181,7 @@ impl ResNetFpn82 {
 
     /// The ResNet part and the 1/8 output conv.
     pub fn forward_coarse(&self, x: &Tensor) -> Result<CoarseOut> {
-        let x0 = self.bn1.forward(&self.conv1.forward(x)?)?.relu()?;
+        let x0 = self.conv1.forward_fused(x, Some(&self.bn1), None, conv::Act::Relu, false)?;
         let x1 = self.layer1[1].forward(&self.layer1[0].forward(&x0)?)?;
         drop(x0);
         let x2 = self.layer2[1].forward(&self.layer2[0].forward(&x1)?)?;
@@ -219,8 +235,7 @@ impl OutConv2 {
         let (r2, c2) = (grow(r, 2, h), grow(c, 2, w));
         let (ri, ci) = ((r.start as i64, r.end as i64), (c.start as i64, c.end as i64));
         let tp = pad_to(t, &r2, &c2, (ri.0 - 2, ri.1 + 2), (ci.0 - 2, ci.1 + 2))?;
-        let y = self.bn.forward(&self.conv0.forward_valid(&tp)?)?;
-        let y = candle_nn::ops::leaky_relu(&y, 0.01)?;
+        let y = self.conv0.forward_fused(&tp, Some(&self.bn), None, conv::Act::Leaky(0.01), true)?;
         // y holds rows r.start-1 .. r.end+1; outside the map the whole-map conv sees zeros
         let (r1, c1) = (grow(r, 1, h), grow(c, 1, w));
         let y = y.narrow(2, (r1.start as i64 - (ri.0 - 1)) as usize, r1.len())?;

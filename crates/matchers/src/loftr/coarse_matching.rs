@@ -39,8 +39,10 @@ pub fn fast_exp(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const C1: f32 = 0.693_359_4;
     const C2: f32 = -2.121_944_4e-4;
+    // round to nearest with the 1.5 * 2^23 trick (vectorises without SSE4.1 `roundps`)
+    const MAGIC: f32 = 12_582_912.0;
     let x = x.clamp(-87.3, 88.3);
-    let n = (x * LOG2E + 0.5).floor();
+    let n = (x * LOG2E + MAGIC) - MAGIC;
     let r = x - n * C1 - n * C2;
     let mut p = 1.987_569_1e-4f32;
     p = p * r + 1.398_199_9e-3;
@@ -67,8 +69,91 @@ fn sim_tile(f0: &Tensor, f1t: &Tensor, r0: usize, r1: usize, temperature: f32) -
     Ok(v)
 }
 
-/// Pass 1: softmax statistics. `f0` (L, C), `f1` (S, C), already divided by sqrt(C).
+// Hot loops; compiled twice (baseline and AVX2+FMA, picked at run time). Rust does not
+// contract `a * b + c` into FMA, so both give the same bits.
+#[inline(always)]
+fn row_stats_body(row: &[f32]) -> (f32, f32) {
+    let m = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+    let mut acc = [0f32; 8];
+    let ch = row.chunks_exact(8);
+    let rem = ch.remainder();
+    for c in ch {
+        for k in 0..8 {
+            acc[k] += fast_exp(c[k] - m);
+        }
+    }
+    let mut z: f32 = acc.iter().sum();
+    for &x in rem {
+        z += fast_exp(x - m);
+    }
+    (m, z)
+}
+
+#[inline(always)]
+fn col_acc_body(cs: &mut [f32], cm: &[f32], row: &[f32]) {
+    for ((c, &m), &x) in cs.iter_mut().zip(cm).zip(row) {
+        *c += fast_exp(x - m);
+    }
+}
+
+#[inline(always)]
+fn conf_row_body(conf: &mut [f32], row: &[f32], m: f32, iz: f32, cm: &[f32], ic: &[f32]) {
+    for (((c, &x), &cmx), &icx) in conf.iter_mut().zip(row).zip(cm).zip(ic) {
+        *c = fast_exp(x - m) * iz * (fast_exp(x - cmx) * icx);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn row_stats_avx2(row: &[f32]) -> (f32, f32) {
+    row_stats_body(row)
+}
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn col_acc_avx2(cs: &mut [f32], cm: &[f32], row: &[f32]) {
+    col_acc_body(cs, cm, row)
+}
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn conf_row_avx2(conf: &mut [f32], row: &[f32], m: f32, iz: f32, cm: &[f32], ic: &[f32]) {
+    conf_row_body(conf, row, m, iz, cm, ic)
+}
+
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        static F: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *F.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+fn row_stats(row: &[f32]) -> (f32, f32) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        return unsafe { row_stats_avx2(row) };
+    }
+    row_stats_body(row)
+}
+fn col_acc(cs: &mut [f32], cm: &[f32], row: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        return unsafe { col_acc_avx2(cs, cm, row) };
+    }
+    col_acc_body(cs, cm, row)
+}
+fn conf_row(conf: &mut [f32], row: &[f32], m: f32, iz: f32, cm: &[f32], ic: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        return unsafe { conf_row_avx2(conf, row, m, iz, cm, ic) };
+    }
+    conf_row_body(conf, row, m, iz, cm, ic)
+}
+
+/// Pass 1: softmax statistics. `f0` (L, C), `f1t` (C, S), already divided by sqrt(C).
 pub fn dual_softmax_stats(f0: &Tensor, f1t: &Tensor, temperature: f32) -> Result<DualSoftmaxStats> {
+    use rayon::prelude::*;
     let l = f0.dim(0)?;
     let s = f1t.dim(1)?;
     let mut st = DualSoftmaxStats {
@@ -78,34 +163,44 @@ pub fn dual_softmax_stats(f0: &Tensor, f1t: &Tensor, temperature: f32) -> Result
         col_sum: vec![0.0; s],
     };
     let tr = tile_rows(s);
-    let mut tmax = vec![f32::NEG_INFINITY; s];
+    let cblk = 256;
     let mut r0 = 0;
     while r0 < l {
         let r1 = (r0 + tr).min(l);
         let v = sim_tile(f0, f1t, r0, r1, temperature)?;
-        tmax.iter_mut().for_each(|m| *m = f32::NEG_INFINITY);
-        for (ri, row) in v.chunks_exact(s).enumerate() {
-            let m = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-            let z: f32 = row.iter().map(|&x| fast_exp(x - m)).sum();
-            st.row_max[r0 + ri] = m;
-            st.row_sum[r0 + ri] = z;
-            for (t, &x) in tmax.iter_mut().zip(row) {
-                *t = t.max(x);
-            }
-        }
-        // online column log-sum-exp
-        for j in 0..s {
-            let nm = st.col_max[j].max(tmax[j]);
-            if st.col_max[j] != nm {
-                st.col_sum[j] *= fast_exp(st.col_max[j] - nm);
-                st.col_max[j] = nm;
-            }
-        }
-        for row in v.chunks_exact(s) {
-            for ((cs, &cm), &x) in st.col_sum.iter_mut().zip(&st.col_max).zip(row) {
-                *cs += fast_exp(x - cm);
-            }
-        }
+        // rows: exact max and sum
+        st.row_max[r0..r1]
+            .par_iter_mut()
+            .zip(st.row_sum[r0..r1].par_iter_mut())
+            .zip(v.par_chunks_exact(s))
+            .for_each(|((m, z), row)| {
+                let (a, b) = row_stats(row);
+                *m = a;
+                *z = b;
+            });
+        // columns: online log-sum-exp, blocks of columns in parallel
+        st.col_max.par_chunks_mut(cblk).zip(st.col_sum.par_chunks_mut(cblk)).enumerate().for_each(
+            |(bi, (cm, cs))| {
+                let j0 = bi * cblk;
+                let nb = cm.len();
+                let mut tmax = vec![f32::NEG_INFINITY; nb];
+                for row in v.chunks_exact(s) {
+                    for (t, &x) in tmax.iter_mut().zip(&row[j0..j0 + nb]) {
+                        *t = t.max(x);
+                    }
+                }
+                for j in 0..nb {
+                    let nm = cm[j].max(tmax[j]);
+                    if cm[j] != nm {
+                        cs[j] *= fast_exp(cm[j] - nm);
+                        cm[j] = nm;
+                    }
+                }
+                for row in v.chunks_exact(s) {
+                    col_acc(cs, cm, &row[j0..j0 + nb]);
+                }
+            },
+        );
         r0 = r1;
     }
     Ok(st)
@@ -119,33 +214,54 @@ pub struct ConfMax {
 }
 
 pub fn conf_max(f0: &Tensor, f1t: &Tensor, temperature: f32, st: &DualSoftmaxStats) -> Result<ConfMax> {
+    use rayon::prelude::*;
     let l = f0.dim(0)?;
     let s = f1t.dim(1)?;
     let mut out = ConfMax { row_max: vec![0.0; l], row_arg: vec![0; l], col_max: vec![0.0; s] };
     let inv_col: Vec<f32> = st.col_sum.iter().map(|z| 1.0 / z).collect();
     let tr = tile_rows(s);
-    let mut conf = vec![0f32; s];
     let mut r0 = 0;
     while r0 < l {
         let r1 = (r0 + tr).min(l);
         let v = sim_tile(f0, f1t, r0, r1, temperature)?;
-        for (ri, row) in v.chunks_exact(s).enumerate() {
-            let i = r0 + ri;
-            let (m, iz) = (st.row_max[i], 1.0 / st.row_sum[i]);
-            for (((c, &x), &cm), &ic) in conf.iter_mut().zip(row).zip(&st.col_max).zip(&inv_col) {
-                *c = fast_exp(x - m) * iz * (fast_exp(x - cm) * ic);
-            }
-            let (mut best, mut arg) = (f32::NEG_INFINITY, 0);
-            for (j, &c) in conf.iter().enumerate() {
-                if c > best {
-                    best = c;
-                    arg = j;
+        let nchunks = rayon::current_num_threads().max(1);
+        let per = (r1 - r0).div_ceil(nchunks);
+        let parts: Vec<(Vec<f32>, Vec<(f32, usize)>)> = v
+            .par_chunks(per * s)
+            .map(|rows| {
+                let mut cmax = vec![0f32; s];
+                let mut conf = vec![0f32; s];
+                let mut rm = vec![];
+                for (ri, row) in rows.chunks_exact(s).enumerate() {
+                    let _ = ri;
+                    rm.push((0.0, 0));
+                    let last = rm.len() - 1;
+                    let i = r0 + (rows.as_ptr() as usize - v.as_ptr() as usize) / 4 / s + last;
+                    conf_row(&mut conf, row, st.row_max[i], 1.0 / st.row_sum[i], &st.col_max, &inv_col);
+                    let (mut best, mut arg) = (f32::NEG_INFINITY, 0);
+                    for (j, &c) in conf.iter().enumerate() {
+                        if c > best {
+                            best = c;
+                            arg = j;
+                        }
+                    }
+                    rm[last] = (best, arg);
+                    for (m, &c) in cmax.iter_mut().zip(&conf) {
+                        *m = m.max(c);
+                    }
                 }
+                (cmax, rm)
+            })
+            .collect();
+        let mut i = r0;
+        for (cmax, rm) in parts {
+            for (m, c) in out.col_max.iter_mut().zip(cmax) {
+                *m = m.max(c);
             }
-            out.row_max[i] = best;
-            out.row_arg[i] = arg;
-            for (cm, &c) in out.col_max.iter_mut().zip(&conf) {
-                *cm = cm.max(c);
+            for (b, a) in rm {
+                out.row_max[i] = b;
+                out.row_arg[i] = a;
+                i += 1;
             }
         }
         r0 = r1;
@@ -160,7 +276,10 @@ pub fn conf_rows(f0: &Tensor, f1t: &Tensor, temperature: f32, st: &DualSoftmaxSt
     for &i in rows {
         let v = sim_tile(f0, f1t, i, i + 1, temperature)?;
         let (m, iz) = (st.row_max[i], 1.0 / st.row_sum[i]);
-        res.push((0..s).map(|j| fast_exp(v[j] - m) * iz * (fast_exp(v[j] - st.col_max[j]) * (1.0 / st.col_sum[j]))).collect());
+        let inv_col: Vec<f32> = st.col_sum.iter().map(|z| 1.0 / z).collect();
+        let mut conf = vec![0f32; s];
+        conf_row(&mut conf, &v, m, iz, &st.col_max, &inv_col);
+        res.push(conf);
     }
     Ok(res)
 }

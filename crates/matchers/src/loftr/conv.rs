@@ -4,9 +4,201 @@
 
 use candle_core::{Result, Tensor};
 
+/// What follows the convolution, fused into its output pass (same arithmetic order as
+/// PyTorch's separate ops): `y * scale + shift` (eval BatchNorm), `+ residual`, activation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Act {
+    None,
+    Relu,
+    Leaky(f32),
+}
+
+pub struct Epilogue<'a> {
+    pub bn: Option<(&'a [f32], &'a [f32])>,
+    pub residual: Option<&'a Tensor>,
+    pub act: Act,
+}
+
+impl Epilogue<'_> {
+    pub const NONE: Epilogue<'static> = Epilogue { bn: None, residual: None, act: Act::None };
+}
+
+fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
+    let t = if t.is_contiguous() { t.clone() } else { t.contiguous()? };
+    let (g, l) = t.storage_and_layout();
+    match &*g {
+        candle_core::Storage::Cpu(c) => {
+            let v = c.as_slice::<f32>()?;
+            f(&v[l.start_offset()..l.start_offset() + l.shape().elem_count()])
+        }
+        _ => candle_core::bail!("loftr conv: CPU tensors only"),
+    }
+}
+
+#[derive(Clone, Copy)]
+struct SendPtr(*mut f32);
+unsafe impl Send for SendPtr {}
+unsafe impl Sync for SendPtr {}
+
+/// Bias-free 2-D convolution, square kernel, zero padding, with a fused epilogue.
+/// Strips of output rows run in parallel (rayon); each does im2col into a small buffer (or
+/// reads the input directly for 1x1 stride-1 convs) and one single-threaded GEMM
+/// `weight (Cout, Cin k k) @ columns (Cin k k, pixels)` straight into the output.
+pub fn conv2d_fused(x: &Tensor, w: &Tensor, padding: usize, stride: usize, ep: &Epilogue) -> Result<Tensor> {
+    use rayon::prelude::*;
+    let (b, cin, h, wd) = x.dims4()?;
+    let (cout, cin_k, kh, kw) = w.dims4()?;
+    if cin != cin_k || kh != kw {
+        candle_core::bail!("conv2d: input {:?} kernel {:?}", x.dims(), w.dims());
+    }
+    let k = kh;
+    if h + 2 * padding < k || wd + 2 * padding < k {
+        candle_core::bail!("conv2d: input {h}x{wd} smaller than kernel {k}");
+    }
+    let oh = (h + 2 * padding - k) / stride + 1;
+    let ow = (wd + 2 * padding - k) / stride + 1;
+    let kk = cin * k * k;
+    let direct = k == 1 && stride == 1 && padding == 0;
+    // ~2 MB of columns per strip
+    let rows_per = ((512usize << 10) / (kk * ow).max(1)).clamp(1, oh);
+    let nstrips = oh.div_ceil(rows_per);
+    let mut out = vec![0f32; b * cout * oh * ow];
+    let res_t = match ep.residual {
+        Some(r) => Some(if r.is_contiguous() { r.clone() } else { r.contiguous()? }),
+        None => None,
+    };
+    let wv = w.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+    with_slice(x, |xv| {
+        let res_guard = res_t.as_ref().map(|r| r.storage_and_layout());
+        let res: Option<&[f32]> = match &res_guard {
+            Some((g, l)) => match &**g {
+                candle_core::Storage::Cpu(c) => {
+                    let v = c.as_slice::<f32>()?;
+                    Some(&v[l.start_offset()..l.start_offset() + b * cout * oh * ow])
+                }
+                _ => candle_core::bail!("loftr conv: CPU tensors only"),
+            },
+            None => None,
+        };
+        let op = SendPtr(out.as_mut_ptr());
+        (0..b * nstrips).into_par_iter().for_each_init(
+            || vec![0f32; if direct { 0 } else { kk * rows_per * ow }],
+            |col, job| {
+                let op = op;
+                let (bi, si) = (job / nstrips, job % nstrips);
+                let r0 = si * rows_per;
+                let r1 = (r0 + rows_per).min(oh);
+                let n = (r1 - r0) * ow;
+                let xb = &xv[bi * cin * h * wd..(bi + 1) * cin * h * wd];
+                let (rhs, rhs_rs) = if direct {
+                    (xb[r0 * wd..].as_ptr(), (h * wd) as isize)
+                } else {
+                    im2col(xb, cin, h, wd, k, stride, padding, r0, r1, ow, &mut col[..kk * n]);
+                    (col.as_ptr(), n as isize)
+                };
+                let plane = (oh * ow) as isize;
+                let dst = unsafe { op.0.add(bi * cout * oh * ow + r0 * ow) };
+                unsafe {
+                    gemm::gemm(
+                        cout,
+                        n,
+                        kk,
+                        dst,
+                        1,
+                        plane,
+                        false,
+                        wv.as_ptr(),
+                        1,
+                        kk as isize,
+                        rhs,
+                        1,
+                        rhs_rs,
+                        0.0,
+                        1.0,
+                        false,
+                        false,
+                        false,
+                        gemm::Parallelism::None,
+                    );
+                }
+                // epilogue on this strip
+                for co in 0..cout {
+                    let off = (bi * cout + co) * oh * ow + r0 * ow;
+                    let seg = unsafe { std::slice::from_raw_parts_mut(op.0.add(off), n) };
+                    if let Some((sc, sh)) = ep.bn {
+                        let (a, c) = (sc[co], sh[co]);
+                        seg.iter_mut().for_each(|v| *v = *v * a + c);
+                    }
+                    if let Some(r) = res {
+                        seg.iter_mut().zip(&r[off..off + n]).for_each(|(v, q)| *v = q + *v);
+                    }
+                    match ep.act {
+                        Act::None => {}
+                        Act::Relu => seg.iter_mut().for_each(|v| *v = v.max(0.0)),
+                        Act::Leaky(s) => seg.iter_mut().for_each(|v| {
+                            if *v < 0.0 {
+                                *v *= s
+                            }
+                        }),
+                    }
+                }
+            },
+        );
+        Ok(())
+    })?;
+    Tensor::from_vec(out, (b, cout, oh, ow), x.device())
+}
+
 /// Bias-free 2-D convolution, square kernel, zero padding.
 pub fn conv2d(x: &Tensor, w: &Tensor, padding: usize, stride: usize) -> Result<Tensor> {
-    x.conv2d(w, padding, stride, 1, 1)
+    conv2d_fused(x, w, padding, stride, &Epilogue::NONE)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn im2col(
+    x: &[f32],
+    cin: usize,
+    h: usize,
+    w: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+    r0: usize,
+    r1: usize,
+    ow: usize,
+    col: &mut [f32],
+) {
+    let n = (r1 - r0) * ow;
+    for ci in 0..cin {
+        let plane = &x[ci * h * w..(ci + 1) * h * w];
+        for ky in 0..k {
+            for kx in 0..k {
+                let row = &mut col[((ci * k + ky) * k + kx) * n..((ci * k + ky) * k + kx + 1) * n];
+                for (ri, oy) in (r0..r1).enumerate() {
+                    let dst = &mut row[ri * ow..(ri + 1) * ow];
+                    let iy = (oy * stride + ky) as isize - pad as isize;
+                    if iy < 0 || iy >= h as isize {
+                        dst.iter_mut().for_each(|v| *v = 0.0);
+                        continue;
+                    }
+                    let src = &plane[iy as usize * w..(iy as usize + 1) * w];
+                    if stride == 1 {
+                        // ix = ox + kx - pad
+                        let lo = pad.saturating_sub(kx).min(ow);
+                        let hi = (w + pad).saturating_sub(kx).min(ow).max(lo);
+                        dst[..lo].iter_mut().for_each(|v| *v = 0.0);
+                        dst[lo..hi].copy_from_slice(&src[lo + kx - pad..hi + kx - pad]);
+                        dst[hi..].iter_mut().for_each(|v| *v = 0.0);
+                    } else {
+                        for (ox, d) in dst.iter_mut().enumerate() {
+                            let ix = (ox * stride + kx) as isize - pad as isize;
+                            *d = if ix < 0 || ix >= w as isize { 0.0 } else { src[ix as usize] };
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Source index and weights of PyTorch's bilinear upsampling with `align_corners=True`

@@ -1,0 +1,63 @@
+//! LoFTR timing on the inputs of `tools/loftr_bench.py --prepare` (random full outdoor weights,
+//! same images, masks and boxes as the kornia timing). Not a criterion bench: one LoFTR pair at
+//! 1280x720 takes seconds, so it runs a few timed calls per configuration and prints JSON.
+//!
+//!   cargo bench -p mvassoc-matchers --bench loftr -- --size 1280x720 --mode full --runs 2
+//!   modes: full (match_pair, no masks), masked (match_pair with the overlap masks),
+//!          assoc (match_pair_in_boxes: masks and the 20 person boxes of view a)
+
+use std::path::Path;
+use std::time::Instant;
+
+use candle_core::Device;
+use mvassoc_matchers::loftr::{Loftr, LoftrConfig};
+use mvassoc_matchers::{Mask, Matcher};
+
+fn mask(p: &Path) -> Mask {
+    let g = image::open(p).unwrap().to_luma8();
+    Mask { width: g.width(), height: g.height(), data: g.as_raw().iter().map(|&v| v > 127).collect() }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let arg = |k: &str, d: &str| -> String {
+        args.iter().position(|a| a == k).and_then(|i| args.get(i + 1)).cloned().unwrap_or_else(|| d.to_string())
+    };
+    let dir = std::path::PathBuf::from(arg("--dir", "/work/loftr-bench"));
+    let size = arg("--size", "640x480");
+    let mode = arg("--mode", "full");
+    let runs: usize = arg("--runs", "2").parse().unwrap();
+    let weights = dir.join("loftr_outdoor_random.pt");
+    if !weights.exists() {
+        eprintln!("no {} (run tools/loftr_bench.py --prepare); nothing to do", weights.display());
+        return;
+    }
+    let mut cfg = LoftrConfig::default();
+    if let Some(t) = args.iter().position(|a| a == "--thr").and_then(|i| args.get(i + 1)) {
+        cfg.match_coarse.thr = t.parse().unwrap();
+    }
+    let model = Loftr::load(&weights, cfg, &Device::Cpu).unwrap();
+    let a = image::open(dir.join(format!("a_{size}.png"))).unwrap().to_luma8();
+    let b = image::open(dir.join(format!("b_{size}.png"))).unwrap().to_luma8();
+    let ma = mask(&dir.join(format!("mask_a_{size}.png")));
+    let mb = mask(&dir.join(format!("mask_b_{size}.png")));
+    let boxes: Vec<[f32; 4]> =
+        serde_json::from_str(&std::fs::read_to_string(dir.join(format!("boxes_{size}.json"))).unwrap()).unwrap();
+    let mut times = vec![];
+    let mut n = 0;
+    for _ in 0..runs {
+        let t = Instant::now();
+        let c = match mode.as_str() {
+            "full" => model.match_pair(&a, &b, None).unwrap(),
+            "masked" => model.match_pair(&a, &b, Some((&ma, &mb))).unwrap(),
+            "assoc" => model.match_pair_in_boxes(&a, &b, Some((&ma, &mb)), &boxes).unwrap(),
+            m => panic!("unknown mode {m}"),
+        };
+        times.push(t.elapsed().as_secs_f64());
+        n = c.len();
+    }
+    let best = times.iter().cloned().fold(f64::INFINITY, f64::min);
+    println!(
+        "{{\"impl\": \"candle\", \"size\": \"{size}\", \"mode\": \"{mode}\", \"times_s\": {times:?}, \"best_s\": {best:.3}, \"matches\": {n}}}"
+    );
+}

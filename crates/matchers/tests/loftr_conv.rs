@@ -1,0 +1,45 @@
+//! The LoFTR convolution kernel against candle's conv2d.
+
+use candle_core::{Device, Tensor};
+use mvassoc_matchers::loftr::conv;
+
+#[test]
+fn im2col_conv_matches_candle() {
+    let dev = Device::Cpu;
+    for &(cin, cout, k, s, h, w) in &[
+        (1usize, 8usize, 7usize, 2usize, 37usize, 50usize),
+        (5, 7, 3, 1, 19, 23),
+        (5, 7, 3, 2, 19, 23),
+        (6, 4, 1, 2, 17, 12),
+        (6, 4, 1, 1, 17, 12),
+    ] {
+        let x = Tensor::randn(0f32, 1.0, (2, cin, h, w), &dev).unwrap();
+        let wt = Tensor::randn(0f32, 1.0, (cout, cin, k, k), &dev).unwrap();
+        for pad in [k / 2, 0] {
+            let a = conv::conv2d(&x, &wt, pad, s).unwrap();
+            let b = x.conv2d(&wt, pad, s, 1, 1).unwrap();
+            assert_eq!(a.dims(), b.dims());
+            let d = (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
+            assert!(d < 1e-4, "k{k} s{s} p{pad}: {d}");
+        }
+    }
+}
+
+#[test]
+#[ignore = "timing"]
+fn conv_timing() {
+    let dev = Device::Cpu;
+    let x = Tensor::randn(0f32, 1.0, (1, 128, 360, 640), &dev).unwrap();
+    let wt = Tensor::randn(0f32, 1.0, (128, 128, 3, 3), &dev).unwrap();
+    let fl = 2.0 * 128.0 * 128.0 * 9.0 * 360.0 * 640.0;
+    for _ in 0..2 {
+        let t = std::time::Instant::now();
+        let _a = conv::conv2d(&x, &wt, 1, 1).unwrap();
+        let e = t.elapsed().as_secs_f64();
+        eprintln!("im2col: {e:.3}s {:.1} GFLOP/s", fl / e / 1e9);
+        let t = std::time::Instant::now();
+        let _b = x.conv2d(&wt, 1, 1, 1, 1).unwrap();
+        let e = t.elapsed().as_secs_f64();
+        eprintln!("candle: {e:.3}s {:.1} GFLOP/s", fl / e / 1e9);
+    }
+}

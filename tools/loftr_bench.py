@@ -1,0 +1,99 @@
+#!/usr/bin/env python3
+"""Time kornia's LoFTR on CPU (2 threads, random weights, full outdoor config) for the benchmark
+in BENCHMARKS.md ("## LoFTR"); the Rust side is crates/matchers/benches/loftr.rs on the same
+inputs. Run each configuration in its own process under /usr/bin/time -v for peak memory.
+
+  python tools/loftr_bench.py --prepare            # writes the inputs under /work/loftr-bench/
+  python tools/loftr_bench.py --size 1280x720 --mode full --runs 2
+  python tools/loftr_bench.py --size 1280x720 --mode masked --runs 2
+
+Inputs: the astronaut photo and a homography-warped copy (tools/loftr_fixtures.py), plus for
+the association setting a WILDTRACK-like synthetic frame description: overlap masks of a
+strong plane homography and 20 person-sized boxes in view a (boxes.json).
+"""
+import argparse
+import json
+import os
+import sys
+import time
+
+import cv2
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import loftr_fixtures as lf  # noqa: E402
+
+OUT = "/work/loftr-bench"
+
+
+def prepare():
+    os.makedirs(OUT, exist_ok=True)
+    rng = np.random.default_rng(7)
+    for w, h in ((640, 480), (1280, 720)):
+        a, b, _ = lf.make_pair(w, h)
+        cv2.imwrite(f"{OUT}/a_{w}x{h}.png", a)
+        cv2.imwrite(f"{OUT}/b_{w}x{h}.png", b)
+        # overlap of two oblique views of the ground: a strong homography
+        src = np.float32([[0, 0], [w, 0], [w, h], [0, h]])
+        dst = np.float32([[0.55 * w, 0.25 * h], [1.6 * w, 0.0 * h], [1.2 * w, 1.5 * h], [-0.05 * w, 1.0 * h]])
+        hm = cv2.getPerspectiveTransform(src, dst).astype(np.float64)
+        ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+        pts = np.stack([xs.ravel(), ys.ravel(), np.ones(w * h)])
+
+        def inside(hh):
+            q = hh @ pts
+            u, v = q[0] / q[2], q[1] / q[2]
+            return ((u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)).reshape(h, w)
+
+        m0, m1 = inside(hm), inside(np.linalg.inv(hm))
+        cv2.imwrite(f"{OUT}/mask_a_{w}x{h}.png", m0.astype(np.uint8) * 255)
+        cv2.imwrite(f"{OUT}/mask_b_{w}x{h}.png", m1.astype(np.uint8) * 255)
+        boxes = []
+        s = w / 1280
+        for _ in range(20):
+            bw, bh = rng.uniform(40, 90) * s, rng.uniform(120, 230) * s
+            x0, y0 = rng.uniform(0, w - bw), rng.uniform(0.25 * h, h - bh)
+            boxes.append([float(x0), float(y0), float(x0 + bw), float(y0 + bh)])
+        with open(f"{OUT}/boxes_{w}x{h}.json", "w") as f:
+            json.dump(boxes, f)
+        print(f"{w}x{h}: mask a {m0.mean():.2f}, mask b {m1.mean():.2f}, box area {sum((b[2]-b[0])*(b[3]-b[1]) for b in boxes)/(w*h):.2f}")
+    # the full-config random weights the Rust bench loads
+    model = lf.build(lf.copy.deepcopy(lf.default_cfg), 5, lf.make_pair(640, 480)[:2], 8.0)
+    torch.save({k: v.contiguous() for k, v in model.state_dict().items()}, f"{OUT}/loftr_outdoor_random.pt")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--prepare", action="store_true")
+    ap.add_argument("--size", default="640x480")
+    ap.add_argument("--mode", default="full", choices=["full", "masked"])
+    ap.add_argument("--runs", type=int, default=2)
+    a = ap.parse_args()
+    if a.prepare:
+        prepare()
+        return
+    torch.set_num_threads(2)
+    w, h = map(int, a.size.split("x"))
+    cfg = lf.copy.deepcopy(lf.default_cfg)
+    model = lf.LoFTR(pretrained=None, config=cfg)
+    model.load_state_dict(torch.load(f"{OUT}/loftr_outdoor_random.pt"))
+    model.eval()
+    rd = lambda p: torch.from_numpy(cv2.imread(p, cv2.IMREAD_GRAYSCALE)).float()[None, None] / 255.0
+    batch = {"image0": rd(f"{OUT}/a_{w}x{h}.png"), "image1": rd(f"{OUT}/b_{w}x{h}.png")}
+    if a.mode == "masked":
+        batch["mask0"] = torch.from_numpy(cv2.imread(f"{OUT}/mask_a_{w}x{h}.png", 0) > 127)[None]
+        batch["mask1"] = torch.from_numpy(cv2.imread(f"{OUT}/mask_b_{w}x{h}.png", 0) > 127)[None]
+    times = []
+    for _ in range(a.runs):
+        t = time.perf_counter()
+        with torch.inference_mode():
+            out = model(batch)
+        times.append(time.perf_counter() - t)
+    print(json.dumps({"impl": "kornia", "size": a.size, "mode": a.mode, "times_s": times,
+                      "best_s": min(times), "matches": int(out["confidence"].numel()),
+                      "torch": torch.__version__, "threads": torch.get_num_threads()}))
+
+
+if __name__ == "__main__":
+    main()
