@@ -169,7 +169,8 @@ pub fn render_frame(cfg: &SynthConfig, scene: &Scene, cameras: &[Camera], k: usi
     FrameRender { frame_id: fid, views, persons }
 }
 
-fn encode_png(img: &image::RgbImage, path: &Path) -> Result<Vec<u8>, SynthError> {
+/// PNG bytes of an image (fast deflate, fixed filter: deterministic).
+pub fn encode_png(img: &image::RgbImage, path: &Path) -> Result<Vec<u8>, SynthError> {
     use image::ImageEncoder;
     let mut buf = Vec::with_capacity(img.len() / 2);
     image::codecs::png::PngEncoder::new_with_quality(

@@ -1,0 +1,258 @@
+//! Acceptance tests of issue 3 at reduced size (the crate is unoptimised in
+//! the test profile): the reader reads the output, boxes hold the rendered
+//! people, boxes stand on the feet, geometric association works, output is
+//! deterministic, bad arguments and interrupted runs are handled.
+
+use mvassoc_datasets::{CameraIndex, Dataset, DatasetDescription, DatasetKind};
+use mvassoc_geometry::ImageSize;
+use mvassoc_synth::render::actors_at;
+use mvassoc_synth::{render_dataset, render_frame, SynthConfig};
+use std::path::Path;
+
+fn config(out: &Path, frames: usize, people: usize, size: ImageSize, cameras: &[usize]) -> SynthConfig {
+    SynthConfig { out: out.to_path_buf(), frames, people, seed: 7, size, cameras: cameras.to_vec() }
+}
+
+#[test]
+fn the_reader_reads_the_output_and_boxes_hold_the_people_and_stand_on_their_feet() {
+    let t = tempfile::tempdir().unwrap();
+    let size = ImageSize::new(480, 270);
+    let cfg = config(t.path(), 3, 25, size, &[0, 1, 2, 3, 4, 5, 6]);
+    let mut calls = Vec::new();
+    render_dataset(&cfg, |d, n| calls.push((d, n))).unwrap();
+    assert_eq!(calls.last(), Some(&(3, 3)), "progress reaches the end");
+
+    let ds = Dataset::open(t.path(), None).unwrap();
+    assert_eq!(ds.description.kind, DatasetKind::Wildtrack);
+    assert_eq!(ds.frames.iter().map(|f| f.0).collect::<Vec<_>>(), vec![0, 5, 10]);
+    assert_eq!(ds.num_cameras(), 7);
+    let desc = DatasetDescription::of(DatasetKind::Wildtrack);
+    let cams = cfg.cameras_at_size();
+    for (read, written) in ds.cameras.iter().zip(&cams) {
+        assert_eq!(read.size, size);
+        assert!((read.k - written.k).norm() < 1e-3 && (read.r - written.r).norm() < 1e-6 && (read.t - written.t).norm() < 1e-3);
+    }
+
+    let scene = cfg.scene();
+    let mut boxes_checked = 0;
+    let mut worst_containment: f64 = 1.0;
+    let mut worst_foot: f64 = 0.0;
+    for (k, &f) in ds.frames.iter().enumerate() {
+        let ann = ds.annotations(f).unwrap();
+        assert_eq!(ann.persons.len(), 25);
+        let fr = render_frame(&cfg, &scene, &cams, k, true);
+        let actors = actors_at(&scene, k);
+        for (c, view) in &fr.views {
+            let img = ds.load_image(CameraIndex(*c), f).unwrap();
+            assert_eq!(img.as_raw(), view.rgb.as_raw(), "written image is the rendered one");
+            let ids = view.person_ids.as_ref().unwrap();
+            let depth = view.depth.as_ref().unwrap();
+            assert!(depth.iter().all(|d| *d > 0.0));
+            for p in &ann.persons {
+                let i = p.person_id as usize;
+                // positionID is the foot's grid cell.
+                let g = desc.position_to_world(p.position_id).unwrap();
+                assert!((g.x - actors[i].cx).abs() <= 1.25 + 1e-9 && (g.y - actors[i].cy).abs() <= 1.25 + 1e-9);
+                let Some(b) = p.boxes[*c] else { continue };
+                boxes_checked += 1;
+                let (mut inside, mut total) = (0usize, 0usize);
+                for (idx, &id) in ids.iter().enumerate() {
+                    if id == i as i32 {
+                        total += 1;
+                        let (x, y) = ((idx % size.width as usize) as f64, (idx / size.width as usize) as f64);
+                        inside += b.contains(x, y) as usize;
+                    }
+                }
+                assert!(total > 0, "a box is only given to a visible person (C{}, person {i})", c + 1);
+                let frac = inside as f64 / total as f64;
+                worst_containment = worst_containment.min(frac);
+                assert!(frac >= 0.95, "C{}, frame {}, person {i}: box holds {:.1}% of its pixels", c + 1, f.0, 100.0 * frac);
+                let foot = cams[*c].project(&actors[i].foot()).unwrap();
+                let bc = b.bottom_centre();
+                let err = (foot - bc).norm();
+                worst_foot = worst_foot.max(err);
+                assert!(err <= 2.0, "C{}, person {i}: foot {foot} is {err:.2} px from the box bottom-centre {bc}", c + 1);
+            }
+            // Everybody who shows a fair number of pixels has a box.
+            for (i, &vis) in view.visible_pixels.iter().enumerate() {
+                if vis as f64 > 0.5 * view.unoccluded_pixels[i] as f64 && vis > 200 {
+                    assert!(ann.persons[i].boxes[*c].is_some(), "C{}, person {i} is plainly visible but has no box", c + 1);
+                }
+            }
+        }
+    }
+    eprintln!("{boxes_checked} boxes; worst containment {worst_containment:.3}; worst foot error {worst_foot:.2} px");
+    assert!(boxes_checked > 100, "only {boxes_checked} boxes");
+}
+
+#[test]
+fn geometric_association_finds_the_people_on_pairs_1_4_and_1_6() {
+    let t = tempfile::tempdir().unwrap();
+    let cfg = config(t.path(), 10, 25, ImageSize::new(960, 540), &[0, 3, 5]);
+    render_dataset(&cfg, |_, _| {}).unwrap();
+    let ds = Dataset::open(t.path(), None).unwrap();
+    assert_eq!(ds.frames.len(), 10);
+    let anns: Vec<_> = ds.frames.iter().map(|&f| ds.annotations(f).unwrap()).collect();
+    for (a, b) in [(0, 3), (0, 5)] {
+        let (mut tp, mut fp, mut fn_) = (0u64, 0u64, 0u64);
+        for ann in &anns {
+            let (ba, bb) = (ann.boxes_in(CameraIndex(a)), ann.boxes_in(CameraIndex(b)));
+            let pairs = geometric_pairs(&ds.cameras[a], &ba, &ds.cameras[b], &bb);
+            let ids_a: Vec<i64> = ba.iter().map(|(k, _)| ann.persons[*k].person_id).collect();
+            let ids_b: Vec<i64> = bb.iter().map(|(k, _)| ann.persons[*k].person_id).collect();
+            let positives = ids_a.iter().filter(|id| ids_b.contains(id)).count() as u64;
+            let t = pairs.iter().filter(|&&(i, j)| ids_a[i] == ids_b[j]).count() as u64;
+            tp += t;
+            fp += pairs.len() as u64 - t;
+            fn_ += positives - t;
+        }
+        let f1 = 2.0 * tp as f64 / (2 * tp + fp + fn_) as f64;
+        eprintln!("pair ({},{}): tp {tp} fp {fp} fn {fn_} F1 {f1:.4}", a + 1, b + 1);
+        assert!(tp >= 50, "too few people seen by both views");
+        assert!(f1 >= 0.97, "pair ({},{}): F1 {f1:.4}", a + 1, b + 1);
+    }
+}
+
+/// SPEC section 4's geometric association, written out here so that this
+/// crate's tests do not depend on the association crate: each box's
+/// bottom-centre back-projected to the ground Z = 0, G = exp(-d^2 / (2 s^2))
+/// with s = 50 cm, pairs taken greedily by decreasing G (each box once),
+/// kept when G >= tau = 0.05.
+fn geometric_pairs(
+    ca: &mvassoc_geometry::Camera,
+    ba: &[(usize, mvassoc_geometry::PixelBox)],
+    cb: &mvassoc_geometry::Camera,
+    bb: &[(usize, mvassoc_geometry::PixelBox)],
+) -> Vec<(usize, usize)> {
+    let foot = |c: &mvassoc_geometry::Camera, b: &mvassoc_geometry::PixelBox| c.back_project_to_plane(&b.bottom_centre(), 0.0);
+    let mut cand = Vec::new();
+    for (i, (_, x)) in ba.iter().enumerate() {
+        for (j, (_, y)) in bb.iter().enumerate() {
+            if let (Some(p), Some(q)) = (foot(ca, x), foot(cb, y)) {
+                let d2 = (p.x - q.x).powi(2) + (p.y - q.y).powi(2);
+                cand.push(((-d2 / (2.0 * 50.0 * 50.0)).exp(), i, j));
+            }
+        }
+    }
+    cand.sort_by(|x, y| y.0.total_cmp(&x.0));
+    let (mut used_a, mut used_b) = (vec![false; ba.len()], vec![false; bb.len()]);
+    let mut out = Vec::new();
+    for (g, i, j) in cand {
+        if g >= 0.05 && !used_a[i] && !used_b[j] {
+            used_a[i] = true;
+            used_b[j] = true;
+            out.push((i, j));
+        }
+    }
+    out
+}
+
+fn files(root: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push((p.strip_prefix(root).unwrap().display().to_string(), std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn the_same_seed_gives_byte_identical_output_and_another_seed_differs() {
+    let size = ImageSize::new(240, 135);
+    let (a, b, c) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    render_dataset(&config(a.path(), 2, 10, size, &[0, 4]), |_, _| {}).unwrap();
+    render_dataset(&config(b.path(), 2, 10, size, &[0, 4]), |_, _| {}).unwrap();
+    let mut other = config(c.path(), 2, 10, size, &[0, 4]);
+    other.seed = 8;
+    render_dataset(&other, |_, _| {}).unwrap();
+    let (fa, fb, fc) = (files(a.path()), files(b.path()), files(c.path()));
+    assert_eq!(fa.len(), 14 + 1 + 2 + 4, "7+7 calibrations, metadata, 2 annotations, 2x2 images");
+    assert!(fa.iter().all(|(n, _)| !n.contains(".tmp")), "no temporary file is left");
+    assert_eq!(fa, fb, "same arguments, same bytes");
+    for ((na, da), (nc, dc)) in fa.iter().zip(&fc) {
+        assert_eq!(na, nc);
+        if na.ends_with(".png") || na.starts_with("annotations") {
+            assert_ne!(da, dc, "{na} does not depend on the seed");
+        }
+    }
+}
+
+fn synth_bin() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_mvassoc-synth"))
+}
+
+#[test]
+fn bad_arguments_give_a_one_line_error() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("ds");
+    let file = t.path().join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let out_s = out.to_str().unwrap();
+    let under_file = file.join("sub");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--out", out_s, "--frames", "0"], "--frames must be at least 1"),
+        (vec!["--out", out_s, "--cameras", "1,9"], "camera 9 does not exist"),
+        (vec!["--out", out_s, "--cameras", "0"], "camera 0 does not exist"),
+        (vec!["--out", out_s, "--cameras", "x"], "'x' is not a camera number"),
+        (vec!["--out", out_s, "--size", "640"], "WxH"),
+        (vec!["--out", under_file.to_str().unwrap(), "--frames", "1"], "cannot create folder"),
+        (vec!["--out", file.to_str().unwrap(), "--frames", "1"], "not a folder"),
+    ];
+    for (args, want) in cases {
+        let o = synth_bin().args(&args).arg("--quiet").output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} succeeded");
+        assert!(err.contains(want), "{args:?}: {err}");
+        if !want.contains("WxH") {
+            // (Argument syntax errors are clap's, with a usage hint after them.)
+            assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: not one line: {err}");
+        }
+    }
+    assert!(!out.exists(), "nothing is written on a bad argument");
+}
+
+#[test]
+fn an_interrupted_run_leaves_no_half_written_image() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("ds");
+    let mut child = synth_bin()
+        .args(["--out", out.to_str().unwrap(), "--frames", "500", "--people", "10", "--size", "320x180", "--quiet"])
+        .spawn()
+        .unwrap();
+    // Wait until some frames exist, then kill it mid-run.
+    let ann = out.join("annotations_positions");
+    let start = std::time::Instant::now();
+    while std::fs::read_dir(&ann).map(|d| d.count()).unwrap_or(0) < 2 && start.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(137));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Every file that looks like an image is a whole image.
+    for c in 1..=7 {
+        for e in std::fs::read_dir(out.join(format!("Image_subsets/C{c}"))).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "png") {
+                let img = image::open(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+                assert_eq!((img.width(), img.height()), (320, 180));
+            }
+        }
+    }
+    // The reader sees only complete frames, and they all load.
+    let ds = Dataset::open(&out, None).unwrap();
+    assert!(ds.frames.len() >= 2 && ds.frames.len() < 500);
+    for &f in &ds.frames {
+        ds.annotations(f).unwrap();
+        for c in 0..7 {
+            ds.load_image(CameraIndex(c), f).unwrap();
+        }
+    }
+}
