@@ -20,6 +20,268 @@ struct Conv {
     stride: usize,
     padding: usize,
     relu: bool,
+    /// CPU path: `(c_out, c_in * k * k + 1)`, the flattened kernel with the bias
+    /// as its last column (multiplied by a row of ones in the im2col matrix).
+    wmat: Option<Tensor>,
+    /// CPU path for few-channel 3x3 layers: flattened kernel and bias for the
+    /// direct convolution.
+    direct: Option<(Vec<f32>, Vec<f32>)>,
+    k: usize,
+}
+
+/// 3x3 layers with at most this many `c_in * c_out` use the direct convolution
+/// on the CPU (measured faster than im2col + GEMM for every 3x3 layer of XFeat,
+/// see BENCHMARKS.md); the others use im2col + GEMM.
+const DIRECT_MAX_CHANNEL_PRODUCT: usize = usize::MAX;
+
+fn direct_max() -> usize {
+    // XFEAT_DIRECT_MAX overrides the threshold (for measurements).
+    std::env::var("XFEAT_DIRECT_MAX").ok().and_then(|v| v.parse().ok()).unwrap_or(DIRECT_MAX_CHANNEL_PRODUCT)
+}
+
+/// Raw output pointer shared by the row tasks of [`conv3x3_direct`] (each task
+/// writes disjoint rows).
+#[derive(Clone, Copy)]
+struct OutPtr(*mut f32);
+unsafe impl Send for OutPtr {}
+unsafe impl Sync for OutPtr {}
+impl OutPtr {
+    fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
+/// Output channels and columns computed together by the direct convolution's
+/// register-blocked inner kernel.
+const CO_BLK: usize = 8;
+const X_BLK: usize = 8;
+
+/// Everything one output row of the direct convolution needs.
+struct RowJob<'a> {
+    src: &'a [f32],
+    taps: &'a [(usize, usize)],
+    wr: &'a [f32],
+    bias: &'a [f32],
+    rl: usize,
+    s: usize,
+    cout: usize,
+    coutp: usize,
+    wo: usize,
+    wop: usize,
+    ho: usize,
+    relu: bool,
+    out: OutPtr,
+}
+
+/// AVX2/FMA version of [`row_kernel_generic`] with explicit intrinsics: eight
+/// 8-wide accumulators (8 output channels x 8 columns).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn row_kernel_avx2(j: &RowJob, y: usize) {
+    use std::arch::x86_64::*;
+    let row0 = y * j.s;
+    let src = j.src.as_ptr();
+    let wr = j.wr.as_ptr();
+    for cb in (0..j.coutp).step_by(CO_BLK) {
+        let mut x0 = 0;
+        while x0 < j.wop {
+            let mut acc = [_mm256_setzero_ps(); CO_BLK];
+            for (c, a) in acc.iter_mut().enumerate() {
+                *a = _mm256_set1_ps(j.bias.get(cb + c).copied().unwrap_or(0.0));
+            }
+            for (t, &(rb, co)) in j.taps.iter().enumerate() {
+                let o = (rb + row0) * j.rl + co + x0;
+                debug_assert!(o + X_BLK <= j.src.len());
+                let sv = _mm256_loadu_ps(src.add(o));
+                let wp = wr.add(t * j.coutp + cb);
+                acc[0] = _mm256_fmadd_ps(_mm256_broadcast_ss(&*wp), sv, acc[0]);
+                acc[1] = _mm256_fmadd_ps(_mm256_broadcast_ss(&*wp.add(1)), sv, acc[1]);
+                acc[2] = _mm256_fmadd_ps(_mm256_broadcast_ss(&*wp.add(2)), sv, acc[2]);
+                acc[3] = _mm256_fmadd_ps(_mm256_broadcast_ss(&*wp.add(3)), sv, acc[3]);
+                acc[4] = _mm256_fmadd_ps(_mm256_broadcast_ss(&*wp.add(4)), sv, acc[4]);
+                acc[5] = _mm256_fmadd_ps(_mm256_broadcast_ss(&*wp.add(5)), sv, acc[5]);
+                acc[6] = _mm256_fmadd_ps(_mm256_broadcast_ss(&*wp.add(6)), sv, acc[6]);
+                acc[7] = _mm256_fmadd_ps(_mm256_broadcast_ss(&*wp.add(7)), sv, acc[7]);
+            }
+            let n = X_BLK.min(j.wo - x0.min(j.wo));
+            let zero = _mm256_setzero_ps();
+            for (c, a) in acc.iter().enumerate().take(j.cout.saturating_sub(cb)) {
+                let v = if j.relu { _mm256_max_ps(*a, zero) } else { *a };
+                let dst = j.out.get().add(((cb + c) * j.ho + y) * j.wo + x0);
+                if n == X_BLK {
+                    _mm256_storeu_ps(dst, v);
+                } else {
+                    let mut tmp = [0f32; X_BLK];
+                    _mm256_storeu_ps(tmp.as_mut_ptr(), v);
+                    std::ptr::copy_nonoverlapping(tmp.as_ptr(), dst, n);
+                }
+            }
+            x0 += X_BLK;
+        }
+    }
+}
+
+/// Output row `y` of the direct convolution: `CO_BLK x X_BLK` accumulators
+/// over all taps (portable version).
+fn row_kernel_generic(j: &RowJob, y: usize) {
+    let row0 = y * j.s;
+    for cb in (0..j.coutp).step_by(CO_BLK) {
+        for x0 in (0..j.wop).step_by(X_BLK) {
+            let mut acc = [[0f32; X_BLK]; CO_BLK];
+            for (c, a) in acc.iter_mut().enumerate() {
+                *a = [j.bias.get(cb + c).copied().unwrap_or(0.0); X_BLK];
+            }
+            for (t, &(rb, co)) in j.taps.iter().enumerate() {
+                let o = (rb + row0) * j.rl + co + x0;
+                let sv: &[f32; X_BLK] = j.src[o..o + X_BLK].try_into().unwrap();
+                let wv: &[f32; CO_BLK] = j.wr[t * j.coutp + cb..t * j.coutp + cb + CO_BLK].try_into().unwrap();
+                for c in 0..CO_BLK {
+                    for i in 0..X_BLK {
+                        acc[c][i] += wv[c] * sv[i];
+                    }
+                }
+            }
+            let n = X_BLK.min(j.wo - x0.min(j.wo));
+            for (c, a) in acc.iter().enumerate().take(j.cout.saturating_sub(cb)) {
+                let co = cb + c;
+                // SAFETY: as in row_kernel_impl.
+                let dst = unsafe { std::slice::from_raw_parts_mut(j.out.get().add((co * j.ho + y) * j.wo + x0), n) };
+                for (d, &v) in dst.iter_mut().zip(a.iter()) {
+                    *d = if j.relu { v.max(0.0) } else { v };
+                }
+            }
+        }
+    }
+}
+
+fn pick_row_kernel() -> fn(&RowJob, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") && std::env::var_os("XFEAT_NO_AVX2").is_none() {
+        // SAFETY: only called on CPUs with AVX2 and FMA (checked here).
+        return |j, y| unsafe { row_kernel_avx2(j, y) };
+    }
+    row_kernel_generic
+}
+
+/// Direct 3x3 convolution, padding 1, stride 1 or 2, of a `(cin, h, w)` input:
+/// faster than im2col + GEMM when there are few channels. `wr` is the kernel
+/// laid out `[(ci * 3 + ky) * 3 + kx][co]` with `co` padded to `coutp` (a
+/// multiple of `CO_BLK`). Stride 2 reads the even and odd columns of the padded
+/// input from de-interleaved copies so that all reads are contiguous.
+#[allow(clippy::too_many_arguments)]
+fn conv3x3_direct_impl(x: &[f32], cin: usize, h: usize, w: usize, wr: &[f32], bias: &[f32], cout: usize, coutp: usize, s: usize, relu: bool) -> (Vec<f32>, usize, usize) {
+    use rayon::prelude::*;
+    let (ho, wo) = ((h - 1) / s + 1, (w - 1) / s + 1);
+    let wop = wo.div_ceil(X_BLK) * X_BLK;
+    let ph = h + 2;
+    // Source planes: for stride 1 one padded copy per channel (row length rl);
+    // for stride 2 an even-column and an odd-column copy per channel.
+    let rl = if s == 1 { (w + 2).max(wop + 2) } else { wop + 1 };
+    let nplanes = if s == 1 { cin } else { 2 * cin };
+    let mut src = vec![0f32; nplanes * ph * rl];
+    for ci in 0..cin {
+        for yy in 0..h {
+            let r = &x[(ci * h + yy) * w..(ci * h + yy + 1) * w];
+            if s == 1 {
+                let d = (ci * ph + yy + 1) * rl + 1;
+                src[d..d + w].copy_from_slice(r);
+            } else {
+                for (xx, &v) in r.iter().enumerate() {
+                    let p = xx + 1; // padded column
+                    let plane = 2 * ci + (p % 2);
+                    src[(plane * ph + yy + 1) * rl + p / 2] = v;
+                }
+            }
+        }
+    }
+    // Offset of tap (ci, ky, kx) relative to the start of output row y's source row.
+    let taps: Vec<(usize, usize)> = (0..cin * 9)
+        .map(|t| {
+            let (ci, ky, kx) = (t / 9, (t / 3) % 3, t % 3);
+            if s == 1 {
+                (ci * ph + ky, kx) // (row index base, column offset)
+            } else {
+                let plane = 2 * ci + (kx % 2);
+                (plane * ph + ky, kx / 2)
+            }
+        })
+        .collect();
+    let mut out = vec![0f32; cout * ho * wo];
+    let optr = OutPtr(out.as_mut_ptr());
+    let job = RowJob { src: &src, taps: &taps, wr, bias, rl, s, cout, coutp, wo, wop, ho, relu, out: optr };
+    let kernel: fn(&RowJob, usize) = pick_row_kernel();
+    (0..ho).into_par_iter().for_each(|y| kernel(&job, y));
+    (out, ho, wo)
+}
+
+
+#[allow(clippy::too_many_arguments)]
+fn conv3x3_direct(x: &[f32], cin: usize, h: usize, w: usize, wr: &[f32], bias: &[f32], s: usize, relu: bool) -> (Vec<f32>, usize, usize) {
+    let cout = bias.len();
+    let coutp = cout.div_ceil(CO_BLK) * CO_BLK;
+    conv3x3_direct_impl(x, cin, h, w, wr, bias, cout, coutp, s, relu)
+}
+
+/// `(c_out, c_in, 3, 3)` kernel to the direct convolution's `[tap][co]` layout.
+fn direct_layout(w: &[f32], cout: usize, cin: usize) -> Vec<f32> {
+    let coutp = cout.div_ceil(CO_BLK) * CO_BLK;
+    let mut wr = vec![0f32; cin * 9 * coutp];
+    for co in 0..cout {
+        for t in 0..cin * 9 {
+            wr[t * coutp + co] = w[co * cin * 9 + t];
+        }
+    }
+    wr
+}
+
+/// The contiguous f32 data of a CPU tensor, if it is one.
+fn with_cpu_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Option<R> {
+    let (st, l) = t.storage_and_layout();
+    match &*st {
+        candle_core::Storage::Cpu(cs) => {
+            let s = cs.as_slice::<f32>().ok()?;
+            let off = l.start_offset();
+            l.is_contiguous().then(|| f(&s[off..off + l.shape().elem_count()]))
+        }
+        _ => None,
+    }
+}
+
+/// im2col for a `k x k` convolution (padding `pad`, stride `s`) of a
+/// `(c, h, w)` input, plus a trailing row of ones for the bias:
+/// `(c * k * k + 1, ho * wo)`, row `ci * k * k + ky * k + kx`.
+fn im2col(x: &[f32], c: usize, h: usize, w: usize, k: usize, s: usize, pad: usize, ho: usize, wo: usize) -> Vec<f32> {
+    use rayon::prelude::*;
+    let n = ho * wo;
+    let rows = c * k * k;
+    let mut col = vec![0f32; (rows + 1) * n];
+    col[rows * n..].iter_mut().for_each(|v| *v = 1.0);
+    col[..rows * n].par_chunks_mut(n).enumerate().for_each(|(r, dst)| {
+        let ci = r / (k * k);
+        let ky = (r / k) % k;
+        let kx = r % k;
+        let plane = &x[ci * h * w..(ci + 1) * h * w];
+        for oy in 0..ho {
+            let iy = (oy * s + ky) as isize - pad as isize;
+            if iy < 0 || iy >= h as isize {
+                continue;
+            }
+            let src = &plane[iy as usize * w..(iy as usize + 1) * w];
+            let d = &mut dst[oy * wo..(oy + 1) * wo];
+            // valid ox: 0 <= ox * s + kx - pad < w
+            let lo = (pad.saturating_sub(kx) + s - 1) / s;
+            let hi = ((w + pad - kx + s - 1) / s).min(wo);
+            if s == 1 {
+                let a = lo + kx - pad;
+                d[lo..hi].copy_from_slice(&src[a..a + (hi - lo)]);
+            } else {
+                for (ox, dv) in d.iter_mut().enumerate().take(hi).skip(lo) {
+                    *dv = src[ox * s + kx - pad];
+                }
+            }
+        }
+    });
+    col
 }
 
 impl Conv {
@@ -31,17 +293,53 @@ impl Conv {
         let inv = (var + BN_EPS)?.sqrt()?.recip()?;
         let w = w.broadcast_mul(&inv.reshape((cout, 1, 1, 1))?)?.contiguous()?;
         let b = (mean.neg()? * &inv)?.reshape((1, cout, 1, 1))?;
-        Ok(Self { w, b, stride, padding, relu: true })
+        Self::finish(w, b, k, stride, padding, true)
     }
 
     /// A plain `nn.Conv2d(k=1)` with bias.
     fn plain1x1(vb: &VarBuilder, prefix: &str, cin: usize, cout: usize) -> candle_core::Result<Self> {
         let w = vb.get((cout, cin, 1, 1), &format!("{prefix}.weight"))?;
         let b = vb.get(cout, &format!("{prefix}.bias"))?.reshape((1, cout, 1, 1))?;
-        Ok(Self { w, b, stride: 1, padding: 0, relu: false })
+        Self::finish(w, b, 1, 1, 0, false)
+    }
+
+    fn finish(w: Tensor, b: Tensor, k: usize, stride: usize, padding: usize, relu: bool) -> candle_core::Result<Self> {
+        let wmat = if w.device().is_cpu() {
+            let cout = w.dim(0)?;
+            Some(Tensor::cat(&[w.reshape((cout, ()))?, b.reshape((cout, 1))?], 1)?.contiguous()?)
+        } else {
+            None
+        };
+        let (cout, cin) = (w.dim(0)?, w.dim(1)?);
+        let direct = if w.device().is_cpu() && k == 3 && padding == 1 && stride <= 2 && cin * cout <= direct_max() {
+            Some((direct_layout(&w.flatten_all()?.to_vec1::<f32>()?, cout, cin), b.flatten_all()?.to_vec1::<f32>()?))
+        } else {
+            None
+        };
+        Ok(Self { w, b, stride, padding, relu, wmat, direct, k })
     }
 
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        if let Some((wts, bias)) = &self.direct {
+            let (_, c, h, w) = x.dims4()?;
+            let r = with_cpu_slice(x, |xs| conv3x3_direct(xs, c, h, w, wts, bias, self.stride, self.relu));
+            if let Some((y, ho, wo)) = r {
+                return Tensor::from_vec(y, (1, bias.len(), ho, wo), x.device());
+            }
+        }
+        if let Some(wmat) = &self.wmat {
+            // CPU: im2col + one GEMM (bias folded in), measurably faster than
+            // candle's generic conv2d for these small-channel layers.
+            let (_, c, h, w) = x.dims4()?;
+            let (k, s, p) = (self.k, self.stride, self.padding);
+            let (ho, wo) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
+            if let Some(col) = with_cpu_slice(x, |xs| im2col(xs, c, h, w, k, s, p, ho, wo)) {
+                let col = Tensor::from_vec(col, (c * k * k + 1, ho * wo), x.device())?;
+                let y = wmat.matmul(&col)?;
+                let y = if self.relu { y.relu()? } else { y };
+                return y.reshape((1, (), ho, wo));
+            }
+        }
         let y = x.conv2d(&self.w, self.padding, self.stride, 1, 1)?.broadcast_add(&self.b)?;
         if self.relu {
             y.relu()
@@ -197,6 +495,33 @@ impl XFeatNet {
         Ok(NetOutput { feats: feats.squeeze(0)?, keypoint_logits: keypoint_logits.squeeze(0)?, heatmap: heatmap.squeeze(0)? })
     }
 
+    /// Per-stage wall times of one forward pass (for the profiling bench).
+    pub fn profile(&self, img: &Planes) -> candle_core::Result<Vec<(String, f64)>> {
+        let t = std::time::Instant::now();
+        let x = Tensor::from_vec(img.data.clone(), (1, 1, img.h, img.w), &self.device)?;
+        let mut out = vec![];
+        let mut lap = |name: &str, t: &mut std::time::Instant| {
+            out.push((name.to_string(), t.elapsed().as_secs_f64() * 1e3));
+            *t = std::time::Instant::now();
+        };
+        let mut t = t;
+        let mut y = x.clone();
+        for (bi, blk) in [&self.block1, &self.block2, &self.block3, &self.block4, &self.block5].iter().enumerate() {
+            for (li, l) in blk.iter().enumerate() {
+                y = l.forward(&y)?;
+                lap(&format!("block{}.{li} {:?}", bi + 1, y.dims()), &mut t);
+            }
+        }
+        let f = Tensor::zeros((1, 64, img.h / 8, img.w / 8), DType::F32, &self.device)?;
+        let g = seq(&self.block_fusion, &f)?;
+        lap("block_fusion", &mut t);
+        let _ = seq(&self.heatmap_head, &g)?;
+        lap("heatmap_head", &mut t);
+        let _ = seq(&self.keypoint_head, &f)?;
+        lap("keypoint_head", &mut t);
+        Ok(out)
+    }
+
     /// `F.interpolate(x, size, mode='bilinear', align_corners=False)` as two
     /// matrix products with the 1-D resampling matrices (runs on the device).
     fn upsample(&self, x: &Tensor, oh: usize, ow: usize) -> candle_core::Result<Tensor> {
@@ -226,4 +551,39 @@ pub fn softmax_last(x: &Tensor) -> candle_core::Result<Tensor> {
 pub fn load_pth(path: &std::path::Path, device: &Device) -> candle_core::Result<XFeatNet> {
     let vb = VarBuilder::from_pth(path, DType::F32, device)?;
     XFeatNet::load(&vb)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check(cin: usize, cout: usize, h: usize, w: usize, s: usize) {
+        let dev = Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (1, cin, h, w), &dev).unwrap();
+        let k = Tensor::randn(0f32, 1.0, (cout, cin, 3, 3), &dev).unwrap();
+        let b = Tensor::randn(0f32, 1.0, (cout,), &dev).unwrap();
+        let want = x.conv2d(&k, 1, s, 1, 1).unwrap().broadcast_add(&b.reshape((1, cout, 1, 1)).unwrap()).unwrap();
+        let want = want.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let wr = direct_layout(&k.flatten_all().unwrap().to_vec1::<f32>().unwrap(), cout, cin);
+        let xs = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let bs = b.to_vec1::<f32>().unwrap();
+        let (got, _, _) = conv3x3_direct(&xs, cin, h, w, &wr, &bs, s, false);
+        let d = want.iter().zip(&got).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        assert!(d < 1e-3, "cin {cin} cout {cout} {h}x{w} stride {s}: {d}");
+        // im2col + GEMM path
+        let col = im2col(&xs, cin, h, w, 3, s, 1, (h - 1) / s + 1, (w - 1) / s + 1);
+        let n = ((h - 1) / s + 1) * ((w - 1) / s + 1);
+        let col = Tensor::from_vec(col, (cin * 9 + 1, n), &dev).unwrap();
+        let wm = Tensor::cat(&[k.reshape((cout, ())).unwrap(), b.reshape((cout, 1)).unwrap()], 1).unwrap();
+        let got2 = wm.matmul(&col).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let d2 = want.iter().zip(&got2).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        assert!(d2 < 1e-3, "im2col: {d2}");
+    }
+
+    #[test]
+    fn direct_and_im2col_convolutions_match_candle() {
+        for &(cin, cout, h, w, s) in &[(1, 4, 16, 24, 1), (4, 8, 16, 24, 2), (3, 5, 7, 13, 1), (3, 5, 7, 13, 2), (24, 64, 10, 20, 2), (8, 8, 9, 9, 1)] {
+            check(cin, cout, h, w, s);
+        }
+    }
 }

@@ -1,0 +1,76 @@
+//! Wall and CPU time per iteration of the XFeat operations on two 1280x720
+//! images (same work as benches/xfeat.rs, without criterion), plus per-layer
+//! times of the forward pass. Usage:
+//! `cargo bench -p mvassoc-matchers --bench xfeat_profile -- [sparse|semidense|all|layers] [iters]`
+use std::path::PathBuf;
+use std::time::Instant;
+
+use candle_core::Device;
+use mvassoc_matchers::xfeat::{net, ops::Planes, XFeat, XFeatConfig, XFeatMode};
+
+/// Process CPU time (all threads), seconds, from /proc/self/stat (Linux).
+fn cpu_time() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let rest = s.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (ticks(11) + ticks(12)) / 100.0
+}
+
+fn image(name: &str) -> image::GrayImage {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/xfeat").join(name);
+    let g = image::open(p).expect("fixture").to_luma8();
+    image::imageops::resize(&g, 1280, 720, image::imageops::FilterType::Triangle)
+}
+
+fn time(label: &str, iters: usize, mut f: impl FnMut() -> usize) {
+    let n = f(); // warm-up
+    let mut walls = vec![];
+    let c0 = cpu_time();
+    for _ in 0..iters {
+        let t = Instant::now();
+        f();
+        walls.push(t.elapsed().as_secs_f64());
+    }
+    let cpu = (cpu_time() - c0) / iters as f64;
+    walls.sort_by(|a, b| a.total_cmp(b));
+    println!(
+        "{label}: median {:.1} ms, min {:.1} ms, cpu {:.1} ms/iter over {iters} ({n} outputs)",
+        walls[iters / 2] * 1e3,
+        walls[0] * 1e3,
+        cpu * 1e3
+    );
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
+    let what = args.first().cloned().unwrap_or_else(|| "all".into());
+    let iters: usize = args.get(1).and_then(|v| v.parse().ok()).unwrap_or(10);
+    let Some(w) = mvassoc_matchers::weights::cached_xfeat(None) else {
+        eprintln!("no cached XFeat weights");
+        return;
+    };
+    let a = image("astronaut_a.png");
+    let b = image("astronaut_b.png");
+    let sparse = XFeat::load(&w, XFeatConfig::with_mode(XFeatMode::Sparse), &Device::Cpu).unwrap();
+    let star = XFeat::load(&w, XFeatConfig::with_mode(XFeatMode::SemiDense), &Device::Cpu).unwrap();
+    if what == "sparse" || what == "all" {
+        time("sparse_detect_describe_pair_top4096", iters, || {
+            sparse.detect_and_compute(&a, 4096, None).unwrap().keypoints.len() + sparse.detect_and_compute(&b, 4096, None).unwrap().keypoints.len()
+        });
+        time("sparse_match_pair_top4096", iters, || sparse.match_sparse(&a, &b, None).unwrap().len());
+    }
+    if what == "semidense" || what == "all" {
+        time("semidense_xfeat_star_pair_top4096", iters, || star.match_semidense(&a, &b, None).unwrap().len());
+    }
+    if what == "layers" {
+        let n = net::load_pth(&w, &Device::Cpu).unwrap();
+        let img = Planes::new(1, 704, 1280, (0..704 * 1280).map(|i| ((i * 7919) % 255) as f32 / 255.0).collect());
+        let _ = n.profile(&img).unwrap();
+        let p = n.profile(&img).unwrap();
+        for (k, v) in &p {
+            println!("{k:40} {v:8.2} ms");
+        }
+        println!("total {:.1} ms", p.iter().map(|x| x.1).sum::<f64>());
+    }
+}
