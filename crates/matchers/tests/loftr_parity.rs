@@ -78,7 +78,9 @@ fn run(fx: &Fx, masked: bool) -> (LoftrOutput, Trace) {
     (o, tr)
 }
 
-fn check_all(fx: &Fx, crop: (usize, usize, usize)) {
+/// `conf_tol`: max-normalised confidence tolerance (1e-4 for the reduced config; the full
+/// config's sharper softmax, sims up to ~100, turns 2e-6 feature differences into ~1.3e-4).
+fn check_all(fx: &Fx, crop: (usize, usize, usize), conf_tol: f32) {
     let d = &fx.dir;
     for masked in [false, true] {
         let tag = if masked { "_masked" } else { "" };
@@ -95,7 +97,7 @@ fn check_all(fx: &Fx, crop: (usize, usize, usize)) {
                 check(&format!("backbone fine crop {k}"), &f32s(&c), &f32s(&fc.i(k..k + 1).unwrap()), 1e-4);
             }
             let st = f32s(&npy(d, "backbone_fine_stats"));
-            let both = Tensor::cat(&[tr.fine0.as_ref().unwrap(), tr.fine1.as_ref().unwrap()], 0).unwrap();
+            let both = Tensor::cat(&[tr.fine0.as_ref().unwrap(), tr.fine1.as_ref().unwrap()], 0).unwrap().to_dtype(candle_core::DType::F64).unwrap();
             let mine = [
                 f32s(&both.sum_all().unwrap())[0],
                 f32s(&both.abs().unwrap().sum_all().unwrap())[0],
@@ -142,7 +144,7 @@ fn check_all(fx: &Fx, crop: (usize, usize, usize)) {
                 None => assert!(rr.iter().all(|&v| v == 0.0), "masked row {gi} not zero in kornia"),
             }
         }
-        check(&format!("confidence rows{tag}"), &mine_rows, &ref_sel, 1e-4);
+        check(&format!("confidence rows{tag}"), &mine_rows, &ref_sel, conf_tol);
         // coarse match sets
         let ri = ints(&npy(d, &format!("i_ids{tag}")));
         let rj = ints(&npy(d, &format!("j_ids{tag}")));
@@ -150,7 +152,7 @@ fn check_all(fx: &Fx, crop: (usize, usize, usize)) {
         assert_eq!(o.j_ids, rj, "j_ids{tag}");
         eprintln!("{} coarse matches{tag} identical", ri.len());
         assert!(!ri.is_empty());
-        check(&format!("mconf{tag}"), &o.confidence, &f32s(&npy(d, &format!("mconf{tag}"))), 1e-4);
+        check(&format!("mconf{tag}"), &o.confidence, &f32s(&npy(d, &format!("mconf{tag}"))), conf_tol);
         // Per match the relative difference is larger: conf = exp(2 sim - ...) with sim up to
         // |<f0, f1>| / (C T) ~ 50, so a 1e-6 relative feature difference moves log(conf) by ~1e-4.
         let pm = o
@@ -160,7 +162,7 @@ fn check_all(fx: &Fx, crop: (usize, usize, usize)) {
             .map(|(a, b)| (a - b).abs() / b.abs())
             .fold(0f32, f32::max);
         eprintln!("mconf{tag}: max per-match relative difference {pm:.3e}");
-        assert!(pm <= 5e-4, "mconf per match {pm}");
+        assert!(pm <= 5.0 * conf_tol, "mconf per match {pm}");
         let k0 = f32s(&npy(d, &format!("kpts0{tag}")));
         let k1 = f32s(&npy(d, &format!("kpts1{tag}")));
         let mine0: Vec<f32> = o.keypoints0.iter().flatten().copied().collect();
@@ -218,7 +220,7 @@ fn position_encoding_both_settings() {
 #[test]
 fn reduced_config_parity() {
     let fx = fixture(red_dir(), "loftr_random.pt");
-    check_all(&fx, (20, 30, 32));
+    check_all(&fx, (20, 30, 32), 1e-4);
 }
 
 #[test]
@@ -235,5 +237,5 @@ fn full_outdoor_config_parity() {
         c.match_coarse.thr = fx.model.cfg.match_coarse.thr;
         c
     });
-    check_all(&fx, (40, 60, 32));
+    check_all(&fx, (40, 60, 32), 5e-4);
 }

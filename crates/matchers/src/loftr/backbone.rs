@@ -195,12 +195,17 @@ impl ResNetFpn82 {
     pub fn forward_fine(&self, c: &CoarseOut) -> Result<Tensor> {
         let (_, _, h2, w2) = c.x2.dims4()?;
         let (_, _, h1, w1) = c.x1.dims4()?;
-        let x2_out = self.layer2_outconv.forward(&c.x2)?;
+        // `outconv(skip) + up` in one pass (the epilogue adds the upsampled map)
         let up = conv::upsample2x_align_corners(&c.x3_out, h2, w2)?;
-        let x2_out = self.layer2_outconv2.forward(&(x2_out + up)?)?;
-        let x1_out = self.layer1_outconv.forward(&c.x1)?;
+        let t = self.layer2_outconv.forward_fused(&c.x2, None, Some(&up), conv::Act::None, false)?;
+        drop(up);
+        let x2_out = self.layer2_outconv2.forward(&t)?;
+        drop(t);
         let up = conv::upsample2x_align_corners(&x2_out, h1, w1)?;
-        self.layer1_outconv2.forward(&(x1_out + up)?)
+        drop(x2_out);
+        let t = self.layer1_outconv.forward_fused(&c.x1, None, Some(&up), conv::Act::None, false)?;
+        drop(up);
+        self.layer1_outconv2.forward(&t)
     }
 
     /// Both outputs `[coarse (B, C3, H/8, W/8), fine (B, C1, H/2, W/2)]` as kornia's forward.
@@ -261,9 +266,9 @@ impl ResNetFpn82 {
     ) -> Result<Tensor> {
         let (_, _, h, w) = skip.dims4()?;
         let (r2, c2) = (grow(r, 2, h), grow(c, 2, w));
-        let t = skip_conv.forward(&crop(skip, &r2, &c2)?)?;
         let up = conv::upsample2x_region(coarser, c_off, c_full, r2.clone(), c2.clone())?;
-        oc.forward_region(&(t + up)?, r, c, h, w)
+        let t = skip_conv.forward_fused(&crop(skip, &r2, &c2)?, None, Some(&up), conv::Act::None, false)?;
+        oc.forward_region(&t, r, c, h, w)
     }
 
     /// The fine (1/2) map on rows `r` / cols `c` only, with the values of [`Self::forward_fine`].

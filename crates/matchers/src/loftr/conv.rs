@@ -60,7 +60,8 @@ pub fn conv2d_fused(x: &Tensor, w: &Tensor, padding: usize, stride: usize, ep: &
     let kk = cin * k * k;
     let direct = k == 1 && stride == 1 && padding == 0;
     // ~2 MB of columns per strip
-    let rows_per = ((512usize << 10) / (kk * ow).max(1)).clamp(1, oh);
+    let budget: usize = std::env::var("LOFTR_COLBUF").ok().and_then(|v| v.parse().ok()).unwrap_or(512usize << 10);
+    let rows_per = (budget / (kk * ow).max(1)).clamp(1, oh);
     let nstrips = oh.div_ceil(rows_per);
     let mut out = vec![0f32; b * cout * oh * ow];
     let res_t = match ep.residual {
