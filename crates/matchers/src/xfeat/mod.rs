@@ -209,22 +209,81 @@ fn mutual_nn(dev: &Device, f0: &[f32], n0: usize, f1: &[f32], n1: usize, min_sim
     if n0 == 0 || n1 == 0 {
         return Ok(Vec::new());
     }
-    let run = || -> candle_core::Result<Vec<(usize, usize, f32)>> {
-        let a = Tensor::from_slice(f0, (n0, 64), dev)?;
-        let b = Tensor::from_slice(f1, (n1, 64), dev)?;
-        let sim = a.matmul(&b.t()?)?;
-        let m12 = sim.argmax(1)?.to_vec1::<u32>()?;
-        let best = sim.max(1)?.to_vec1::<f32>()?;
-        let m21 = sim.argmax(0)?.to_vec1::<u32>()?;
-        Ok((0..n0)
-            .filter_map(|i| {
-                let j = m12[i] as usize;
-                let keep = m21[j] as usize == i && (min_sim <= 0.0 || best[i] > min_sim);
-                keep.then_some((i, j, best[i]))
-            })
-            .collect())
+    let a = Tensor::from_slice(f0, (n0, 64), dev).map_err(model_err)?;
+    let b = Tensor::from_slice(f1, (n1, 64), dev).map_err(model_err)?;
+    let sim = a.matmul(&b.t().map_err(model_err)?).map_err(model_err)?;
+    let (m12, best, m21) = if dev.is_cpu() {
+        // One parallel pass over the similarity matrix for the row and column
+        // maxima (first index on ties, like torch.max / argmax).
+        let sim = sim.flatten_all().and_then(|t| t.to_vec1::<f32>()).map_err(model_err)?;
+        row_col_argmax(&sim, n0, n1)
+    } else {
+        let run = || -> candle_core::Result<_> {
+            Ok((
+                sim.argmax(1)?.to_vec1::<u32>()?.into_iter().map(|v| v as usize).collect::<Vec<_>>(),
+                sim.max(1)?.to_vec1::<f32>()?,
+                sim.argmax(0)?.to_vec1::<u32>()?.into_iter().map(|v| v as usize).collect::<Vec<_>>(),
+            ))
+        };
+        run().map_err(model_err)?
     };
-    run().map_err(model_err)
+    Ok((0..n0)
+        .filter_map(|i| {
+            let j = m12[i];
+            let keep = m21[j] == i && (min_sim <= 0.0 || best[i] > min_sim);
+            keep.then_some((i, j, best[i]))
+        })
+        .collect())
+}
+
+/// Row argmax, row max and column argmax of a row-major `n0 x n1` matrix.
+fn row_col_argmax(sim: &[f32], n0: usize, n1: usize) -> (Vec<usize>, Vec<f32>, Vec<usize>) {
+    use rayon::prelude::*;
+    let chunk = n0.div_ceil(rayon::current_num_threads().max(1) * 4).max(1);
+    let parts: Vec<(Vec<usize>, Vec<f32>, Vec<f32>, Vec<usize>)> = sim
+        .par_chunks(chunk * n1)
+        .enumerate()
+        .map(|(ci, rows)| {
+            let r0 = ci * chunk;
+            let nr = rows.len() / n1;
+            let mut am = Vec::with_capacity(nr);
+            let mut mx = Vec::with_capacity(nr);
+            let mut cbest = vec![f32::NEG_INFINITY; n1];
+            let mut carg = vec![0usize; n1];
+            for r in 0..nr {
+                let row = &rows[r * n1..(r + 1) * n1];
+                let (mut bj, mut bv) = (0usize, f32::NEG_INFINITY);
+                for (j, &v) in row.iter().enumerate() {
+                    if v > bv {
+                        bv = v;
+                        bj = j;
+                    }
+                    if v > cbest[j] {
+                        cbest[j] = v;
+                        carg[j] = r0 + r;
+                    }
+                }
+                am.push(bj);
+                mx.push(bv);
+            }
+            (am, mx, cbest, carg)
+        })
+        .collect();
+    let mut m12 = Vec::with_capacity(n0);
+    let mut best = Vec::with_capacity(n0);
+    let mut cbest = vec![f32::NEG_INFINITY; n1];
+    let mut m21 = vec![0usize; n1];
+    for (am, mx, cb, ca) in parts {
+        m12.extend(am);
+        best.extend(mx);
+        for j in 0..n1 {
+            if cb[j] > cbest[j] {
+                cbest[j] = cb[j];
+                m21[j] = ca[j];
+            }
+        }
+    }
+    (m12, best, m21)
 }
 
 impl XFeat {
