@@ -7,6 +7,7 @@
 use std::fmt;
 
 pub mod loftr;
+pub mod draw;
 pub mod weights;
 pub mod xfeat;
 
