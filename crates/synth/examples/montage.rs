@@ -19,8 +19,20 @@ fn main() {
     let t = std::time::Instant::now();
     let fr = render_frame(&cfg, &scene, &cams, k, false);
     eprintln!("rendered 7 views at {} in {:.2} s", cfg.size, t.elapsed().as_secs_f64());
-    // 4 x 2 tiles: C1..C7 and an empty (dark) tile.
+    // 4 x 2 tiles: C1..C7 and an overview from a virtual camera high above.
     let mut m = image::RgbImage::new(tile_w * 4, tile_h * 2);
+    let f = tile_w as f64 * 0.9;
+    let k_over = nalgebra::Matrix3::new(f, 0.0, tile_w as f64 / 2.0, 0.0, f, tile_h as f64 / 2.0, 0.0, 0.0, 1.0);
+    let over = mvassoc_geometry::Camera::look_at(
+        k_over,
+        mvassoc_geometry::WorldPoint::new(-2600.0, 900.0, 3200.0),
+        mvassoc_geometry::WorldPoint::new(300.0, 900.0, 0.0),
+        cfg.size,
+    )
+    .unwrap();
+    let actors = mvassoc_synth::render::actors_at(&scene, k);
+    let ov = mvassoc_synth::render::render_view(&scene.set, &actors, &over, &mvassoc_synth::Photometry::for_camera(seed, 0), 0, false);
+    image::imageops::replace(&mut m, &ov.rgb, (3 * tile_w) as i64, tile_h as i64);
     for (c, v) in &fr.views {
         let (tx, ty) = ((*c as u32 % 4) * tile_w, (*c as u32 / 4) * tile_h);
         image::imageops::replace(&mut m, &v.rgb, tx as i64, ty as i64);
@@ -50,7 +62,7 @@ fn main() {
         m.save(out).expect("write montage");
     } else {
         let f = std::fs::File::create(out).expect("create montage");
-        let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(std::io::BufWriter::new(f), 82);
+        let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(std::io::BufWriter::new(f), 75);
         enc.encode_image(&m).expect("write montage");
     }
 }

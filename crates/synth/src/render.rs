@@ -9,7 +9,7 @@
 //! vignetting and seeded sensor noise.
 
 use crate::scene::{Look, Pattern, Pose, Scene, Set};
-use crate::texture::{hash3, mix, noise2, noise3, scale, unit};
+use crate::texture::{floorf, hash3, mix, noise2, noise3, scale, unit};
 use image::RgbImage;
 use mvassoc_geometry::{Camera, WorldPoint};
 use nalgebra::Vector3;
@@ -314,14 +314,14 @@ impl<'a> Actor<'a> {
                 match l.pattern {
                     Pattern::Plain => l.shirt,
                     Pattern::Stripes(p) => {
-                        if (z as f32 / p).rem_euclid(1.0) < 0.5 {
+                        if fract(z as f32 / p) < 0.5 {
                             l.shirt
                         } else {
                             l.shirt2
                         }
                     }
                     Pattern::Checks(p) => {
-                        let a = (z as f32 / p).floor() as i32 + ((bu + bv) as f32 / p).floor() as i32;
+                        let a = floorf(z as f32 / p) as i32 + floorf((bu + bv) as f32 / p) as i32;
                         if a.rem_euclid(2) == 0 {
                             l.shirt
                         } else {
@@ -382,14 +382,14 @@ fn ground_albedo(x: f64, y: f64, fp: f32) -> [f32; 3] {
     let (xf, yf) = (x as f32, y as f32);
     let large = noise2(xf * (1.0 / 450.0), yf * (1.0 / 450.0), 11);
     let fine_w = (6.0 / fp).min(1.0);
-    let fine = (noise2(xf * 0.35, yf * 0.35, 12) - 0.5) * fine_w;
+    let fine = if fine_w > 0.05 { (noise2(xf * 0.35, yf * 0.35, 12) - 0.5) * fine_w } else { 0.0 };
     let mid = noise2(xf * (1.0 / 18.0), yf * (1.0 / 18.0), 13) - 0.5;
     if paved {
         // Running-bond pavers, 60 x 30 cm, each slightly different.
         let (tw, th) = (60.0f32, 30.0f32);
-        let row = (yf / th).floor();
+        let row = floorf(yf / th);
         let off = if (row as i32) & 1 == 1 { tw * 0.5 } else { 0.0 };
-        let col = ((xf + off) / tw).floor();
+        let col = floorf((xf + off) / tw);
         let (lx, ly) = ((xf + off) - col * tw, yf - row * th);
         let edge = lx.min(tw - lx).min(ly).min(th - ly);
         let h = hash3(col as i32, row as i32, 1, 21);
@@ -417,7 +417,7 @@ fn ground_albedo(x: f64, y: f64, fp: f32) -> [f32; 3] {
         // Asphalt with painted stripes.
         let g = 0.22 + 0.06 * large + 0.12 * fine + 0.05 * mid;
         let mut c = [g, g, g * 1.03];
-        let stripe = (xf / 250.0).rem_euclid(1.0) < 0.06 && (yf / 900.0).rem_euclid(1.0) < 0.5;
+        let stripe = fract(xf / 250.0) < 0.06 && fract(yf / 900.0) < 0.5;
         if stripe {
             c = mix(c, [0.8, 0.8, 0.75], 0.85);
         }
@@ -427,8 +427,8 @@ fn ground_albedo(x: f64, y: f64, fp: f32) -> [f32; 3] {
 
 fn facade_albedo(f: &crate::scene::Facade, s: f64, z: f64, wall: usize) -> [f32; 3] {
     let ls = s - f.s0;
-    let bay = (ls / f.bay).floor();
-    let fl = (z / f.floor).floor();
+    let bay = floorf((ls / f.bay) as f32) as f64;
+    let fl = floorf((z / f.floor) as f32) as f64;
     let (bx, bz) = ((ls - bay * f.bay) / f.bay, (z - fl * f.floor) / f.floor);
     let (sf, zf) = (s as f32, z as f32);
     let grain = 0.9 + 0.2 * noise2(sf * 0.3, zf * 0.3, 31 + wall as u32);
@@ -455,6 +455,11 @@ fn facade_albedo(f: &crate::scene::Facade, s: f64, z: f64, wall: usize) -> [f32;
         c = scale(c, 0.8); // floor ledges
     }
     c
+}
+
+#[inline]
+fn fract(x: f32) -> f32 {
+    x - floorf(x)
 }
 
 fn sky(d: &Vector3<f64>) -> [f32; 3] {
@@ -740,13 +745,17 @@ fn render_row(
         let (dxp, dyp) = (x as f32 - cxp, y as f32 - cyp);
         let vig = 1.0 - photo.vignetting * (dxp * dxp + dyp * dyp) * inv_r2;
         let k = light * photo.gain * vig * 255.0;
-        let hn = hash3(x as i32, y as i32, 0, fseed);
-        let lum_noise = (unit(hn) + unit(hn.rotate_left(13)) - 1.0) * 2.45 * photo.noise_sigma;
+        // Sensor noise: four triangular variates (luminance + 3 channels)
+        // from two hashes of the pixel, frame and camera.
+        let h1 = hash3(x as i32, y as i32, 0, fseed);
+        let h2 = hash3(x as i32, y as i32, 1, fseed);
+        let byte = |h: u32, k: u32| ((h >> (8 * k)) & 0xff) as f32 * (1.0 / 255.0);
+        let tri = |a: f32, b: f32| (a + b - 1.0) * 2.45 * photo.noise_sigma;
+        let lum_noise = 0.6 * tri(byte(h1, 0), byte(h1, 1));
+        let nz = [tri(byte(h1, 2), byte(h1, 3)) * 0.7, tri(byte(h2, 0), byte(h2, 1)) * 0.7, tri(byte(h2, 2), byte(h2, 3)) * 0.7];
         for ch in 0..3 {
-            let hc = hash3(x as i32, y as i32, ch as i32 + 1, fseed);
-            let nz = (unit(hc) + unit(hc.rotate_left(16)) - 1.0) * 1.7 * photo.noise_sigma;
-            let v = albedo[ch] * photo.white_balance[ch] * k + nz + lum_noise * 0.6;
-            out[x * 3 + ch] = v.round().clamp(0.0, 255.0) as u8;
+            let v = albedo[ch] * photo.white_balance[ch] * k + nz[ch] + lum_noise;
+            out[x * 3 + ch] = (v.clamp(0.0, 255.0) + 0.5) as u8;
         }
         if let Hit::Person(i, _, _) = hit {
             counts[i] += 1;

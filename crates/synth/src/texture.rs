@@ -23,6 +23,18 @@ pub fn unit(h: u32) -> f32 {
     (h >> 8) as f32 * (1.0 / 16_777_216.0)
 }
 
+/// `floor` without a libm call (the default x86-64 target has no SSE4.1
+/// `roundss`); exact for |x| < 2^31.
+#[inline]
+pub fn floorf(x: f32) -> f32 {
+    let i = x as i32 as f32;
+    if i > x {
+        i - 1.0
+    } else {
+        i
+    }
+}
+
 #[inline]
 fn smooth(t: f32) -> f32 {
     t * t * (3.0 - 2.0 * t)
@@ -36,7 +48,7 @@ fn lerp(a: f32, b: f32, t: f32) -> f32 {
 /// 2-D value noise in [0, 1), one lattice cell per unit.
 #[inline]
 pub fn noise2(x: f32, y: f32, seed: u32) -> f32 {
-    let (fx, fy) = (x.floor(), y.floor());
+    let (fx, fy) = (floorf(x), floorf(y));
     let (ix, iy) = (fx as i32, fy as i32);
     let (tx, ty) = (smooth(x - fx), smooth(y - fy));
     let a = unit(hash3(ix, iy, 0, seed));
@@ -49,7 +61,7 @@ pub fn noise2(x: f32, y: f32, seed: u32) -> f32 {
 /// 3-D value noise in [0, 1), one lattice cell per unit.
 #[inline]
 pub fn noise3(x: f32, y: f32, z: f32, seed: u32) -> f32 {
-    let (fx, fy, fz) = (x.floor(), y.floor(), z.floor());
+    let (fx, fy, fz) = (floorf(x), floorf(y), floorf(z));
     let (ix, iy, iz) = (fx as i32, fy as i32, fz as i32);
     let (tx, ty, tz) = (smooth(x - fx), smooth(y - fy), smooth(z - fz));
     let v = |dx: i32, dy: i32, dz: i32| unit(hash3(ix + dx, iy + dy, iz + dz, seed));
@@ -90,5 +102,8 @@ mod tests {
         }
         assert_ne!(noise2(0.5, 0.5, 1), noise2(0.5, 0.5, 2));
         assert_eq!(hash3(1, 2, 3, 4), hash3(1, 2, 3, 4));
+        for x in [-2.5f32, -2.0, -0.1, 0.0, 0.3, 1.0, 7.9, -1e6, 1e6] {
+            assert_eq!(floorf(x), x.floor());
+        }
     }
 }
