@@ -1,0 +1,209 @@
+//! The on-disk correspondence cache (SPEC §2: matching runs once per
+//! dataset, matcher, resolution, pair and frame; every configuration reuses
+//! it).
+//!
+//! One file per entry, written atomically, so an interrupted run loses only
+//! the entry in flight and resumes where it stopped. File format (version 1,
+//! little-endian):
+//!
+//! ```text
+//! b"MVACORR\0" | u32 version | u32 key length | key (UTF-8)
+//! | u64 count | count x (f32 pa.x, pa.y, pb.x, pb.y, confidence)
+//! | sha256 of all the bytes before it (32 bytes)
+//! ```
+//!
+//! The full key is stored and compared, so a foreign entry (a hash
+//! collision, a file copied from elsewhere) is never used; a bad checksum,
+//! truncation or wrong version means "recompute".
+
+use mvassoc_matchers::Correspondence;
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+
+const MAGIC: &[u8; 8] = b"MVACORR\0";
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Everything the correspondences of one (pair, frame) depend on.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct CacheKey(pub String);
+
+impl CacheKey {
+    /// `images`: a stamp per input image (path, length, modification time);
+    /// `matcher`: the matcher's fingerprint (weights hash + configuration);
+    /// `geometry`: working size, plane height and calibration hash (the masks).
+    pub fn new(images: [&str; 2], matcher: &str, geometry: &str) -> Self {
+        CacheKey(format!("v{FORMAT_VERSION}|a={}|b={}|matcher={matcher}|geometry={geometry}", images[0], images[1]))
+    }
+    fn file_name(&self) -> String {
+        hex(&Sha256::digest(self.0.as_bytes()))
+    }
+}
+
+/// What a lookup found.
+#[derive(Debug, PartialEq)]
+pub enum Lookup {
+    Hit(Vec<Correspondence>),
+    Miss,
+    /// An entry existed but was unusable (and will be overwritten); says why.
+    Invalid(String),
+}
+
+/// A folder of cache entries.
+#[derive(Clone, Debug)]
+pub struct CorrespondenceCache {
+    pub dir: PathBuf,
+}
+
+impl CorrespondenceCache {
+    /// The default folder: `$MVASSOC_CACHE_DIR`, else the XDG cache
+    /// (`$XDG_CACHE_HOME/mvassoc/correspondences`, `~/.cache/...`).
+    pub fn default_dir() -> PathBuf {
+        if let Some(d) = std::env::var_os("MVASSOC_CACHE_DIR") {
+            return PathBuf::from(d);
+        }
+        let base = std::env::var_os("XDG_CACHE_HOME")
+            .map(PathBuf::from)
+            .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+            .unwrap_or_else(|| PathBuf::from(".cache"));
+        base.join("mvassoc/correspondences")
+    }
+
+    pub fn new(dir: impl Into<PathBuf>) -> Self {
+        Self { dir: dir.into() }
+    }
+
+    pub fn path(&self, key: &CacheKey) -> PathBuf {
+        let name = key.file_name();
+        self.dir.join(&name[..2]).join(format!("{name}.mvc"))
+    }
+
+    pub fn get(&self, key: &CacheKey) -> Lookup {
+        let p = self.path(key);
+        match std::fs::read(&p) {
+            Ok(bytes) => match decode(&bytes, key) {
+                Ok(c) => Lookup::Hit(c),
+                Err(why) => Lookup::Invalid(format!("{}: {why}", p.display())),
+            },
+            Err(_) => Lookup::Miss,
+        }
+    }
+
+    pub fn put(&self, key: &CacheKey, corrs: &[Correspondence]) -> Result<(), mvassoc_datasets::DatasetError> {
+        let p = self.path(key);
+        mvassoc_datasets::io::create_dir_all(p.parent().unwrap())?;
+        mvassoc_datasets::io::write_atomic(&p, &encode(key, corrs))
+    }
+}
+
+pub fn encode(key: &CacheKey, corrs: &[Correspondence]) -> Vec<u8> {
+    let mut b = Vec::with_capacity(64 + key.0.len() + corrs.len() * 20);
+    b.extend_from_slice(MAGIC);
+    b.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    b.extend_from_slice(&(key.0.len() as u32).to_le_bytes());
+    b.extend_from_slice(key.0.as_bytes());
+    b.extend_from_slice(&(corrs.len() as u64).to_le_bytes());
+    for c in corrs {
+        for v in [c.pa[0], c.pa[1], c.pb[0], c.pb[1], c.confidence] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let digest = Sha256::digest(&b);
+    b.extend_from_slice(&digest);
+    b
+}
+
+pub fn decode(bytes: &[u8], key: &CacheKey) -> Result<Vec<Correspondence>, String> {
+    if bytes.len() < 8 + 4 + 4 + 8 + 32 || &bytes[..8] != MAGIC {
+        return Err("not a correspondence cache entry".into());
+    }
+    let (body, digest) = bytes.split_at(bytes.len() - 32);
+    if Sha256::digest(body).as_slice() != digest {
+        return Err("checksum mismatch (corrupted entry)".into());
+    }
+    let u32_at = |o: usize| u32::from_le_bytes(body[o..o + 4].try_into().unwrap());
+    let version = u32_at(8);
+    if version != FORMAT_VERSION {
+        return Err(format!("format version {version}, expected {FORMAT_VERSION}"));
+    }
+    let klen = u32_at(12) as usize;
+    let kend = 16 + klen;
+    if body.len() < kend + 8 {
+        return Err("truncated".into());
+    }
+    if &body[16..kend] != key.0.as_bytes() {
+        return Err("entry belongs to another key".into());
+    }
+    let n = u64::from_le_bytes(body[kend..kend + 8].try_into().unwrap()) as usize;
+    let data = &body[kend + 8..];
+    if data.len() != n * 20 {
+        return Err("length does not match its count".into());
+    }
+    let f = |o: usize| f32::from_le_bytes(data[o..o + 4].try_into().unwrap());
+    Ok((0..n)
+        .map(|k| {
+            let o = k * 20;
+            Correspondence { pa: [f(o), f(o + 4)], pb: [f(o + 8), f(o + 12)], confidence: f(o + 16) }
+        })
+        .collect())
+}
+
+/// A cheap identity of an input file: path, length and modification time.
+/// A re-rendered or replaced image changes it.
+pub fn file_stamp(p: &Path) -> String {
+    let canon = p.canonicalize().unwrap_or_else(|_| p.to_path_buf());
+    match std::fs::metadata(p) {
+        Ok(m) => {
+            let mtime = m
+                .modified()
+                .ok()
+                .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                .map_or(0, |d| d.as_nanos());
+            format!("{}:{}:{}", canon.display(), m.len(), mtime)
+        }
+        Err(_) => format!("{}:missing", canon.display()),
+    }
+}
+
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> Vec<Correspondence> {
+        vec![
+            Correspondence { pa: [1.5, 2.0], pb: [3.0, 4.25], confidence: 0.5 },
+            Correspondence { pa: [10.0, 20.0], pb: [30.0, 40.0], confidence: 1.0 },
+        ]
+    }
+
+    #[test]
+    fn round_trip_and_detection_of_bad_entries() {
+        let dir = tempfile::tempdir().unwrap();
+        let cache = CorrespondenceCache::new(dir.path());
+        let key = CacheKey::new(["a.png:1:2", "b.png:1:2"], "xfeat", "1280x720");
+        assert_eq!(cache.get(&key), Lookup::Miss);
+        cache.put(&key, &sample()).unwrap();
+        assert_eq!(cache.get(&key), Lookup::Hit(sample()));
+        // Flip one byte of the payload: detected.
+        let p = cache.path(&key);
+        let mut bytes = std::fs::read(&p).unwrap();
+        let mid = bytes.len() - 40;
+        bytes[mid] ^= 0x40;
+        std::fs::write(&p, &bytes).unwrap();
+        assert!(matches!(cache.get(&key), Lookup::Invalid(w) if w.contains("checksum")));
+        // Truncated: detected.
+        std::fs::write(&p, &bytes[..20]).unwrap();
+        assert!(matches!(cache.get(&key), Lookup::Invalid(_)));
+        // An entry written for another key, put in this key's place: detected.
+        let other = CacheKey::new(["a.png:1:2", "b.png:1:2"], "xfeat-other-config", "1280x720");
+        std::fs::write(&p, encode(&other, &sample())).unwrap();
+        assert!(matches!(cache.get(&key), Lookup::Invalid(w) if w.contains("another key")));
+        // Another matcher configuration never finds this entry.
+        cache.put(&key, &sample()).unwrap();
+        assert_eq!(cache.get(&other), Lookup::Miss);
+        assert!(cache.get(&key) == Lookup::Hit(sample()));
+    }
+}

@@ -1,0 +1,17 @@
+//! The paper's method run over a dataset (SPEC §1-§2): per camera pair the
+//! plane homography and overlap masks, matching at working resolution with
+//! an on-disk correspondence cache, box masses and affinities (M4, M5, G and
+//! their products), assignment, scoring, the 48-configuration sweep, and the
+//! figures and report files.
+//!
+//! Data flows one way: [`views`] (dataset frames at working resolution) ->
+//! [`pair`] (homography, masks) -> [`matching`] (cached correspondences) ->
+//! [`method`] (affinity, assignment, metrics) -> [`sweep`] / [`figures`].
+
+pub mod cache;
+pub mod figures;
+pub mod matching;
+pub mod method;
+pub mod pair;
+pub mod sweep;
+pub mod views;

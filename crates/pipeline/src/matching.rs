@@ -1,0 +1,123 @@
+//! The matching stage: correspondences for every (pair, frame), from the
+//! cache when a valid entry exists, else computed at working resolution
+//! inside the pair's overlap masks (SPEC §1.3-§1.4) and stored.
+
+use crate::cache::{file_stamp, hex, CacheKey, CorrespondenceCache, Lookup};
+use crate::pair::PairGeometry;
+use crate::views::{load_view, View};
+use anyhow::{Context, Result};
+use indicatif::ProgressBar;
+use mvassoc_datasets::{CameraIndex, Dataset, FrameId};
+use mvassoc_geometry::ImageSize;
+use mvassoc_matchers::{Correspondence, Matcher};
+use rayon::prelude::*;
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// How the matching stage runs.
+#[derive(Clone, Debug)]
+pub struct MatchingOptions {
+    pub size: ImageSize,
+    /// `None`: no cache (`--no-cache`).
+    pub cache: Option<CorrespondenceCache>,
+}
+
+/// What the matching stage did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct MatchStats {
+    pub computed: usize,
+    pub reused: usize,
+    /// Entries that existed but were corrupted or foreign, and were recomputed.
+    pub invalid: usize,
+}
+
+/// Correspondences indexed `[pair][frame]`.
+pub type PairCorrespondences = Vec<Vec<Vec<Correspondence>>>;
+
+fn geometry_stamp(g: &PairGeometry, size: ImageSize) -> String {
+    // The masks depend on both calibrations, the plane and the working size.
+    let calib = Sha256::digest(format!("{:?}|{:?}|{:?}", g.cam_a, g.cam_b, g.h_ab).as_bytes());
+    format!("{size}|h={}|masks=overlap|calib={}", g.plane_height, &hex(&calib)[..16])
+}
+
+/// Matches every pair on every frame. Frames run in parallel; within a
+/// frame each needed view is loaded once and shared by its pairs.
+pub fn match_all(
+    ds: &Dataset,
+    pairs: &[PairGeometry],
+    frames: &[FrameId],
+    matcher: &dyn Matcher,
+    opts: &MatchingOptions,
+    progress: &ProgressBar,
+) -> Result<(PairCorrespondences, MatchStats)> {
+    let fingerprint = matcher.fingerprint();
+    let stamps: Vec<String> = pairs.iter().map(|g| geometry_stamp(g, opts.size)).collect();
+    let (computed, reused, invalid) = (AtomicUsize::new(0), AtomicUsize::new(0), AtomicUsize::new(0));
+    let per_frame: Vec<Vec<Vec<Correspondence>>> = frames
+        .par_iter()
+        .map(|&f| -> Result<Vec<Vec<Correspondence>>> {
+            let keys: Vec<CacheKey> = pairs
+                .iter()
+                .zip(&stamps)
+                .map(|(g, stamp)| {
+                    let ia = file_stamp(&ds.image_path(g.a, f));
+                    let ib = file_stamp(&ds.image_path(g.b, f));
+                    CacheKey::new([&ia, &ib], &fingerprint, stamp)
+                })
+                .collect();
+            let mut out: Vec<Option<Vec<Correspondence>>> = vec![None; pairs.len()];
+            if let Some(cache) = &opts.cache {
+                for (k, key) in keys.iter().enumerate() {
+                    match cache.get(key) {
+                        Lookup::Hit(c) => {
+                            out[k] = Some(c);
+                            reused.fetch_add(1, Ordering::Relaxed);
+                            progress.inc(1);
+                        }
+                        Lookup::Miss => {}
+                        Lookup::Invalid(why) => {
+                            progress.println(format!("recomputing an unusable cache entry: {why}"));
+                            invalid.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+            }
+            let mut views: BTreeMap<CameraIndex, View> = BTreeMap::new();
+            for (k, g) in pairs.iter().enumerate() {
+                if out[k].is_some() {
+                    continue;
+                }
+                for c in [g.a, g.b] {
+                    if let std::collections::btree_map::Entry::Vacant(e) = views.entry(c) {
+                        e.insert(load_view(ds, c, f, opts.size)?);
+                    }
+                }
+                let (va, vb) = (&views[&g.a], &views[&g.b]);
+                let corrs = matcher
+                    .match_pair(&va.gray, &vb.gray, Some((&g.mask_a, &g.mask_b)))
+                    .with_context(|| format!("matching pair ({}) on frame {f}", g.label()))?;
+                if let Some(cache) = &opts.cache {
+                    cache.put(&keys[k], &corrs)?;
+                }
+                computed.fetch_add(1, Ordering::Relaxed);
+                progress.inc(1);
+                out[k] = Some(corrs);
+            }
+            Ok(out.into_iter().map(Option::unwrap).collect())
+        })
+        .collect::<Result<_>>()?;
+    // Transpose [frame][pair] -> [pair][frame].
+    let mut by_pair: PairCorrespondences = vec![Vec::with_capacity(frames.len()); pairs.len()];
+    for frame in per_frame {
+        for (k, c) in frame.into_iter().enumerate() {
+            by_pair[k].push(c);
+        }
+    }
+    let stats = MatchStats {
+        computed: computed.into_inner(),
+        reused: reused.into_inner(),
+        invalid: invalid.into_inner(),
+    };
+    Ok((by_pair, stats))
+}

@@ -1,0 +1,73 @@
+//! What a camera pair needs before matching: both cameras at working
+//! resolution, the paper's homography for the plane Z = h (SPEC §1.2), and
+//! the overlap masks (SPEC §1.3).
+
+use anyhow::{Context, Result};
+use mvassoc_datasets::{CameraIndex, Dataset};
+use mvassoc_geometry::{paper_homography, Camera, Homography, ImageSize, Pixel};
+use mvassoc_matchers::Mask;
+use rayon::prelude::*;
+
+/// A camera pair (a, b) at working resolution.
+#[derive(Clone, Debug)]
+pub struct PairGeometry {
+    pub a: CameraIndex,
+    pub b: CameraIndex,
+    pub cam_a: Camera,
+    pub cam_b: Camera,
+    /// Maps pixels of a to b for the plane Z = h (RANSAC fit on the grid).
+    pub h_ab: Homography,
+    pub h_ba: Homography,
+    pub mask_a: Mask,
+    pub mask_b: Mask,
+    /// Plane height in world units.
+    pub plane_height: f64,
+}
+
+impl PairGeometry {
+    pub fn new(ds: &Dataset, a: CameraIndex, b: CameraIndex, size: ImageSize, plane_height_cm: f64) -> Result<Self> {
+        let cam_a = ds.camera(a)?.scaled_to(size);
+        let cam_b = ds.camera(b)?.scaled_to(size);
+        let h = ds.description.cm(plane_height_cm);
+        let fit = paper_homography(&cam_a, &cam_b, &ds.description.grid_points(), h, 10.0)
+            .with_context(|| format!("pair ({},{})", a.one_based(), b.one_based()))?;
+        let h_ab = fit.homography;
+        let h_ba = h_ab.inverse().context("the pair's homography is not invertible")?;
+        let mask_a = overlap_mask(&cam_a, &cam_b, &h_ab, h);
+        let mask_b = overlap_mask(&cam_b, &cam_a, &h_ba, h);
+        Ok(Self { a, b, cam_a, cam_b, h_ab, h_ba, mask_a, mask_b, plane_height: h })
+    }
+
+    /// 1-based pair as the user writes it.
+    pub fn label(&self) -> String {
+        format!("{},{}", self.a.one_based(), self.b.one_based())
+    }
+}
+
+/// SPEC §1.3: pixels p of view `from` whose image `H p` lies inside view
+/// `to`. A homography alone cannot tell a plane point in front of the second
+/// camera from one behind it (both land at finite pixels), so a pixel also
+/// needs its ray to meet the plane in front of `from` and the plane point to
+/// be in front of `to`.
+pub fn overlap_mask(from: &Camera, to: &Camera, h: &Homography, plane_height: f64) -> Mask {
+    let (w, hgt) = (from.size.width, from.size.height);
+    let data: Vec<bool> = (0..hgt)
+        .into_par_iter()
+        .flat_map_iter(|y| {
+            (0..w).map(move |x| {
+                let p = Pixel::new(x as f64, y as f64);
+                let Some(world) = from.back_project_to_plane(&p, plane_height) else { return false };
+                if to.depth(&world) <= 0.0 {
+                    return false;
+                }
+                h.apply(&p).is_some_and(|q| to.size.contains(&q))
+            })
+        })
+        .collect();
+    Mask { width: w, height: hgt, data }
+}
+
+/// Fraction of `true` pixels.
+pub fn coverage(m: &Mask) -> f64 {
+    m.data.iter().filter(|&&v| v).count() as f64 / m.data.len().max(1) as f64
+}

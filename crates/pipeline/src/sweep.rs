@@ -1,0 +1,152 @@
+//! The paper's sweep (SPEC §2): theta x sigma x metric = 4 x 6 x 2 = 48
+//! configurations per pair, all from the same correspondences, and the best
+//! configuration per pair by micro F1 (the paper's Table 2).
+
+use crate::method::{Config, Method, PreparedPair};
+use mvassoc_assoc::report::paper_row;
+use rayon::prelude::*;
+use serde::Serialize;
+
+pub const THETAS: [f64; 4] = [0.0, 0.2, 0.4, 0.6];
+pub const SIGMAS: [f64; 6] = [0.0, 2.0, 5.0, 10.0, 20.0, 40.0];
+pub const METRICS: [Method; 2] = [Method::M4, Method::M5];
+
+/// One configuration on one pair.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct GridRow {
+    pub pair: [usize; 2],
+    pub metric: String,
+    pub theta: f64,
+    pub sigma: f64,
+    pub frames: usize,
+    pub tp: u64,
+    pub fp: u64,
+    #[serde(rename = "fn")]
+    pub fn_: u64,
+    pub precision: f64,
+    pub recall: f64,
+    pub f1: f64,
+}
+
+/// Evaluates all 48 configurations on every prepared pair; `base` supplies
+/// alpha, tau and the window. Rows are in (pair, metric, theta, sigma) order.
+pub fn sweep(prepared: &[PreparedPair], base: &Config) -> Vec<GridRow> {
+    let jobs: Vec<(usize, Method, f64, f64)> = (0..prepared.len())
+        .flat_map(|p| METRICS.into_iter().flat_map(move |m| THETAS.into_iter().flat_map(move |t| SIGMAS.into_iter().map(move |s| (p, m, t, s)))))
+        .collect();
+    jobs.par_iter()
+        .map(|&(p, metric, theta, sigma)| {
+            let cfg = Config { theta, sigma, ..*base };
+            let r = prepared[p].evaluate(metric, &cfg);
+            GridRow {
+                pair: r.pair,
+                metric: metric.to_string(),
+                theta,
+                sigma,
+                frames: r.frames,
+                tp: r.tp,
+                fp: r.fp,
+                fn_: r.fn_,
+                precision: r.precision,
+                recall: r.recall,
+                f1: r.f1,
+            }
+        })
+        .collect()
+}
+
+/// Per pair (in first-seen order) the row with the best F1; ties go to the
+/// first row in grid order (smaller theta, then smaller sigma, M4 before M5).
+pub fn best_per_pair(rows: &[GridRow]) -> Vec<GridRow> {
+    let mut best: Vec<GridRow> = Vec::new();
+    for r in rows {
+        match best.iter_mut().find(|b| b.pair == r.pair) {
+            Some(b) if r.f1 > b.f1 => *b = r.clone(),
+            Some(_) => {}
+            None => best.push(r.clone()),
+        }
+    }
+    best
+}
+
+/// `table2.md`: ours beside the paper's figures.
+pub fn table2_markdown(best: &[GridRow], title: &str) -> String {
+    let mut s = format!(
+        "{title}\n\n| pair | precision % | recall % | F1 % | theta | sigma | metric | frames | paper P % | paper R % | paper F1 % | paper config |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+    );
+    for r in best {
+        let p = paper_row(r.pair);
+        let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+        s.push_str(&format!(
+            "| {},{} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.pair[0],
+            r.pair[1],
+            100.0 * r.precision,
+            100.0 * r.recall,
+            100.0 * r.f1,
+            r.theta,
+            r.sigma,
+            r.metric,
+            r.frames,
+            f(p.map(|p| p.precision)),
+            f(p.map(|p| p.recall)),
+            f(p.map(|p| p.f1)),
+            p.map_or("-".to_string(), |p| format!("theta {} sigma {} {}", p.theta, p.sigma, p.metric)),
+        ));
+    }
+    s
+}
+
+/// `table2.csv`: the same columns, machine-readable.
+pub fn table2_csv(best: &[GridRow]) -> String {
+    let mut s = String::from("pair_a,pair_b,precision,recall,f1,theta,sigma,metric,frames,tp,fp,fn,paper_precision,paper_recall,paper_f1,paper_theta,paper_sigma,paper_metric\n");
+    for r in best {
+        let p = paper_row(r.pair);
+        let opt = |v: Option<String>| v.unwrap_or_default();
+        s.push_str(&format!(
+            "{},{},{:.6},{:.6},{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            r.pair[0], r.pair[1], r.precision, r.recall, r.f1, r.theta, r.sigma, r.metric, r.frames, r.tp, r.fp, r.fn_,
+            opt(p.map(|p| format!("{:.4}", p.precision / 100.0))),
+            opt(p.map(|p| format!("{:.4}", p.recall / 100.0))),
+            opt(p.map(|p| format!("{:.4}", p.f1 / 100.0))),
+            opt(p.map(|p| p.theta.to_string())),
+            opt(p.map(|p| p.sigma.to_string())),
+            opt(p.map(|p| p.metric.to_string())),
+        ));
+    }
+    s
+}
+
+/// `grid.csv`: every configuration of every pair.
+pub fn grid_csv(rows: &[GridRow]) -> String {
+    let mut s = String::from("pair_a,pair_b,metric,theta,sigma,frames,tp,fp,fn,precision,recall,f1\n");
+    for r in rows {
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{:.6},{:.6},{:.6}\n",
+            r.pair[0], r.pair[1], r.metric, r.theta, r.sigma, r.frames, r.tp, r.fp, r.fn_, r.precision, r.recall, r.f1
+        ));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(pair: [usize; 2], metric: &str, theta: f64, f1: f64) -> GridRow {
+        GridRow { pair, metric: metric.into(), theta, sigma: 0.0, frames: 1, tp: 0, fp: 0, fn_: 0, precision: f1, recall: f1, f1 }
+    }
+
+    #[test]
+    fn best_row_per_pair_with_first_on_ties() {
+        let rows = vec![row([1, 4], "M4", 0.0, 0.5), row([1, 4], "M5", 0.2, 0.7), row([1, 4], "M5", 0.4, 0.7), row([2, 3], "M4", 0.0, 0.1)];
+        let b = best_per_pair(&rows);
+        assert_eq!(b.len(), 2);
+        assert_eq!((b[0].metric.as_str(), b[0].theta), ("M5", 0.2));
+        let t = table2_markdown(&b, "# t");
+        assert!(t.contains("| 1,4 | 70.00 | 70.00 | 70.00 | 0.2 | 0 | M5 | 1 | 98.72 | 97.05 | 97.88 |"), "{t}");
+        assert_eq!(grid_csv(&rows).lines().count(), 5);
+        assert!(table2_csv(&b).lines().nth(1).unwrap().starts_with("1,4,0.700000"));
+        assert_eq!(THETAS.len() * SIGMAS.len() * METRICS.len(), 48);
+    }
+}
