@@ -63,15 +63,54 @@ def prepare():
     torch.save({k: v.contiguous() for k, v in model.state_dict().items()}, f"{OUT}/loftr_outdoor_random.pt")
 
 
+def run_all(rust_bin, runs):
+    """Interleave kornia and candle runs, each in its own process under /usr/bin/time -v."""
+    import re
+    import subprocess
+
+    plan = [
+        ("640x480", "full", "full"),
+        ("1280x720", "full", "full"),
+        ("1280x720", "masked", "masked"),
+        ("1280x720", "masked", "assoc"),
+    ]
+    rows = []
+    for size, kmode, rmode in plan:
+        for impl, cmd in (
+            ("kornia", [sys.executable, os.path.abspath(__file__), "--size", size, "--mode", kmode, "--runs", str(runs)]),
+            ("candle", [rust_bin, "--size", size, "--mode", rmode, "--runs", str(runs)]),
+        ):
+            if impl == "kornia" and rmode == "assoc":
+                continue
+            p = subprocess.run(["/usr/bin/time", "-v"] + cmd, capture_output=True, text=True)
+            line = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
+            rss = re.search(r"Maximum resident set size \(kbytes\): (\d+)", p.stderr)
+            r = json.loads(line[-1]) if line else {"impl": impl, "size": size, "mode": rmode, "error": p.stderr[-500:]}
+            r["max_rss_mb"] = int(rss.group(1)) / 1024 if rss else None
+            # CPU seconds of the whole process (model load included): robust to other load
+            ut = re.search(r"User time \(seconds\): ([\d.]+)", p.stderr)
+            st = re.search(r"System time \(seconds\): ([\d.]+)", p.stderr)
+            r["cpu_s"] = float(ut.group(1)) + float(st.group(1)) if ut and st else None
+            r["cmd"] = " ".join(cmd)
+            print(json.dumps(r), flush=True)
+            rows.append(r)
+    with open(f"{OUT}/results.json", "w") as f:
+        json.dump(rows, f, indent=1)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--prepare", action="store_true")
+    ap.add_argument("--all", metavar="RUST_BENCH_BINARY")
     ap.add_argument("--size", default="640x480")
     ap.add_argument("--mode", default="full", choices=["full", "masked"])
     ap.add_argument("--runs", type=int, default=2)
     a = ap.parse_args()
     if a.prepare:
         prepare()
+        return
+    if a.all:
+        run_all(a.all, a.runs)
         return
     torch.set_num_threads(2)
     w, h = map(int, a.size.split("x"))

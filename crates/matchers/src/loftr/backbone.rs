@@ -205,7 +205,10 @@ impl ResNetFpn82 {
         drop(x2_out);
         let t = self.layer1_outconv.forward_fused(&c.x1, None, Some(&up), conv::Act::None, false)?;
         drop(up);
-        self.layer1_outconv2.forward(&t)
+        let oc = &self.layer1_outconv2;
+        let y = oc.conv0.forward_fused(&t, Some(&oc.bn), None, conv::Act::Leaky(0.01), false)?;
+        drop(t);
+        oc.conv3.forward(&y)
     }
 
     /// Both outputs `[coarse (B, C3, H/8, W/8), fine (B, C1, H/2, W/2)]` as kornia's forward.

@@ -9,6 +9,15 @@
 //! - [`fine_preprocess`]: `FinePreprocess` (`loftr_module/fine_preprocess.py`);
 //! - [`fine_matching`]: `FineMatching` (`utils/fine_matching.py`).
 //!
+//! # Weights
+//! No weights are committed. [`Loftr::load`] reads the official `outdoor_ds.ckpt` (from the
+//! "Download" section of the README of the authors' repository, zju3dv/LoFTR) or kornia's
+//! `loftr_outdoor.ckpt` (what `kornia.feature.LoFTR("outdoor")` downloads into the torch hub
+//! cache, `~/.cache/torch/hub/checkpoints/`): Lightning-style files holding a `state_dict`,
+//! keys with or without a `matcher.` prefix. Plain state dicts (`torch.save(model.state_dict())`)
+//! and `.safetensors` files load too. Weights that do not fit the configuration fail with one
+//! error listing every missing, unexpected and mis-shaped tensor.
+//!
 //! # Coordinates
 //! kornia's `keypoints0/1` are `8 * (column, row)` of a coarse cell (plus the fine offset for
 //! image 1) "in the frame of the reference implementation, in which the pretrained models put
@@ -23,6 +32,16 @@
 //! (`mask[..., ::8, ::8]`), masked cells take no part in attention or matching, and border
 //! removal measures the valid extent from the coarse masks (`mask_border_with_padding`).
 //! Masked coarse tokens are dropped before the transformer instead of being zeroed.
+//!
+//! # Memory and the association setting
+//! The dual softmax is streamed in row tiles ([`coarse_matching`]): the `N0 x N1` confidence
+//! matrix (830 MB at 1280x720) is never materialised. [`Loftr::match_pair_in_boxes`] computes
+//! coarse tokens only inside the masks and the fine FPN branch (the 1/4 and 1/2 levels) only in
+//! the windows of coarse matches whose image-a point lies in a box; the result equals filtering
+//! [`Matcher::match_pair`]'s output by the boxes (tests/loftr_parity.rs).
+//!
+//! Image sizes need not be multiples of 8 (kornia 0.9's behaviour: ceil-sized maps, the FPN
+//! upsampling cropped to the skip size).
 
 pub mod backbone;
 pub mod coarse_matching;
@@ -289,29 +308,45 @@ impl Loftr {
     ) -> Result<LoftrOutput, MatchError> {
         let p = &self.parts;
         let bb = &p.backbone;
-        let c0 = bb.forward_coarse(img0)?;
-        let c1 = bb.forward_coarse(img1)?;
-        // Full runs compute the fine maps now; box-restricted runs after coarse matching.
-        let full_fine = |c: &CoarseOut| -> Result<Tensor, MatchError> { Ok(bb.forward_fine(c)?) };
-        let (mut fine0, mut fine1) = (None, None);
-        if boxes0.is_none() {
-            fine0 = Some(full_fine(&c0)?);
-            fine1 = Some(full_fine(&c1)?);
-        }
+        let prof = std::env::var_os("LOFTR_PROFILE").is_some();
+        let t_start = std::time::Instant::now();
+        let lap = |what: &str| {
+            if prof {
+                eprintln!("loftr {what}: {:.3}s", t_start.elapsed().as_secs_f64());
+            }
+        };
+        // One image at a time: backbone, then (full runs) the fine branch right away, keeping
+        // only the coarse map and the fine map, so that at most one image's 1/2-resolution
+        // intermediates are alive. Box-restricted runs keep the ResNet maps for later.
+        let want_trace = trace.is_some();
+        let mut side = |img: &Tensor| -> Result<(Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>), MatchError> {
+            let c = bb.forward_coarse(img)?;
+            if boxes0.is_some() {
+                return Ok((c.x3_out.clone(), Some(c), None, None));
+            }
+            let x3 = c.x3_out.clone();
+            let f = bb.forward_fine(&c)?;
+            drop(c);
+            let fm = FineMap::whole(&f)?;
+            Ok((x3, None, Some(fm), if want_trace { Some(f) } else { None }))
+        };
+        let (x3_0, c0, fm0, tf0) = side(img0)?;
+        let (x3_1, c1, fm1, tf1) = side(img1)?;
+        lap("backbone");
         if let Some(t) = trace.as_deref_mut() {
-            t.coarse0 = Some(c0.x3_out.clone());
-            t.coarse1 = Some(c1.x3_out.clone());
-            t.fine0 = fine0.clone();
-            t.fine1 = fine1.clone();
+            t.coarse0 = Some(x3_0.clone());
+            t.coarse1 = Some(x3_1.clone());
+            t.fine0 = tf0;
+            t.fine1 = tf1;
         }
-        let (_, cc, h0c, w0c) = c0.x3_out.dims4()?;
-        let (_, _, h1c, w1c) = c1.x3_out.dims4()?;
+        let (_, cc, h0c, w0c) = x3_0.dims4()?;
+        let (_, _, h1c, w1c) = x3_1.dims4()?;
         let tokens = |x: &Tensor, h: usize, w: usize| -> Result<Tensor, MatchError> {
             let pe = position_encoding::position_encoding(cc, h, w, self.cfg.coarse.temp_bug_fix, &self.device)?;
             Ok(x.squeeze(0)?.add(&pe)?.reshape((cc, h * w))?.t()?.contiguous()?)
         };
-        let t0 = tokens(&c0.x3_out, h0c, w0c)?;
-        let t1 = tokens(&c1.x3_out, h1c, w1c)?;
+        let t0 = tokens(&x3_0, h0c, w0c)?;
+        let t1 = tokens(&x3_1, h1c, w1c)?;
         let (cm0, cm1) = match pix_masks {
             Some((m0, m1)) => (Some(Self::coarse_mask(m0)), Some(Self::coarse_mask(m1))),
             None => (None, None),
@@ -336,6 +371,7 @@ impl Loftr {
         }
         let (f0, f1) = p.loftr_coarse.forward(&sel(&t0, &ids0, h0c * w0c)?, &sel(&t1, &ids1, h1c * w1c)?)?;
         let (f0, f1) = (f0.squeeze(0)?, f1.squeeze(0)?);
+        lap("coarse transformer");
         if let Some(t) = trace.as_deref_mut() {
             t.tr0 = Some((f0.clone(), ids0.clone()));
             t.tr1 = Some((f1.clone(), ids1.clone()));
@@ -345,6 +381,7 @@ impl Loftr {
         let border1 = coarse_matching::off_border(h1c, w1c, mc.border_rm, cm1.as_deref());
         let mut matches: Vec<CoarseMatch> =
             coarse_matching::coarse_match(&f0, &f1, &ids0, &ids1, &border0, &border1, mc.dsmax_temperature, mc.thr)?;
+        lap("coarse matching");
         if let Some(boxes) = boxes0 {
             matches.retain(|m| {
                 let (x, y) = (((m.i % w0c) * 8) as f32 - 0.5, ((m.i / w0c) * 8) as f32 - 0.5);
@@ -359,12 +396,12 @@ impl Loftr {
         let cells0: Vec<(usize, usize)> = matches.iter().map(|m| (m.i / w0c, m.i % w0c)).collect();
         let cells1: Vec<(usize, usize)> = matches.iter().map(|m| (m.j / w1c, m.j % w1c)).collect();
         let win = self.cfg.fine_window_size;
-        let (fm0, fm1) = match (fine0, fine1) {
-            (Some(a), Some(b)) => (FineMap::whole(&a)?, FineMap::whole(&b)?),
-            _ => (
-                bb.fine_regions(&c0, &cells0, stride, win)?,
-                bb.fine_regions(&c1, &cells1, stride, win)?,
-            ),
+        let (fm0, fm1) = match (fm0, fm1, &c0, &c1) {
+            (Some(a), Some(b), _, _) => (a, b),
+            (_, _, Some(c0), Some(c1)) => {
+                (bb.fine_regions(c0, &cells0, stride, win)?, bb.fine_regions(c1, &cells1, stride, win)?)
+            }
+            _ => unreachable!("fine maps or ResNet maps are kept"),
         };
         drop((c0, c1));
         let w0 = fm0.windows(&cells0, stride, win, &self.device)?;
@@ -386,6 +423,7 @@ impl Loftr {
             t.fine_tr = Some((fw0.clone(), fw1.clone()));
         }
         let (offs, stds) = fine_matching::fine_offsets(&fw0, &fw1)?;
+        lap("fine stage");
         let half = (win / 2) as f32 * self.cfg.resolution[1] as f32;
         let sc = self.cfg.resolution[0] as f32;
         for (k, m) in matches.iter().enumerate() {
