@@ -19,6 +19,9 @@ fn main() {
     let t = std::time::Instant::now();
     let fr = render_frame(&cfg, &scene, &cams, k, false);
     eprintln!("rendered 7 views at {} in {:.2} s", cfg.size, t.elapsed().as_secs_f64());
+    if out == "none" {
+        return;
+    }
     // 4 x 2 tiles: C1..C7 and an overview from a virtual camera high above.
     let mut m = image::RgbImage::new(tile_w * 4, tile_h * 2);
     let f = tile_w as f64 * 0.9;
@@ -57,6 +60,9 @@ fn main() {
                 }
             }
         }
+    }
+    if out == "none" {
+        return;
     }
     if out.ends_with(".png") {
         m.save(out).expect("write montage");

@@ -383,7 +383,8 @@ fn ground_albedo(x: f64, y: f64, fp: f32) -> [f32; 3] {
     let large = noise2(xf * (1.0 / 450.0), yf * (1.0 / 450.0), 11);
     let fine_w = (6.0 / fp).min(1.0);
     let fine = if fine_w > 0.05 { (noise2(xf * 0.35, yf * 0.35, 12) - 0.5) * fine_w } else { 0.0 };
-    let mid = noise2(xf * (1.0 / 18.0), yf * (1.0 / 18.0), 13) - 0.5;
+    let mid_w = (40.0 / fp).min(1.0);
+    let mid = if mid_w > 0.05 { (noise2(xf * (1.0 / 18.0), yf * (1.0 / 18.0), 13) - 0.5) * mid_w } else { 0.0 };
     if paved {
         // Running-bond pavers, 60 x 30 cm, each slightly different.
         let (tw, th) = (60.0f32, 30.0f32);
@@ -483,6 +484,8 @@ struct ViewSetup<'a> {
     /// Culling rectangles (x0, x1, y0, y1) in pixels, inclusive.
     person_rects: Vec<Option<[i32; 4]>>,
     block_rects: Vec<Option<[i32; 4]>>,
+    /// Culling rectangles of the people's shadows on the ground.
+    shadow_rects: Vec<Option<[i32; 4]>>,
     o: Vector3<f64>,
     m0: Vector3<f64>,
     m1: Vector3<f64>,
@@ -546,6 +549,14 @@ pub fn render_view(
                         if i & 4 == 0 { b.min[2] } else { b.max[2] },
                     ));
                 }
+                rect_of(cam, &pts)
+            })
+            .collect(),
+        shadow_rects: actors
+            .iter()
+            .map(|a| {
+                let b = &a.shadow_box;
+                let pts = [(b[0], b[2]), (b[1], b[2]), (b[0], b[3]), (b[1], b[3])].map(|(x, y)| WorldPoint::new(x, y, 0.0));
                 rect_of(cam, &pts)
             })
             .collect(),
@@ -627,6 +638,12 @@ fn render_row(
         .enumerate()
         .filter_map(|(i, r)| r.filter(|r| yi >= r[2] && yi <= r[3]).map(|r| (i, r[0], r[1])))
         .collect();
+    let shadows: Vec<(usize, i32, i32)> = s
+        .shadow_rects
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| r.filter(|r| yi >= r[2] && yi <= r[3]).map(|r| (i, r[0], r[1])))
+        .collect();
     let row_d = s.m1 * y as f64 + s.m2;
     let o = s.o;
     let set = s.set;
@@ -689,7 +706,13 @@ fn render_row(
                 hit = Hit::Ground;
             }
         }
-        if best_t.is_infinite() || matches!(hit, Hit::Ground) {
+        let ground_outside = matches!(hit, Hit::Ground) && {
+            let (gx, gy) = (o.x + d.x * best_t, o.y + d.y * best_t);
+            gx <= set.x0 || gx >= set.x1 || gy <= set.y0 || gy >= set.y1
+        };
+        // The enclosure is convex and holds the camera: a ray whose ground
+        // point is inside it meets no facade first.
+        if best_t.is_infinite() || ground_outside {
             // The enclosure: where the ray leaves the rectangle.
             let tx = if d.x > 0.0 { (set.x1 - o.x) / d.x } else if d.x < 0.0 { (set.x0 - o.x) / d.x } else { f64::INFINITY };
             let ty = if d.y > 0.0 { (set.y1 - o.y) / d.y } else if d.y < 0.0 { (set.y0 - o.y) / d.y } else { f64::INFINITY };
@@ -713,7 +736,7 @@ fn render_row(
             Hit::Ground => {
                 let dn = d.norm();
                 let fp = (best_t * dn / s.focal / (-d.z / dn).max(0.05)) as f32;
-                let sh = s.actors.iter().any(|a| a.shadows(p.x, p.y));
+                let sh = shadows.iter().any(|&(i, x0, x1)| xi >= x0 && xi <= x1 && s.actors[i].shadows(p.x, p.y));
                 (ground_albedo(p.x, p.y, fp), Some(Vector3::z()), sh)
             }
             Hit::Wall(wall, k) => {

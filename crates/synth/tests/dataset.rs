@@ -256,3 +256,21 @@ fn an_interrupted_run_leaves_no_half_written_image() {
         }
     }
 }
+
+#[test]
+fn output_does_not_depend_on_the_number_of_threads() {
+    let cfg = config(Path::new("unused"), 2, 12, ImageSize::new(200, 112), &[0, 5]);
+    let scene = cfg.scene();
+    let cams = cfg.cameras_at_size();
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let a = one.install(|| render_frame(&cfg, &scene, &cams, 1, true));
+    let three = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
+    let b = three.install(|| render_frame(&cfg, &scene, &cams, 1, true));
+    assert_eq!(a.persons, b.persons);
+    for ((ca, va), (cb, vb)) in a.views.iter().zip(&b.views) {
+        assert_eq!(ca, cb);
+        assert_eq!(va.rgb.as_raw(), vb.rgb.as_raw());
+        assert_eq!(va.person_ids, vb.person_ids);
+        assert_eq!(va.visible_pixels, vb.visible_pixels);
+    }
+}
