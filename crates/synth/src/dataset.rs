@@ -196,6 +196,49 @@ fn check_writable(out: &Path) -> Result<(), SynthError> {
     Ok(())
 }
 
+/// Makes `out` ready: an empty or new folder is used as it is; a folder
+/// written by an earlier `mvassoc synth` run (it has [`METADATA_FILE`]) loses
+/// that run's frames first (annotations before images), so no frame of the
+/// old run can mix with the new one; any other non-empty folder is refused,
+/// so a real dataset is never overwritten.
+fn prepare_out(out: &Path) -> Result<(), SynthError> {
+    let read = |d: &Path| -> Result<Vec<PathBuf>, SynthError> {
+        Ok(std::fs::read_dir(d)
+            .map_err(|e| SynthError::Config(format!("{}: cannot list the output folder: {e}", d.display())))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .collect())
+    };
+    let entries = read(out)?;
+    if entries.is_empty() {
+        return Ok(());
+    }
+    if !out.join(METADATA_FILE).is_file() {
+        return Err(SynthError::Config(format!(
+            "{}: folder is not empty and was not written by mvassoc synth (no {METADATA_FILE}); choose a new or empty folder",
+            out.display()
+        )));
+    }
+    let frame_file = |p: &Path, ext: &str| {
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        name.starts_with(".tmp-")
+            || (p.extension().is_some_and(|e| e == ext) && p.file_stem().and_then(|s| s.to_str()).is_some_and(|s| s.parse::<u32>().is_ok()))
+    };
+    let mut dirs = vec![(out.join("annotations_positions"), "json")];
+    dirs.extend((1..=NUM_CAMERAS).map(|c| (out.join(format!("Image_subsets/C{c}")), "png")));
+    for (dir, ext) in dirs {
+        if !dir.is_dir() {
+            continue;
+        }
+        for p in read(&dir)? {
+            if p.is_file() && frame_file(&p, ext) {
+                std::fs::remove_file(&p)
+                    .map_err(|e| SynthError::Config(format!("{}: cannot remove the earlier run's file: {e}", p.display())))?;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Writes the calibrations (all seven cameras, at the configured size).
 fn write_calibrations(cfg: &SynthConfig, cameras: &[Camera]) -> Result<(), SynthError> {
     let desc = DatasetDescription::of(DatasetKind::Wildtrack);
@@ -230,10 +273,13 @@ fn write_metadata(cfg: &SynthConfig) -> Result<(), SynthError> {
 
 /// Renders and writes the whole dataset. `progress(done, total)` is called
 /// after each frame. Every file is written atomically (temporary file and
-/// rename), annotations last, so an interrupted run leaves only whole files.
+/// rename), a frame's annotations after its images, so an interrupted run
+/// leaves only whole files and every annotated frame has all its images.
+/// `out` must be new, empty, or an earlier output of this function.
 pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize)) -> Result<(), SynthError> {
     cfg.validate()?;
     check_writable(&cfg.out)?;
+    prepare_out(&cfg.out)?;
     let cameras = cfg.cameras_at_size();
     write_calibrations(cfg, &cameras)?;
     write_metadata(cfg)?;

@@ -205,6 +205,7 @@ fn bad_arguments_give_a_one_line_error() {
         (vec!["--out", out_s, "--size", "640"], "WxH"),
         (vec!["--out", under_file.to_str().unwrap(), "--frames", "1"], "cannot create folder"),
         (vec!["--out", file.to_str().unwrap(), "--frames", "1"], "not a folder"),
+        (vec!["--out", t.path().to_str().unwrap(), "--frames", "1"], "not empty and was not written by mvassoc synth"),
     ];
     for (args, want) in cases {
         let o = synth_bin().args(&args).arg("--quiet").output().unwrap();
@@ -274,3 +275,22 @@ fn output_does_not_depend_on_the_number_of_threads() {
         assert_eq!(va.visible_pixels, vb.visible_pixels);
     }
 }
+
+#[test]
+fn a_rerun_into_an_earlier_output_replaces_it_whole() {
+    let t = tempfile::tempdir().unwrap();
+    let size = ImageSize::new(160, 90);
+    render_dataset(&config(t.path(), 3, 5, size, &[0, 1]), |_, _| {}).unwrap();
+    let mut second = config(t.path(), 2, 5, size, &[1]);
+    second.seed = 9;
+    render_dataset(&second, |_, _| {}).unwrap();
+    let ds = Dataset::open(t.path(), None).unwrap();
+    assert_eq!(ds.frames.len(), 2, "the first run's third frame is gone");
+    assert_eq!(std::fs::read_dir(t.path().join("Image_subsets/C1")).unwrap().count(), 0, "C1 is not part of the second run");
+    let fresh = tempfile::tempdir().unwrap();
+    render_dataset(&SynthConfig { out: fresh.path().to_path_buf(), ..second.clone() }, |_, _| {}).unwrap();
+    for f in ["annotations_positions/00000005.json", "Image_subsets/C2/00000005.png", "mvassoc-synth.json"] {
+        assert_eq!(std::fs::read(t.path().join(f)).unwrap(), std::fs::read(fresh.path().join(f)).unwrap(), "{f}");
+    }
+}
+
