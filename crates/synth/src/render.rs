@@ -574,7 +574,8 @@ pub fn render_view(
     const BAND: usize = 8;
     let counts: Vec<u32> = {
         let rgb_chunks = rgb.par_chunks_mut(w * 3 * BAND);
-        let work = |(band, (rgb_band, mut id_band, mut depth_band)): (usize, (&mut [u8], Option<&mut [i32]>, Option<&mut [f32]>))| {
+        type Band<'b> = (usize, (&'b mut [u8], Option<&'b mut [i32]>, Option<&'b mut [f32]>));
+        let work = |(band, (rgb_band, mut id_band, mut depth_band)): Band| {
             let mut counts = vec![0u32; 2 * n];
             let rows = rgb_band.len() / (w * 3);
             for r in 0..rows {

@@ -179,7 +179,7 @@ pub fn random_look(rng: &mut ChaCha8Rng) -> Look {
         shirt2 = shirt.map(|v| if v > 0.4 { v * 0.35 } else { (v + 0.55).min(1.0) });
     }
     let pattern = match rng.random_range(0..9) {
-        0 | 1 | 2 => Pattern::Plain,
+        0..=2 => Pattern::Plain,
         3 => Pattern::Stripes(rng.random_range(6.0..14.0)),
         4 => Pattern::Checks(rng.random_range(5.0..10.0)),
         5 => Pattern::TwoTone(rng.random_range(0.45..0.7)),
