@@ -11,6 +11,23 @@
 //! - [`dataset`]: [`SynthConfig`], [`render_frame`] (in memory, with person-id
 //!   and depth buffers for tests) and [`render_dataset`] (atomic files);
 //! - [`cli`]: the `mvassoc synth` arguments.
+//!
+//! Conventions of the written dataset:
+//!
+//! - frames are 0.5 s apart, ids 0, 5, 10, ...; `personID` is the person's
+//!   index (stable over frames), `positionID` the grid cell of the feet;
+//! - a box is the projected body's horizontal extent mirrored about the
+//!   projected foot point, from the top of the head down to the foot point:
+//!   its bottom-centre is the foot (within rounding), like WILDTRACK's
+//!   cylinder-based boxes, and it includes occluded parts; a view gets all -1
+//!   when the body is (partly) behind the camera, the box misses the image,
+//!   or fewer than 10% of the body's pixels are visible;
+//! - calibrations are WILDTRACK's own, intrinsics scaled to `--size`;
+//!   `mvassoc-synth.json` at the root records the size and the rendered
+//!   cameras, and `Dataset::open` honours it. With `--cameras`, the other
+//!   views have no images and no boxes;
+//! - output depends only on the arguments (not on threads or time): the
+//!   same arguments give byte-identical files.
 
 pub mod calib;
 pub mod cli;
