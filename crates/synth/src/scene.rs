@@ -469,6 +469,21 @@ mod tests {
     }
 
     #[test]
+    fn some_people_dress_alike_but_not_all() {
+        let scene = build_scene(&wildtrack_cameras(), 25, 1, 0);
+        let close = |a: [f32; 3], b: [f32; 3]| a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum::<f32>() < 0.15;
+        let mut alike = 0;
+        for (i, a) in scene.looks.iter().enumerate() {
+            for b in &scene.looks[i + 1..] {
+                alike += close(a.shirt, b.shirt) as usize;
+            }
+        }
+        assert!(alike >= 3, "{alike} pairs of similar shirts");
+        let distinct = scene.looks.iter().filter(|a| scene.looks.iter().filter(|b| close(a.shirt, b.shirt)).count() == 1).count();
+        assert!(distinct >= 5, "only {distinct} people wear a shirt nobody else wears");
+    }
+
+    #[test]
     fn the_enclosure_holds_every_camera() {
         let cams = wildtrack_cameras();
         let s = build_scene(&cams, 3, 1, 1).set;
