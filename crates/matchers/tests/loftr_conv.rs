@@ -43,3 +43,29 @@ fn conv_timing() {
         eprintln!("candle: {e:.3}s {:.1} GFLOP/s", fl / e / 1e9);
     }
 }
+
+#[test]
+fn winograd_matches_im2col() {
+    let dev = Device::Cpu;
+    for &(cin, cout, h, w) in &[(8usize, 5usize, 13usize, 18usize), (16, 12, 20, 7), (9, 3, 3, 4)] {
+        let x = Tensor::randn(0f32, 1.0, (2, cin, h, w), &dev).unwrap();
+        let wt = Tensor::randn(0f32, 1.0, (cout, cin, 3, 3), &dev).unwrap();
+        let r = Tensor::randn(0f32, 1.0, (2, cout, h, w), &dev).unwrap();
+        let sc: Vec<f32> = (0..cout).map(|i| 0.5 + i as f32 * 0.1).collect();
+        let sh: Vec<f32> = (0..cout).map(|i| -0.2 + i as f32 * 0.05).collect();
+        let u = conv::winograd_weights(&wt).unwrap();
+        for pad in [1, 0] {
+            let ep = conv::Epilogue {
+                bn: Some((&sc, &sh)),
+                residual: if pad == 1 { Some(&r) } else { None },
+                act: conv::Act::Leaky(0.01),
+            };
+            let a = conv::conv3x3_winograd(&x, &u, cout, pad, &ep).unwrap();
+            let b = conv::conv2d_fused(&x, &wt, pad, 1, &ep).unwrap();
+            assert_eq!(a.dims(), b.dims());
+            let d = (a - &b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
+            let m = b.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
+            assert!(d / m < 1e-5, "pad {pad}: {d} / {m}");
+        }
+    }
+}

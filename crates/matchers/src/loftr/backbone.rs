@@ -40,25 +40,36 @@ impl BatchNorm {
     }
 }
 
-/// A bias-free `nn.Conv2d` (`conv1x1`, `conv3x3`, or the 7x7 stem).
+/// A bias-free `nn.Conv2d` (`conv1x1`, `conv3x3`, or the 7x7 stem). 3x3 stride-1 convs run
+/// as Winograd F(2x2, 3x3) (set `LOFTR_NO_WINOGRAD` for the im2col GEMM).
 #[derive(Clone, Debug)]
 pub struct Conv {
     pub weight: Tensor,
     pub stride: usize,
     pub padding: usize,
+    winograd: Option<std::sync::Arc<Vec<f32>>>,
+}
+
+fn use_winograd() -> bool {
+    std::env::var_os("LOFTR_NO_WINOGRAD").is_none()
 }
 
 impl Conv {
     pub fn load(vb: VarBuilder, cin: usize, cout: usize, k: usize, stride: usize) -> Result<Self> {
         let weight = vb.get((cout, cin, k, k), "weight")?;
-        Ok(Self { weight, stride, padding: k / 2 })
+        let winograd = if k == 3 && stride == 1 && cin >= 8 && weight.device().is_cpu() {
+            Some(std::sync::Arc::new(conv::winograd_weights(&weight)?))
+        } else {
+            None
+        };
+        Ok(Self { weight, stride, padding: k / 2, winograd })
     }
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        conv::conv2d(x, &self.weight, self.padding, self.stride)
+        self.forward_fused(x, None, None, conv::Act::None, false)
     }
     /// Unpadded ("valid") convolution, for crops that already carry their halo.
     pub fn forward_valid(&self, x: &Tensor) -> Result<Tensor> {
-        conv::conv2d(x, &self.weight, 0, self.stride)
+        self.forward_fused(x, None, None, conv::Act::None, true)
     }
     /// `act(bn(conv(x)) [+ residual])` in one pass.
     pub fn forward_fused(
@@ -70,7 +81,11 @@ impl Conv {
         valid: bool,
     ) -> Result<Tensor> {
         let ep = conv::Epilogue { bn: bn.map(|b| b.vecs()), residual, act };
-        conv::conv2d_fused(x, &self.weight, if valid { 0 } else { self.padding }, self.stride, &ep)
+        let pad = if valid { 0 } else { self.padding };
+        if let (Some(u), true) = (&self.winograd, use_winograd()) {
+            return conv::conv3x3_winograd(x, u, self.weight.dim(0)?, pad, &ep);
+        }
+        conv::conv2d_fused(x, &self.weight, pad, self.stride, &ep)
     }
 }
 

@@ -261,3 +261,201 @@ pub fn upsample_src_range(in_size: usize, r: &std::ops::Range<usize>) -> std::op
     let b = lin_weights(in_size, 2 * in_size, r.end - 1).1;
     a..b + 1
 }
+
+/// Winograd F(2x2, 3x3) weights `U = G g G^T`, laid out `(16, Cout, Cin)`.
+pub fn winograd_weights(w: &Tensor) -> Result<Vec<f32>> {
+    let (cout, cin, kh, kw) = w.dims4()?;
+    if kh != 3 || kw != 3 {
+        candle_core::bail!("winograd: 3x3 kernels only");
+    }
+    let g = w.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+    let gm = [[1.0f32, 0.0, 0.0], [0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.0, 0.0, 1.0]];
+    let mut u = vec![0f32; 16 * cout * cin];
+    for co in 0..cout {
+        for ci in 0..cin {
+            let k = &g[(co * cin + ci) * 9..(co * cin + ci + 1) * 9];
+            // t = G k (4x3), U = t G^T (4x4)
+            let mut t = [[0f32; 3]; 4];
+            for i in 0..4 {
+                for j in 0..3 {
+                    t[i][j] = gm[i][0] * k[j] + gm[i][1] * k[3 + j] + gm[i][2] * k[6 + j];
+                }
+            }
+            for i in 0..4 {
+                for j in 0..4 {
+                    let v = t[i][0] * gm[j][0] + t[i][1] * gm[j][1] + t[i][2] * gm[j][2];
+                    u[((i * 4 + j) * cout + co) * cin + ci] = v;
+                }
+            }
+        }
+    }
+    Ok(u)
+}
+
+/// 3x3 stride-1 convolution by Winograd F(2x2, 3x3) (2.25x fewer multiplications than the
+/// direct GEMM; the transforms only use 0, +-1, +-0.5, so the values stay within ~1e-6 of it),
+/// with the same fused epilogue as [`conv2d_fused`]. `u` from [`winograd_weights`].
+pub fn conv3x3_winograd(x: &Tensor, u: &[f32], cout: usize, padding: usize, ep: &Epilogue) -> Result<Tensor> {
+    use rayon::prelude::*;
+    let (b, cin, h, wd) = x.dims4()?;
+    if u.len() != 16 * cout * cin || h + 2 * padding < 3 || wd + 2 * padding < 3 {
+        candle_core::bail!("winograd: bad shapes");
+    }
+    let oh = h + 2 * padding - 2;
+    let ow = wd + 2 * padding - 2;
+    let (nty, ntx) = (oh.div_ceil(2), ow.div_ceil(2));
+    // tiles per job (one tile row is split into chunks)
+    let chunk: usize = std::env::var("LOFTR_WG_CHUNK").ok().and_then(|v| v.parse().ok()).unwrap_or(96);
+    let nch = ntx.div_ceil(chunk);
+    let mut out = vec![0f32; b * cout * oh * ow];
+    let res_t = match ep.residual {
+        Some(r) => Some(if r.is_contiguous() { r.clone() } else { r.contiguous()? }),
+        None => None,
+    };
+    with_slice(x, |xv| {
+        let res_guard = res_t.as_ref().map(|r| r.storage_and_layout());
+        let res: Option<&[f32]> = match &res_guard {
+            Some((g, l)) => match &**g {
+                candle_core::Storage::Cpu(c) => {
+                    let v = c.as_slice::<f32>()?;
+                    Some(&v[l.start_offset()..l.start_offset() + b * cout * oh * ow])
+                }
+                _ => candle_core::bail!("loftr conv: CPU tensors only"),
+            },
+            None => None,
+        };
+        let op = SendPtr(out.as_mut_ptr());
+        (0..b * nty * nch).into_par_iter().for_each_init(
+            || (vec![0f32; 16 * cin * chunk], vec![0f32; 16 * cout * chunk]),
+            |(vbuf, mbuf), job| {
+                let op = op;
+                let bi = job / (nty * nch);
+                let ty = (job / nch) % nty;
+                let cx = job % nch;
+                let t0 = cx * chunk;
+                let nt = (ntx - t0).min(chunk);
+                let xb = &xv[bi * cin * h * wd..(bi + 1) * cin * h * wd];
+                // input transform V = B^T d B for every channel and tile
+                let iy0 = (2 * ty) as isize - padding as isize;
+                for ci in 0..cin {
+                    let plane = &xb[ci * h * wd..(ci + 1) * h * wd];
+                    for t in 0..nt {
+                        let ix0 = (2 * (t0 + t)) as isize - padding as isize;
+                        let mut d = [[0f32; 4]; 4];
+                        for (r, dr) in d.iter_mut().enumerate() {
+                            let iy = iy0 + r as isize;
+                            if iy < 0 || iy >= h as isize {
+                                continue;
+                            }
+                            let row = &plane[iy as usize * wd..(iy as usize + 1) * wd];
+                            for (c, dv) in dr.iter_mut().enumerate() {
+                                let ix = ix0 + c as isize;
+                                if ix >= 0 && ix < wd as isize {
+                                    *dv = row[ix as usize];
+                                }
+                            }
+                        }
+                        // B^T d
+                        let mut e = [[0f32; 4]; 4];
+                        for c in 0..4 {
+                            e[0][c] = d[0][c] - d[2][c];
+                            e[1][c] = d[1][c] + d[2][c];
+                            e[2][c] = d[2][c] - d[1][c];
+                            e[3][c] = d[1][c] - d[3][c];
+                        }
+                        // (B^T d) B
+                        for r in 0..4 {
+                            let v = [e[r][0] - e[r][2], e[r][1] + e[r][2], e[r][2] - e[r][1], e[r][1] - e[r][3]];
+                            for c in 0..4 {
+                                vbuf[((r * 4 + c) * cin + ci) * nt + t] = v[c];
+                            }
+                        }
+                    }
+                }
+                // 16 GEMMs: M[p] (Cout, nt) = U[p] (Cout, Cin) @ V[p] (Cin, nt)
+                for p in 0..16 {
+                    unsafe {
+                        gemm::gemm(
+                            cout,
+                            nt,
+                            cin,
+                            mbuf.as_mut_ptr().add(p * cout * nt),
+                            1,
+                            nt as isize,
+                            false,
+                            u.as_ptr().add(p * cout * cin),
+                            1,
+                            cin as isize,
+                            vbuf.as_ptr().add(p * cin * nt),
+                            1,
+                            nt as isize,
+                            0.0,
+                            1.0,
+                            false,
+                            false,
+                            false,
+                            gemm::Parallelism::None,
+                        );
+                    }
+                }
+                // output transform Y = A^T M A, epilogue, store
+                let plane_sz = oh * ow;
+                for co in 0..cout {
+                    let (sc, sh) = match ep.bn {
+                        Some((a, c)) => (a[co], c[co]),
+                        None => (1.0, 0.0),
+                    };
+                    let base = (bi * cout + co) * plane_sz;
+                    for t in 0..nt {
+                        let mut m = [[0f32; 4]; 4];
+                        for r in 0..4 {
+                            for c in 0..4 {
+                                m[r][c] = mbuf[((r * 4 + c) * cout + co) * nt + t];
+                            }
+                        }
+                        // A^T m: rows (m0 + m1 + m2, m1 - m2 - m3)
+                        let mut a = [[0f32; 4]; 2];
+                        for c in 0..4 {
+                            a[0][c] = m[0][c] + m[1][c] + m[2][c];
+                            a[1][c] = m[1][c] - m[2][c] - m[3][c];
+                        }
+                        let oy0 = 2 * ty;
+                        let ox0 = 2 * (t0 + t);
+                        for (r, ar) in a.iter().enumerate() {
+                            let oy = oy0 + r;
+                            if oy >= oh {
+                                continue;
+                            }
+                            let y2 = [ar[0] + ar[1] + ar[2], ar[1] - ar[2] - ar[3]];
+                            for (c, &yv) in y2.iter().enumerate() {
+                                let ox = ox0 + c;
+                                if ox >= ow {
+                                    continue;
+                                }
+                                let idx = base + oy * ow + ox;
+                                let mut v = if ep.bn.is_some() { yv * sc + sh } else { yv };
+                                if let Some(rr) = res {
+                                    v += rr[idx];
+                                }
+                                v = match ep.act {
+                                    Act::None => v,
+                                    Act::Relu => v.max(0.0),
+                                    Act::Leaky(s) => {
+                                        if v < 0.0 {
+                                            v * s
+                                        } else {
+                                            v
+                                        }
+                                    }
+                                };
+                                unsafe { *op.0.add(idx) = v };
+                            }
+                        }
+                    }
+                }
+            },
+        );
+        Ok(())
+    })?;
+    Tensor::from_vec(out, (b, cout, oh, ow), x.device())
+}
