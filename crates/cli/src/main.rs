@@ -4,7 +4,13 @@
 
 mod cmd_eval;
 mod cmd_geometry;
+mod cmd_sweep;
+mod cmd_synth;
+mod cmd_match;
+mod cmd_models;
 mod common;
+mod matcher_args;
+mod progress;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -31,6 +37,16 @@ enum Command {
     Homography(cmd_geometry::HomographyArgs),
     /// Evaluate an association method on camera pairs (precision, recall, F1).
     Eval(cmd_eval::EvalArgs),
+    /// Render the embedded default dataset: a synthetic WILDTRACK-format
+    /// scene (7 real cameras, walking textured people, annotations).
+    Synth(cmd_synth::SynthArgs),
+    /// The paper's sweep: 48 configurations per pair from cached
+    /// correspondences, Table 2 beside the paper's figures, F1 heatmaps.
+    Sweep(cmd_sweep::SweepArgs),
+    /// Correspondences between two images with a learned matcher (XFeat), as JSON.
+    Match(cmd_match::MatchArgs),
+    /// Pretrained weights: `models fetch xfeat` downloads them and prints the path.
+    Models(cmd_models::ModelsArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +55,10 @@ fn main() -> ExitCode {
         Command::Project(a) => cmd_geometry::project(a),
         Command::Homography(a) => cmd_geometry::homography(a),
         Command::Eval(a) => cmd_eval::run(a),
+        Command::Sweep(a) => cmd_sweep::run(a),
+        Command::Synth(a) => cmd_synth::run(a),
+        Command::Match(a) => cmd_match::run(a),
+        Command::Models(a) => cmd_models::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

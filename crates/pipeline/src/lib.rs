@@ -13,5 +13,6 @@ pub mod figures;
 pub mod matching;
 pub mod method;
 pub mod pair;
+pub mod run;
 pub mod sweep;
 pub mod views;

@@ -1,0 +1,71 @@
+//! `mvassoc sweep`: the paper's 48 configurations per pair (SPEC §2) from
+//! cached correspondences, Table 2 beside the paper's, and F1 heatmaps.
+
+use crate::cmd_eval::RunArgs;
+use crate::common::write_output;
+use anyhow::Result;
+use mvassoc_pipeline::figures::f1_heatmap;
+use mvassoc_pipeline::method::{Config, PreparedPair};
+use mvassoc_pipeline::sweep::{best_per_pair, grid_csv, sweep, table2_csv, table2_markdown, GridRow, METRICS};
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Debug)]
+pub struct SweepArgs {
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Dirichlet prior mass alpha of M4/M5.
+    #[arg(long, default_value_t = 1.0)]
+    pub alpha: f64,
+    /// Assignment gate tau.
+    #[arg(long, default_value_t = 0.05)]
+    pub tau: f64,
+    /// M5 window K.
+    #[arg(long, default_value_t = 2)]
+    pub window: usize,
+    /// Output folder: table2.md, table2.csv, grid.csv, heatmaps/.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Print the best configurations as JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs the sweep on prepared pairs and writes its files; returns the grid
+/// and the best row per pair.
+pub fn sweep_and_write(pairs: &[PreparedPair], base: &Config, out: &Path, title: &str) -> Result<(Vec<GridRow>, Vec<GridRow>)> {
+    let t0 = std::time::Instant::now();
+    let rows = sweep(pairs, base);
+    let secs = t0.elapsed().as_secs_f64();
+    eprintln!("sweep: {} evaluations over {} frames in {secs:.2} s", rows.len(), pairs.first().map_or(0, |p| p.frames.len()));
+    let best = best_per_pair(&rows);
+    write_output(&out.join("table2.md"), &table2_markdown(&best, title))?;
+    write_output(&out.join("table2.csv"), &table2_csv(&best))?;
+    write_output(&out.join("grid.csv"), &grid_csv(&rows))?;
+    let bar = crate::progress::bar((pairs.len() * METRICS.len()) as u64, "heatmaps");
+    for p in pairs {
+        let pair = [p.a.one_based(), p.b.one_based()];
+        for m in METRICS {
+            let cells: Vec<&GridRow> = rows.iter().filter(|r| r.pair == pair && r.metric == m.to_string()).collect();
+            let path = out.join("heatmaps").join(format!("f1_{}-{}_{m}.png", pair[0], pair[1]));
+            f1_heatmap(&path, &format!("F1 % - pair ({},{}) {m}", pair[0], pair[1]), &cells)?;
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    Ok((rows, best))
+}
+
+pub fn run(args: &SweepArgs) -> Result<()> {
+    let base = Config { alpha: args.alpha, tau: args.tau, window: args.window, ..Config::default() };
+    base.validate().map_err(anyhow::Error::msg)?;
+    let (ds, prepared) = args.run.prepare(true)?;
+    let title = format!("# Table 2 on {} ({} frames)", ds.root.display(), prepared.annotations.len());
+    let (_, best) = sweep_and_write(&prepared.pairs, &base, &args.out, &title)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&best)?);
+    } else {
+        print!("{}", std::fs::read_to_string(args.out.join("table2.md"))?);
+        eprintln!("wrote {}", args.out.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,80 @@
+//! Choosing and loading a matcher from the command line (shared by `eval`,
+//! `sweep` and `demo`).
+
+use anyhow::{bail, Context, Result};
+use mvassoc_matchers::loftr::{Loftr, LoftrConfig};
+use mvassoc_matchers::xfeat::{XFeat, XFeatConfig, XFeatMode};
+use mvassoc_matchers::Matcher;
+use std::path::PathBuf;
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MatcherChoice {
+    /// XFeat (CVPR 2024) with its published weights, fetched on first use.
+    Xfeat,
+    /// LoFTR (CVPR 2021), the paper's matcher: needs --weights (the official
+    /// outdoor_ds.ckpt or kornia's loftr_outdoor.ckpt).
+    Loftr,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum XFeatModeArg {
+    /// Top-k keypoints, mutual nearest neighbours with a cosine threshold.
+    Sparse,
+    /// XFeat*: dense features at two scales with sub-pixel refinement.
+    Semidense,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct MatcherArgs {
+    /// The dense matcher that produces the correspondences.
+    #[arg(long, value_enum, default_value_t = MatcherChoice::Xfeat)]
+    pub matcher: MatcherChoice,
+    /// Weights file (LoFTR: a Lightning checkpoint or plain state dict).
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+    /// LoFTR configuration as JSON with kornia's keys (default: the outdoor model).
+    #[arg(long, value_name = "FILE")]
+    pub loftr_config: Option<PathBuf>,
+    /// XFeat's matching procedure.
+    #[arg(long = "xfeat-mode", value_enum, default_value_t = XFeatModeArg::Sparse)]
+    pub xfeat_mode: XFeatModeArg,
+    /// XFeat features kept per image.
+    #[arg(long, default_value_t = 4096, value_name = "K")]
+    pub top_k: usize,
+    /// Model cache folder (default: $MVASSOC_MODELS_DIR, else the XDG cache).
+    #[arg(long, value_name = "DIR")]
+    pub models_dir: Option<PathBuf>,
+    /// Compute device: cpu, cuda, cuda:N or auto (CUDA needs the `cuda` build).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+}
+
+impl MatcherArgs {
+    pub fn load(&self) -> Result<Box<dyn Matcher>> {
+        let device = mvassoc_matchers::select_device(&self.device)?;
+        Ok(match self.matcher {
+            MatcherChoice::Xfeat => {
+                let weights = match &self.weights {
+                    Some(w) => w.clone(),
+                    None => mvassoc_matchers::weights::ensure_xfeat(self.models_dir.as_deref())?,
+                };
+                let mode = match self.xfeat_mode {
+                    XFeatModeArg::Sparse => XFeatMode::Sparse,
+                    XFeatModeArg::Semidense => XFeatMode::SemiDense,
+                };
+                let cfg = XFeatConfig { mode, top_k: self.top_k, ..XFeatConfig::default() };
+                Box::new(XFeat::load(&weights, cfg, &device)?)
+            }
+            MatcherChoice::Loftr => {
+                let Some(weights) = &self.weights else {
+                    bail!("--matcher loftr needs --weights FILE (the official outdoor_ds.ckpt; see the README)")
+                };
+                let cfg = match &self.loftr_config {
+                    Some(p) => LoftrConfig::from_json_file(p).map_err(anyhow::Error::msg).with_context(|| format!("{}", p.display()))?,
+                    None => LoftrConfig::default(),
+                };
+                Box::new(Loftr::load(weights, cfg, &device)?)
+            }
+        })
+    }
+}
