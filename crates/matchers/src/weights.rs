@@ -181,6 +181,12 @@ pub fn extract_member_atomically(
         return Err(werr(format!("{member} from {} has sha256 {got}, expected {sha256}", archive.display())));
     }
     tmp.as_file().sync_all().ok();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        // tempfile creates 0600; the cache is ordinary readable data.
+        std::fs::set_permissions(tmp.path(), std::fs::Permissions::from_mode(0o644)).ok();
+    }
     tmp.persist(target)
         .map_err(|e| werr(format!("cannot move the weights to {}: {e}", target.display())))?;
     Ok(())
