@@ -199,11 +199,10 @@ fn check_all(fx: &Fx, crop: (usize, usize, usize), conf_tol: f32) {
         assert_eq!(rb.len(), inb.len());
         let dd = rb.iter().zip(&inb).map(|(x, y)| (x.pb[0] - y.pb[0]).abs().max((x.pb[1] - y.pb[1]).abs())).fold(0f32, f32::max);
         eprintln!("box-restricted{tag}: {} of {} matches, max |pb diff| {dd:e}", rb.len(), c.len());
-        for (x, y) in rb.iter().zip(&inb) {
-            assert_eq!(x.pa, y.pa);
-            assert_eq!(x.confidence, y.confidence);
-        }
-        assert!(dd <= 1e-4, "box-restricted fine keypoints differ by {dd}");
+        // bit-identical: the fine regions start at even rows/cols, so every conv (Winograd 2x2
+        // tiles included) rounds as on the whole map
+        assert_eq!(rb, inb);
+        assert_eq!(dd, 0.0);
     }
 }
 

@@ -251,18 +251,26 @@ fn pad_to(x: &Tensor, have: &R, have_c: &R, want: (i64, i64), want_c: (i64, i64)
     x.pad_with_zeros(3, (have_c.start as i64 - want_c.0) as usize, (want_c.1 - have_c.end as i64) as usize)
 }
 
+/// `r.start - top .. r.end + bottom`, clamped to `0..n`.
+fn grow2(r: &R, top: usize, bottom: usize, n: usize) -> R {
+    r.start.saturating_sub(top)..(r.end + bottom).min(n)
+}
+
 impl OutConv2 {
-    /// Output rows `r` / cols `c` (of an `h x w` map) from the input `t` given on
-    /// `grow(r, 2)` x `grow(c, 2)`; the same values as [`OutConv2::forward`] on the whole map.
+    /// Output rows `r` / cols `c` (of an `h x w` map; `r.start`, `c.start` even) from the input
+    /// `t` given on `grow2(r, 3, 2)` x `grow2(c, 3, 2)`: the same values as
+    /// [`OutConv2::forward`] on the whole map. Both convs produce outputs starting at even
+    /// rows/cols, so Winograd's 2x2 tiles coincide with the whole map's and so does rounding.
     fn forward_region(&self, t: &Tensor, r: &R, c: &R, h: usize, w: usize) -> Result<Tensor> {
-        let (r2, c2) = (grow(r, 2, h), grow(c, 2, w));
+        let (r3, c3) = (grow2(r, 3, 2, h), grow2(c, 3, 2, w));
         let (ri, ci) = ((r.start as i64, r.end as i64), (c.start as i64, c.end as i64));
-        let tp = pad_to(t, &r2, &c2, (ri.0 - 2, ri.1 + 2), (ci.0 - 2, ci.1 + 2))?;
+        let tp = pad_to(t, &r3, &c3, (ri.0 - 3, ri.1 + 2), (ci.0 - 3, ci.1 + 2))?;
+        // conv0 output: rows r.start-2 .. r.end+1 (even start)
         let y = self.conv0.forward_fused(&tp, Some(&self.bn), None, conv::Act::Leaky(0.01), true)?;
-        // y holds rows r.start-1 .. r.end+1; outside the map the whole-map conv sees zeros
+        // conv3 input: rows r.start-1 .. r.end+1, zero outside the map as the whole-map conv sees
         let (r1, c1) = (grow(r, 1, h), grow(c, 1, w));
-        let y = y.narrow(2, (r1.start as i64 - (ri.0 - 1)) as usize, r1.len())?;
-        let y = y.narrow(3, (c1.start as i64 - (ci.0 - 1)) as usize, c1.len())?;
+        let y = y.narrow(2, (r1.start as i64 - (ri.0 - 2)) as usize, r1.len())?;
+        let y = y.narrow(3, (c1.start as i64 - (ci.0 - 2)) as usize, c1.len())?;
         let y = pad_to(&y, &r1, &c1, (ri.0 - 1, ri.1 + 1), (ci.0 - 1, ci.1 + 1))?;
         self.conv3.forward_valid(&y)
     }
@@ -283,20 +291,22 @@ impl ResNetFpn82 {
         c: &R,
     ) -> Result<Tensor> {
         let (_, _, h, w) = skip.dims4()?;
-        let (r2, c2) = (grow(r, 2, h), grow(c, 2, w));
+        let (r2, c2) = (grow2(r, 3, 2, h), grow2(c, 3, 2, w));
         let up = conv::upsample2x_region(coarser, c_off, c_full, r2.clone(), c2.clone())?;
         let t = skip_conv.forward_fused(&crop(skip, &r2, &c2)?, None, Some(&up), conv::Act::None, false)?;
         oc.forward_region(&t, r, c, h, w)
     }
 
-    /// The fine (1/2) map on rows `r` / cols `c` only, with the values of [`Self::forward_fine`].
+    /// The fine (1/2) map on rows `r` / cols `c` only (even starts), with the values of
+    /// [`Self::forward_fine`].
     pub fn fine_region(&self, co: &CoarseOut, r: &R, c: &R) -> Result<Tensor> {
         let (_, _, h1, w1) = co.x1.dims4()?;
         let (_, _, h2, w2) = co.x2.dims4()?;
         let (_, _, h3, w3) = co.x3_out.dims4()?;
-        let (r2, c2) = (grow(r, 2, h1), grow(c, 2, w1));
-        let q = conv::upsample_src_range(h2, &r2);
-        let qc = conv::upsample_src_range(w2, &c2);
+        let (r2, c2) = (grow2(r, 3, 2, h1), grow2(c, 3, 2, w1));
+        let even = |q: R| (q.start & !1)..q.end;
+        let q = even(conv::upsample_src_range(h2, &r2));
+        let qc = even(conv::upsample_src_range(w2, &c2));
         let x2_out = Self::level_region(
             &co.x2,
             &self.layer2_outconv,
@@ -340,8 +350,9 @@ impl ResNetFpn82 {
         let r = win / 2;
         let mut regions = vec![];
         for (_, (ya, yb, xa, xb)) in blocks {
-            let rows = (ya * stride).saturating_sub(r)..(yb * stride + r + 1).min(h1);
-            let cols = (xa * stride).saturating_sub(r)..(xb * stride + r + 1).min(w1);
+            // even starts: see OutConv2::forward_region
+            let rows = ((ya * stride).saturating_sub(r) & !1)..(yb * stride + r + 1).min(h1);
+            let cols = ((xa * stride).saturating_sub(r) & !1)..(xb * stride + r + 1).min(w1);
             if rows.is_empty() || cols.is_empty() {
                 continue;
             }
