@@ -2,6 +2,7 @@
 //! same person. A thin binary over the workspace crates: argument parsing,
 //! progress and output files live here, the methods in the libraries.
 
+mod cmd_demo;
 mod cmd_eval;
 mod cmd_geometry;
 mod cmd_sweep;
@@ -30,6 +31,10 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// The main job: render the synthetic dataset and fetch XFeat's weights
+    /// if absent, evaluate the paper's eight pairs with every method, run the
+    /// sweep and write a report folder with an index.html.
+    Demo(cmd_demo::DemoArgs),
     /// Project a world point into a camera; prints `u v` at native resolution.
     Project(cmd_geometry::ProjectArgs),
     /// The paper's homography between two views for the plane Z = h, and its
@@ -52,6 +57,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::Demo(a) => cmd_demo::run(a),
         Command::Project(a) => cmd_geometry::project(a),
         Command::Homography(a) => cmd_geometry::homography(a),
         Command::Eval(a) => cmd_eval::run(a),

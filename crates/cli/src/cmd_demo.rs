@@ -1,0 +1,202 @@
+//! `mvassoc demo`: the main job on the embedded default. Renders the
+//! synthetic dataset if absent, fetches the XFeat weights if absent, runs
+//! the paper's eight pairs with M4, M5, the geometric affinity and the fused
+//! variants, the 48-configuration sweep, and writes a report folder with
+//! tables, heatmaps, association figures and an index.html.
+
+use crate::cmd_eval::{draw, RunArgs};
+use crate::cmd_sweep::sweep_and_write;
+use crate::common::{write_output, DatasetArgs};
+use crate::matcher_args::MatcherArgs;
+use anyhow::Result;
+use mvassoc_assoc::eval::PairResult;
+use mvassoc_assoc::report::paper_row;
+use mvassoc_pipeline::method::{Config, Method};
+use mvassoc_pipeline::sweep::GridRow;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Debug)]
+pub struct DemoArgs {
+    /// Working folder: the dataset goes to DIR/dataset, the report to DIR/report.
+    #[arg(long, default_value = "mvassoc-demo", value_name = "DIR")]
+    pub dir: PathBuf,
+    /// Use this dataset instead of rendering the synthetic one.
+    #[arg(long, value_name = "DIR")]
+    pub dataset: Option<PathBuf>,
+    /// Frames rendered and evaluated.
+    #[arg(long, default_value_t = 10)]
+    pub frames: usize,
+    /// People in the synthetic scene.
+    #[arg(long, default_value_t = 25)]
+    pub people: usize,
+    /// Working resolution.
+    #[arg(long, default_value = "1280x720", value_name = "WxH")]
+    pub size: mvassoc_geometry::ImageSize,
+    #[command(flatten)]
+    pub matcher: MatcherArgs,
+    /// Correspondence cache folder (default: $MVASSOC_CACHE_DIR, else the XDG cache).
+    #[arg(long, value_name = "DIR")]
+    pub cache_dir: Option<PathBuf>,
+}
+
+pub fn run(args: &DemoArgs) -> Result<()> {
+    let t0 = std::time::Instant::now();
+    anyhow::ensure!(args.frames > 0, "--frames must be at least 1");
+    let dataset = match &args.dataset {
+        Some(d) => d.clone(),
+        None => {
+            let d = args.dir.join("dataset");
+            if !d.join("annotations_positions").is_dir() {
+                eprintln!("rendering the synthetic dataset into {} ...", d.display());
+                let synth = mvassoc_synth::cli::SynthArgs {
+                    out: d.clone(),
+                    frames: args.frames,
+                    people: args.people,
+                    seed: 0,
+                    size: mvassoc_geometry::ImageSize::new(1920, 1080),
+                    cameras: None,
+                    quiet: false,
+                };
+                mvassoc_synth::cli::run(&synth)?;
+            }
+            d
+        }
+    };
+    let run = RunArgs {
+        dataset: DatasetArgs { dataset, dataset_kind: None },
+        pairs: "paper".into(),
+        frames: Some(format!("first:{}", args.frames)),
+        size: args.size,
+        plane_height_cm: 100.0,
+        matcher: args.matcher.clone(),
+        cache_dir: args.cache_dir.clone(),
+        no_cache: false,
+    };
+    let (ds, prepared) = run.prepare(true)?;
+    let report = args.dir.join("report");
+    let cfg = Config::default();
+    let mut results: Vec<PairResult> = Vec::new();
+    for m in Method::ALL {
+        results.extend(prepared.pairs.iter().map(|p| p.evaluate(m, &cfg)));
+    }
+    write_output(&report.join("results.json"), &serde_json::to_string_pretty(&results)?)?;
+    let comparison = comparison_markdown(&results, &cfg);
+    write_output(&report.join("methods.md"), &comparison)?;
+    let title = format!("# Table 2 reproduced on {} ({} frames, {})", ds.root.display(), prepared.annotations.len(), args.matcher_label());
+    let (_, best) = sweep_and_write(&prepared.pairs, &cfg, &report, &title)?;
+    let first = prepared.annotations[0].frame.0.to_string();
+    let figures = draw(&ds, &prepared, &first, Method::M5Geometric, &cfg, &report.join("figures"))?;
+    write_output(&report.join("index.html"), &index_html(&title, &best, &comparison, &figures, &report))?;
+    println!("{}", std::fs::read_to_string(report.join("table2.md"))?);
+    println!("{comparison}");
+    println!("report: {}", report.join("index.html").display());
+    eprintln!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+impl DemoArgs {
+    fn matcher_label(&self) -> String {
+        format!("{:?}", self.matcher.matcher).to_lowercase()
+    }
+}
+
+/// F1 per pair and method at the default configuration, with the paper's best.
+fn comparison_markdown(results: &[PairResult], cfg: &Config) -> String {
+    let mut s = format!(
+        "## Methods at the default configuration (theta {}, sigma {}, alpha {}, tau {}, K {}, s {} cm): F1 %\n\n| pair | paper (best) |",
+        cfg.theta, cfg.sigma, cfg.alpha, cfg.tau, cfg.window, cfg.ground_sigma_cm
+    );
+    for m in Method::ALL {
+        let _ = write!(s, " {m} |");
+    }
+    s.push_str("\n|---|---|");
+    s.push_str(&"---|".repeat(Method::ALL.len()));
+    s.push('\n');
+    let mut pairs: Vec<[usize; 2]> = Vec::new();
+    for r in results {
+        if !pairs.contains(&r.pair) {
+            pairs.push(r.pair);
+        }
+    }
+    for p in pairs {
+        let _ = write!(s, "| {},{} | {} |", p[0], p[1], paper_row(p).map_or("-".into(), |r| format!("{:.2}", r.f1)));
+        for m in Method::ALL {
+            let f1 = results.iter().find(|r| r.pair == p && r.method == m.to_string()).map(|r| r.f1);
+            let _ = write!(s, " {} |", f1.map_or("-".into(), |v| format!("{:.2}", 100.0 * v)));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+/// A Markdown table as an HTML table (the only Markdown the report has).
+fn md_table_to_html(md: &str) -> String {
+    let mut html = String::new();
+    let mut in_table = false;
+    for line in md.lines() {
+        let l = line.trim();
+        if l.starts_with('|') {
+            if l.contains("---") {
+                continue;
+            }
+            let cells: Vec<&str> = l.trim_matches('|').split('|').map(str::trim).collect();
+            let tag = if in_table { "td" } else { "th" };
+            if !in_table {
+                html.push_str("<table>\n");
+                in_table = true;
+            }
+            html.push_str("<tr>");
+            for c in cells {
+                let _ = write!(html, "<{tag}>{}</{tag}>", esc(c));
+            }
+            html.push_str("</tr>\n");
+        } else {
+            if in_table {
+                html.push_str("</table>\n");
+                in_table = false;
+            }
+            if let Some(h) = l.strip_prefix("## ") {
+                let _ = writeln!(html, "<h2>{}</h2>", esc(h));
+            } else if let Some(h) = l.strip_prefix("# ") {
+                let _ = writeln!(html, "<h2>{}</h2>", esc(h));
+            } else if !l.is_empty() {
+                let _ = writeln!(html, "<p>{}</p>", esc(l));
+            }
+        }
+    }
+    if in_table {
+        html.push_str("</table>\n");
+    }
+    html
+}
+
+fn rel(p: &Path, base: &Path) -> String {
+    p.strip_prefix(base).unwrap_or(p).display().to_string()
+}
+
+fn index_html(title: &str, best: &[GridRow], comparison: &str, figures: &[PathBuf], report: &Path) -> String {
+    let table2 = std::fs::read_to_string(report.join("table2.md")).unwrap_or_default();
+    let mut h = String::from(
+        "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>mvassoc report</title>\n<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}th{background:#eee}img{max-width:100%;margin:4px 0}.grid{display:grid;grid-template-columns:1fr 1fr;gap:8px}</style></head><body>\n",
+    );
+    let _ = writeln!(h, "<h1>{}</h1>", esc(title.trim_start_matches("# ")));
+    h.push_str(&md_table_to_html(&table2));
+    h.push_str(&md_table_to_html(comparison));
+    h.push_str("<h2>F1 over theta x sigma (best outlined in red)</h2>\n<div class=\"grid\">\n");
+    for r in best {
+        for m in ["M4", "M5"] {
+            let _ = writeln!(h, "<img src=\"heatmaps/f1_{}-{}_{m}.png\" alt=\"F1 heatmap pair {},{} {m}\">", r.pair[0], r.pair[1], r.pair[0], r.pair[1]);
+        }
+    }
+    h.push_str("</div>\n<h2>Associations (M5+geometric; green: correct, red: wrong) and the homography warp of view a onto view b</h2>\n");
+    for f in figures {
+        let _ = writeln!(h, "<img src=\"{}\" alt=\"{}\">", rel(f, report), rel(f, report));
+    }
+    h.push_str("<p>Files: <a href=\"results.json\">results.json</a>, <a href=\"table2.csv\">table2.csv</a>, <a href=\"grid.csv\">grid.csv</a>, <a href=\"methods.md\">methods.md</a>.</p>\n</body></html>\n");
+    h
+}
