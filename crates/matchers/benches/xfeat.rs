@@ -30,8 +30,7 @@ fn bench(c: &mut Criterion) {
     if only.is_empty() || only == "sparse" {
         g.bench_function("sparse_detect_describe_pair_top4096", |bch| {
             bch.iter(|| {
-                let fa = sparse.detect_and_compute(&a, 4096, None).unwrap();
-                let fb = sparse.detect_and_compute(&b, 4096, None).unwrap();
+                let (fa, fb) = sparse.detect_and_compute_pair(&a, &b, 4096, None).unwrap();
                 (fa.keypoints.len(), fb.keypoints.len())
             })
         });

@@ -56,7 +56,8 @@ fn main() {
     let star = XFeat::load(&w, XFeatConfig::with_mode(XFeatMode::SemiDense), &Device::Cpu).unwrap();
     if what == "sparse" || what == "all" {
         time("sparse_detect_describe_pair_top4096", iters, || {
-            sparse.detect_and_compute(&a, 4096, None).unwrap().keypoints.len() + sparse.detect_and_compute(&b, 4096, None).unwrap().keypoints.len()
+            let (fa, fb) = sparse.detect_and_compute_pair(&a, &b, 4096, None).unwrap();
+            fa.keypoints.len() + fb.keypoints.len()
         });
         time("sparse_match_pair_top4096", iters, || sparse.match_sparse(&a, &b, None).unwrap().len());
     }

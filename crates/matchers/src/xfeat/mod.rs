@@ -465,10 +465,17 @@ impl XFeat {
         Ok(out)
     }
 
+    /// [`Self::detect_and_compute`] of two images, run concurrently (both
+    /// passes share the thread pool, which keeps two cores busier than the
+    /// layer-level parallelism alone).
+    pub fn detect_and_compute_pair(&self, a: &GrayImage, b: &GrayImage, top_k: usize, masks: Option<(&Mask, &Mask)>) -> Result<(Features, Features), MatchError> {
+        let (f0, f1) = rayon::join(|| self.detect_and_compute(a, top_k, masks.map(|m| m.0)), || self.detect_and_compute(b, top_k, masks.map(|m| m.1)));
+        Ok((f0?, f1?))
+    }
+
     /// Sparse matching of two images (`match_xfeat` with `min_cossim`).
     pub fn match_sparse(&self, a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
-        let f0 = self.detect_and_compute(a, self.cfg.top_k, masks.map(|m| m.0))?;
-        let f1 = self.detect_and_compute(b, self.cfg.top_k, masks.map(|m| m.1))?;
+        let (f0, f1) = self.detect_and_compute_pair(a, b, self.cfg.top_k, masks)?;
         let mm = self.match_features(&f0, &f1, self.cfg.min_cossim)?;
         Ok(mm
             .into_iter()
@@ -478,8 +485,11 @@ impl XFeat {
 
     /// Semi-dense XFeat* matching of two images (`match_xfeat_star`).
     pub fn match_semidense(&self, a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
-        let d0 = self.detect_and_compute_dense(a, self.cfg.top_k, masks.map(|m| m.0))?;
-        let d1 = self.detect_and_compute_dense(b, self.cfg.top_k, masks.map(|m| m.1))?;
+        let (d0, d1) = rayon::join(
+            || self.detect_and_compute_dense(a, self.cfg.top_k, masks.map(|m| m.0)),
+            || self.detect_and_compute_dense(b, self.cfg.top_k, masks.map(|m| m.1)),
+        );
+        let (d0, d1) = (d0?, d1?);
         let rm = self.match_dense(&d0, &d1)?;
         Ok(rm
             .into_iter()

@@ -186,10 +186,15 @@ fn conv3x3_direct_impl(x: &[f32], cin: usize, h: usize, w: usize, wr: &[f32], bi
                 let d = (ci * ph + yy + 1) * rl + 1;
                 src[d..d + w].copy_from_slice(r);
             } else {
-                for (xx, &v) in r.iter().enumerate() {
-                    let p = xx + 1; // padded column
-                    let plane = 2 * ci + (p % 2);
-                    src[(plane * ph + yy + 1) * rl + p / 2] = v;
+                // padded column p = xx + 1: odd xx -> even plane at (xx + 1) / 2,
+                // even xx -> odd plane at xx / 2.
+                let e0 = ((2 * ci) * ph + yy + 1) * rl;
+                let o0 = ((2 * ci + 1) * ph + yy + 1) * rl;
+                for (k, &v) in r.iter().skip(1).step_by(2).enumerate() {
+                    src[e0 + k + 1] = v;
+                }
+                for (k, &v) in r.iter().step_by(2).enumerate() {
+                    src[o0 + k] = v;
                 }
             }
         }
