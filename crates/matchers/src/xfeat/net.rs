@@ -55,6 +55,8 @@ impl OutPtr {
 /// register-blocked inner kernel.
 const CO_BLK: usize = 8;
 const X_BLK: usize = 8;
+/// Output columns are padded to a multiple of this (the AVX-512 kernel's block).
+const X_PAD: usize = 32;
 
 /// Everything one output row of the direct convolution needs.
 struct RowJob<'a> {
@@ -154,7 +156,66 @@ fn row_kernel_generic(j: &RowJob, y: usize) {
     }
 }
 
+/// AVX-512 version: 8 output channels x 32 columns (16 zmm accumulators).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn row_kernel_avx512(j: &RowJob, y: usize) {
+    use std::arch::x86_64::*;
+    let row0 = y * j.s;
+    let src = j.src.as_ptr();
+    let wr = j.wr.as_ptr();
+    for cb in (0..j.coutp).step_by(CO_BLK) {
+        let mut x0 = 0;
+        while x0 < j.wop {
+            let mut lo = [_mm512_setzero_ps(); CO_BLK];
+            let mut hi = [_mm512_setzero_ps(); CO_BLK];
+            for c in 0..CO_BLK {
+                let b = _mm512_set1_ps(j.bias.get(cb + c).copied().unwrap_or(0.0));
+                lo[c] = b;
+                hi[c] = b;
+            }
+            for (t, &(rb, co)) in j.taps.iter().enumerate() {
+                let o = (rb + row0) * j.rl + co + x0;
+                debug_assert!(o + 32 <= j.src.len());
+                let s0 = _mm512_loadu_ps(src.add(o));
+                let s1 = _mm512_loadu_ps(src.add(o + 16));
+                let wp = wr.add(t * j.coutp + cb);
+                for c in 0..CO_BLK {
+                    let wv = _mm512_set1_ps(*wp.add(c));
+                    lo[c] = _mm512_fmadd_ps(wv, s0, lo[c]);
+                    hi[c] = _mm512_fmadd_ps(wv, s1, hi[c]);
+                }
+            }
+            let n = 32.min(j.wo - x0.min(j.wo));
+            let zero = _mm512_setzero_ps();
+            for c in 0..CO_BLK.min(j.cout.saturating_sub(cb)) {
+                let (mut a, mut b) = (lo[c], hi[c]);
+                if j.relu {
+                    a = _mm512_max_ps(a, zero);
+                    b = _mm512_max_ps(b, zero);
+                }
+                let dst = j.out.get().add(((cb + c) * j.ho + y) * j.wo + x0);
+                if n == 32 {
+                    _mm512_storeu_ps(dst, a);
+                    _mm512_storeu_ps(dst.add(16), b);
+                } else {
+                    let mut tmp = [0f32; 32];
+                    _mm512_storeu_ps(tmp.as_mut_ptr(), a);
+                    _mm512_storeu_ps(tmp.as_mut_ptr().add(16), b);
+                    std::ptr::copy_nonoverlapping(tmp.as_ptr(), dst, n);
+                }
+            }
+            x0 += 32;
+        }
+    }
+}
+
 fn pick_row_kernel() -> fn(&RowJob, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") && std::env::var_os("XFEAT_NO_AVX512").is_none() {
+        // SAFETY: only called on CPUs with AVX-512F (checked here).
+        return |j, y| unsafe { row_kernel_avx512(j, y) };
+    }
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") && std::env::var_os("XFEAT_NO_AVX2").is_none() {
         // SAFETY: only called on CPUs with AVX2 and FMA (checked here).
@@ -172,7 +233,7 @@ fn pick_row_kernel() -> fn(&RowJob, usize) {
 fn conv3x3_direct_impl(x: &[f32], cin: usize, h: usize, w: usize, wr: &[f32], bias: &[f32], cout: usize, coutp: usize, s: usize, relu: bool) -> (Vec<f32>, usize, usize) {
     use rayon::prelude::*;
     let (ho, wo) = ((h - 1) / s + 1, (w - 1) / s + 1);
-    let wop = wo.div_ceil(X_BLK) * X_BLK;
+    let wop = wo.div_ceil(X_PAD) * X_PAD;
     let ph = h + 2;
     // Source planes: for stride 1 one padded copy per channel (row length rl);
     // for stride 2 an even-column and an odd-column copy per channel.
