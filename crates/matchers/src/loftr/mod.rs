@@ -319,7 +319,7 @@ impl Loftr {
         // only the coarse map and the fine map, so that at most one image's 1/2-resolution
         // intermediates are alive. Box-restricted runs keep the ResNet maps for later.
         let want_trace = trace.is_some();
-        let mut side = |img: &Tensor| -> Result<(Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>), MatchError> {
+        let side = |img: &Tensor| -> Result<(Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>), MatchError> {
             let c = bb.forward_coarse(img)?;
             if boxes0.is_some() {
                 return Ok((c.x3_out.clone(), Some(c), None, None));
