@@ -240,3 +240,21 @@ fn full_outdoor_config_parity() {
     });
     check_all(&fx, (40, 60, 32), 5e-4);
 }
+
+#[test]
+fn sizes_not_multiple_of_8_and_box_path() {
+    // kornia 0.9 accepts any size (ceil-sized maps, FPN upsampling cropped); no kornia fixture
+    // here, only the box-restricted path against the full one and the keypoint bounds.
+    let fx = fixture(red_dir(), "loftr_random.pt");
+    let a = image::imageops::crop_imm(&fx.a, 3, 5, 251, 189).to_image();
+    let b = image::imageops::crop_imm(&fx.b, 0, 2, 246, 197).to_image();
+    let full = fx.model.match_pair(&a, &b, None).unwrap();
+    assert!(!full.is_empty());
+    for c in &full {
+        assert!(c.pa[0] >= -0.5 && c.pa[0] < 251.0 && c.pa[1] >= -0.5 && c.pa[1] < 189.0);
+        assert!(c.pb[0] > -5.0 && c.pb[0] < 251.0 && c.pb[1] > -5.0 && c.pb[1] < 202.0);
+    }
+    let boxes = [[10.0f32, 10.0, 240.0, 180.0]];
+    let inb: Vec<_> = full.iter().filter(|m| m.pa[0] >= 10.0 && m.pa[0] <= 240.0 && m.pa[1] >= 10.0 && m.pa[1] <= 180.0).copied().collect();
+    assert_eq!(fx.model.match_pair_in_boxes(&a, &b, None, &boxes).unwrap(), inb);
+}
