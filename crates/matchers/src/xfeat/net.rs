@@ -6,6 +6,8 @@
 //! `b' = -mean / sqrt(var + eps)`; likewise the BatchNorm1d layers of the
 //! refinement MLP into their preceding `Linear`.
 
+#![allow(clippy::too_many_arguments)]
+
 use candle_core::{DType, Device, Tensor, D};
 use candle_nn::VarBuilder;
 
@@ -335,8 +337,8 @@ fn im2col(x: &[f32], c: usize, h: usize, w: usize, k: usize, s: usize, pad: usiz
             let src = &plane[iy as usize * w..(iy as usize + 1) * w];
             let d = &mut dst[oy * wo..(oy + 1) * wo];
             // valid ox: 0 <= ox * s + kx - pad < w
-            let lo = (pad.saturating_sub(kx) + s - 1) / s;
-            let hi = ((w + pad - kx + s - 1) / s).min(wo);
+            let lo = pad.saturating_sub(kx).div_ceil(s);
+            let hi = (w + pad - kx).div_ceil(s).min(wo);
             if s == 1 {
                 let a = lo + kx - pad;
                 d[lo..hi].copy_from_slice(&src[a..a + (hi - lo)]);
