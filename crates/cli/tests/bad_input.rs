@@ -34,7 +34,7 @@ fn run(args: &[&str]) -> (bool, String, String) {
 }
 
 fn eval(ds: &Path, out: &Path) -> (bool, String, String) {
-    run(&["eval", "--dataset", ds.to_str().unwrap(), "--pairs", "1-4", "--out", out.to_str().unwrap()])
+    run(&["eval", "--dataset", ds.to_str().unwrap(), "--method", "geometric", "--pairs", "1-4", "--out", out.to_str().unwrap()])
 }
 
 /// Asserts a clean failure whose one-line message contains every `needle`.
@@ -123,11 +123,11 @@ fn no_frames_or_bad_pairs() {
     let p = ds.path().to_str().unwrap();
     let o = ds.path().join("o");
     let o = o.to_str().unwrap();
-    assert_clean_failure(run(&["eval", "--dataset", p, "--pairs", "1-4", "--frames", "500-900", "--out", o]), &["--frames", "names no frame"]);
+    assert_clean_failure(run(&["eval", "--dataset", p, "--method", "geometric", "--pairs", "1-4", "--frames", "500-900", "--out", o]), &["--frames", "names no frame"]);
     assert_clean_failure(run(&["eval", "--dataset", p, "--pairs", "1-9", "--out", o]), &["camera 9 does not exist"]);
     std::fs::remove_dir_all(ds.path().join("annotations_positions")).unwrap();
     std::fs::create_dir_all(ds.path().join("annotations_positions")).unwrap();
-    assert_clean_failure(run(&["eval", "--dataset", p, "--pairs", "1-4", "--out", o]), &["no frame has annotations"]);
+    assert_clean_failure(run(&["eval", "--dataset", p, "--method", "geometric", "--pairs", "1-4", "--out", o]), &["no frame has annotations"]);
 }
 
 #[test]

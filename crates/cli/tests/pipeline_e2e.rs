@@ -54,7 +54,7 @@ fn eval_and_sweep_on_a_small_synthetic_dataset() {
 
     let (ok, table, err) = run("eval", &["--method", "m5", "--out", s(&out)]);
     assert!(ok, "eval: {err}");
-    assert!(err.contains("4 computed, 0 from cache"), "{err}");
+    assert!(err.contains("6 computed, 0 from cache"), "{err}");
     assert!(table.contains("| 1,4 |") && table.contains("| 4,7 |"), "{table}");
     let results: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
     assert_eq!(results.as_array().unwrap().len(), 2);
@@ -66,7 +66,7 @@ fn eval_and_sweep_on_a_small_synthetic_dataset() {
     // A second run reuses every entry.
     let (ok, _, err) = run("eval", &["--method", "m4+geometric", "--out", s(&out)]);
     assert!(ok, "{err}");
-    assert!(err.contains("0 computed, 4 from cache"), "{err}");
+    assert!(err.contains("0 computed, 6 from cache"), "{err}");
 
     // A corrupted entry is detected and recomputed, never used.
     let entry = walk(&cache).into_iter().find(|p| p.extension().is_some_and(|e| e == "mvc")).unwrap();
@@ -76,12 +76,12 @@ fn eval_and_sweep_on_a_small_synthetic_dataset() {
     std::fs::write(&entry, bytes).unwrap();
     let (ok, _, err) = run("eval", &["--method", "m4", "--out", s(&out)]);
     assert!(ok, "{err}");
-    assert!(err.contains("1 computed, 3 from cache, 1 unusable entries recomputed"), "{err}");
+    assert!(err.contains("1 computed, 5 from cache, 1 unusable entries recomputed"), "{err}");
 
     // A different matcher configuration never reuses the entries.
     let (ok, _, err) = run("eval", &["--method", "m4", "--top-k", "1024", "--out", s(&out)]);
     assert!(ok, "{err}");
-    assert!(err.contains("4 computed, 0 from cache"), "{err}");
+    assert!(err.contains("6 computed, 0 from cache"), "{err}");
 
     let sweep = tmp.path().join("sweep");
     let (ok, table, err) = run("sweep", &["--out", s(&sweep)]);

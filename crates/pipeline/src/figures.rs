@@ -50,7 +50,9 @@ pub fn f1_heatmap(path: &Path, title: &str, rows: &[&GridRow]) -> Result<()> {
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(56)
-            .build_cartesian_2d(0..SIGMAS.len(), 0..THETAS.len())
+            // Cells are centred on integer positions so each label sits
+            // under its cell.
+            .build_cartesian_2d(-0.5..SIGMAS.len() as f64 - 0.5, -0.5..THETAS.len() as f64 - 0.5)
             .map_err(|e| anyhow!("{e}"))?;
         chart
             .configure_mesh()
@@ -59,8 +61,8 @@ pub fn f1_heatmap(path: &Path, title: &str, rows: &[&GridRow]) -> Result<()> {
             .y_desc("theta")
             .x_labels(SIGMAS.len())
             .y_labels(THETAS.len())
-            .x_label_formatter(&|x| SIGMAS.get(*x).map_or(String::new(), |s| s.to_string()))
-            .y_label_formatter(&|y| THETAS.get(*y).map_or(String::new(), |t| t.to_string()))
+            .x_label_formatter(&|x| label(*x, &SIGMAS))
+            .y_label_formatter(&|y| label(*y, &THETAS))
             .label_style(("sans-serif", 15))
             .draw()
             .map_err(|e| anyhow!("{e}"))?;
@@ -70,17 +72,15 @@ pub fn f1_heatmap(path: &Path, title: &str, rows: &[&GridRow]) -> Result<()> {
                 continue;
             };
             let colour = ViridisRGB::get_color(r.f1.clamp(0.0, 1.0));
-            chart
-                .draw_series(std::iter::once(Rectangle::new([(x, y), (x + 1, y + 1)], colour.filled())))
-                .map_err(|e| anyhow!("{e}"))?;
+            let (x, y) = (x as f64, y as f64);
+            let cell = [(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)];
+            chart.draw_series(std::iter::once(Rectangle::new(cell, colour.filled()))).map_err(|e| anyhow!("{e}"))?;
             if r.f1 == best {
-                chart
-                    .draw_series(std::iter::once(Rectangle::new([(x, y), (x + 1, y + 1)], RED.stroke_width(3))))
-                    .map_err(|e| anyhow!("{e}"))?;
+                chart.draw_series(std::iter::once(Rectangle::new(cell, RED.stroke_width(3)))).map_err(|e| anyhow!("{e}"))?;
             }
             let text_colour = if r.f1 > 0.6 { BLACK } else { WHITE };
-            let (px, py) = chart.backend_coord(&(x, y + 1));
-            let (qx, qy) = chart.backend_coord(&(x + 1, y));
+            let (px, py) = chart.backend_coord(&(x - 0.5, y + 0.5));
+            let (qx, qy) = chart.backend_coord(&(x + 0.5, y - 0.5));
             root.draw(&Text::new(
                 format!("{:.1}", 100.0 * r.f1),
                 ((px + qx) / 2 - 16, (py + qy) / 2 - 8),
@@ -92,6 +92,15 @@ pub fn f1_heatmap(path: &Path, title: &str, rows: &[&GridRow]) -> Result<()> {
     }
     let img = RgbImage::from_raw(w, h, buf).ok_or_else(|| anyhow!("heatmap buffer"))?;
     save_png(path, &img)
+}
+
+/// The grid value at an integer axis position, blank between cells.
+fn label(pos: f64, values: &[f64]) -> String {
+    let k = pos.round();
+    if (pos - k).abs() > 1e-6 || k < 0.0 {
+        return String::new();
+    }
+    values.get(k as usize).map_or(String::new(), |v| v.to_string())
 }
 
 /// Distinct colours for predicted identities.
