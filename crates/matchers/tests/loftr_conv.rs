@@ -19,6 +19,15 @@ fn im2col_conv_matches_candle() {
             let a = conv::conv2d(&x, &wt, pad, s).unwrap();
             let b = x.conv2d(&wt, pad, s, 1, 1).unwrap();
             assert_eq!(a.dims(), b.dims());
+            // the non-CPU fallback with an epilogue
+            let r = Tensor::randn(0f32, 1.0, a.dims(), &dev).unwrap();
+            let sc: Vec<f32> = (0..cout).map(|i| 0.5 + i as f32 * 0.1).collect();
+            let sh: Vec<f32> = (0..cout).map(|i| -0.2 + i as f32 * 0.05).collect();
+            let ep = conv::Epilogue { bn: Some((&sc, &sh)), residual: Some(&r), act: conv::Act::Leaky(0.01) };
+            let fa = conv::conv2d_fused(&x, &wt, pad, s, &ep).unwrap();
+            let fb = conv::conv2d_candle(&x, &wt, pad, s, &ep).unwrap();
+            let d = (fa - fb).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
+            assert!(d < 1e-4, "fused vs candle k{k} s{s} p{pad}: {d}");
             let d = (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
             assert!(d < 1e-4, "k{k} s{s} p{pad}: {d}");
         }
@@ -68,4 +77,24 @@ fn winograd_matches_im2col() {
             assert!(d / m < 1e-5, "pad {pad}: {d} / {m}");
         }
     }
+}
+
+#[test]
+#[ignore = "timing"]
+fn coarse_matching_timing() {
+    use mvassoc_matchers::loftr::coarse_matching as cm;
+    let dev = Device::Cpu;
+    let (l, s, c) = (9500usize, 8300usize, 256usize);
+    let f0 = Tensor::randn(0f32, 1.0, (l, c), &dev).unwrap();
+    let f1 = Tensor::randn(0f32, 1.0, (s, c), &dev).unwrap();
+    let (a, b) = cm::scaled_features(&f0, &f1).unwrap();
+    let t = std::time::Instant::now();
+    let st = cm::dual_softmax_stats(&a, &b, 0.1).unwrap();
+    eprintln!("pass 1: {:.3}s", t.elapsed().as_secs_f64());
+    let t = std::time::Instant::now();
+    let _m = cm::conf_max(&a, &b, 0.1, &st).unwrap();
+    eprintln!("pass 2: {:.3}s", t.elapsed().as_secs_f64());
+    let t = std::time::Instant::now();
+    let _ = a.matmul(&b).unwrap();
+    eprintln!("one full matmul: {:.3}s", t.elapsed().as_secs_f64());
 }

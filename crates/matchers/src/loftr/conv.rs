@@ -46,6 +46,9 @@ unsafe impl Sync for SendPtr {}
 /// `weight (Cout, Cin k k) @ columns (Cin k k, pixels)` straight into the output.
 pub fn conv2d_fused(x: &Tensor, w: &Tensor, padding: usize, stride: usize, ep: &Epilogue) -> Result<Tensor> {
     use rayon::prelude::*;
+    if !x.device().is_cpu() {
+        return conv2d_candle(x, w, padding, stride, ep);
+    }
     let (b, cin, h, wd) = x.dims4()?;
     let (cout, cin_k, kh, kw) = w.dims4()?;
     if cin != cin_k || kh != kw {
@@ -148,6 +151,25 @@ pub fn conv2d_fused(x: &Tensor, w: &Tensor, padding: usize, stride: usize, ep: &
         Ok(())
     })?;
     Tensor::from_vec(out, (b, cout, oh, ow), x.device())
+}
+
+/// The same with candle's own ops (used on non-CPU devices, e.g. CUDA).
+pub fn conv2d_candle(x: &Tensor, w: &Tensor, padding: usize, stride: usize, ep: &Epilogue) -> Result<Tensor> {
+    let mut y = x.conv2d(w, padding, stride, 1, 1)?;
+    if let Some((sc, sh)) = ep.bn {
+        let c = sc.len();
+        let sc = Tensor::from_slice(sc, (1, c, 1, 1), x.device())?;
+        let sh = Tensor::from_slice(sh, (1, c, 1, 1), x.device())?;
+        y = y.broadcast_mul(&sc)?.broadcast_add(&sh)?;
+    }
+    if let Some(r) = ep.residual {
+        y = (r + y)?;
+    }
+    match ep.act {
+        Act::None => Ok(y),
+        Act::Relu => y.relu(),
+        Act::Leaky(s) => candle_nn::ops::leaky_relu(&y, s as f64),
+    }
 }
 
 /// Bias-free 2-D convolution, square kernel, zero padding.
