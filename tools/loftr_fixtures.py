@@ -97,6 +97,29 @@ def build(cfg, seed, calib_images, sharpen):
     return model
 
 
+class _Cfg(dict):
+    """Stands in for the yacs CfgNode a real LoFTR checkpoint pickles in its hyper-parameters."""
+
+
+def lightning_like(sd, with_objects=False):
+    """A file shaped like a PyTorch Lightning checkpoint of LoFTR's PL_LoFTR module; with
+    `with_objects`, its hyper-parameters hold a dict subclass (as a yacs CfgNode would)."""
+    cfg = _Cfg if with_objects else dict
+    params = [v for k, v in sd.items() if v.dtype.is_floating_point][:3]
+    return {
+        "epoch": 29,
+        "global_step": 123456,
+        "pytorch-lightning_version": "1.3.5",
+        "state_dict": {"matcher." + k: v for k, v in sd.items()},
+        "callbacks": {"ModelCheckpoint": {"best_model_score": torch.tensor(0.5), "monitor": "auc@10"}},
+        "optimizer_states": [{"state": {i: {"step": 10, "exp_avg": torch.zeros_like(p)} for i, p in enumerate(params)},
+                              "param_groups": [{"lr": 0.006, "betas": (0.9, 0.999), "params": [0, 1, 2]}]}],
+        "lr_schedulers": [{"milestones": {3: 1, 6: 1}, "gamma": 0.5, "last_epoch": 29}],
+        "hyper_parameters": {"config": cfg(LOFTR=cfg(RESOLUTION=(8, 2), COARSE=cfg(D_MODEL=256))),
+                             "profiler": None, "pretrained_ckpt": None},
+    }
+
+
 def save(d, name, t):
     a = t.detach().cpu().numpy() if isinstance(t, torch.Tensor) else np.asarray(t)
     if a.dtype == np.float64:
@@ -189,8 +212,8 @@ def main():
         torch.save(sd, os.path.join(out, "loftr_random.pt"))
         # also a Lightning-style file with a `matcher.` prefix (checkpoint-loading test; not committed)
         if kind == "reduced":
-            torch.save({"epoch": 1, "state_dict": {"matcher." + k: v for k, v in sd.items()}},
-                       os.path.join(out, "loftr_random_lightning.ckpt"))
+            torch.save(lightning_like(sd), os.path.join(out, "loftr_random_lightning.ckpt"))
+            torch.save(lightning_like(sd, True), os.path.join(out, "loftr_random_lightning_objects.ckpt"))
         with open(os.path.join(out, "config.json"), "w") as f:
             json.dump(to_json_cfg(cfg), f, indent=1)
         cv2.imwrite(os.path.join(out, "img0.png"), img0)

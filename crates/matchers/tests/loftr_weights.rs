@@ -58,6 +58,13 @@ fn plain_and_lightning_checkpoints_load() {
     } else {
         eprintln!("no Lightning-style fixture; run tools/loftr_fixtures.py --reduced");
     }
+    // a Lightning file that also pickles a custom object: a clear error naming the converter
+    let o = dir().join("loftr_random_lightning_objects.ckpt");
+    if o.exists() {
+        let MatchError::Weights(msg) = read_checkpoint(&o).err().expect("must fail") else { panic!() };
+        eprintln!("{msg}");
+        assert!(msg.contains("tools/loftr_convert_ckpt.py") && !msg.contains('\n'), "{msg}");
+    }
 }
 
 #[test]

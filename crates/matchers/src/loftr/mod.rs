@@ -16,7 +16,10 @@
 //! cache, `~/.cache/torch/hub/checkpoints/`): Lightning-style files holding a `state_dict`,
 //! keys with or without a `matcher.` prefix. Plain state dicts (`torch.save(model.state_dict())`)
 //! and `.safetensors` files load too. Weights that do not fit the configuration fail with one
-//! error listing every missing, unexpected and mis-shaped tensor.
+//! error listing every missing, unexpected and mis-shaped tensor. candle's pickle reader takes
+//! dicts, lists, tuples and tensors (a Lightning file with optimizer states loads); a checkpoint
+//! that also pickles custom objects (e.g. a yacs `CfgNode` in `hyper_parameters`) fails with
+//! an error pointing to `tools/loftr_convert_ckpt.py`, which rewrites it as a plain state dict.
 //!
 //! # Coordinates
 //! kornia's `keypoints0/1` are `8 * (column, row)` of a coarse cell (plus the fine offset for
@@ -113,7 +116,23 @@ pub fn read_checkpoint(path: &Path) -> Result<HashMap<String, Tensor>, MatchErro
     } else {
         match candle_core::pickle::read_all_with_key(path, Some("state_dict")) {
             Ok(v) if !v.is_empty() => v,
-            _ => candle_core::pickle::read_all_with_key(path, None).map_err(err)?,
+            first => match candle_core::pickle::read_all_with_key(path, None) {
+                Ok(v) if !v.is_empty() => v,
+                second => {
+                    let e = match (first, second) {
+                        (Err(e), _) | (_, Err(e)) => first_line(&e.to_string()),
+                        _ => "no tensors found".to_string(),
+                    };
+                    return Err(MatchError::Weights(format!(
+                        "LoFTR weights {}: cannot read the checkpoint ({e}). Checkpoints that \
+                         pickle custom objects next to the weights (e.g. a yacs CfgNode in \
+                         Lightning's hyper_parameters) are beyond candle's pickle reader: convert \
+                         once with `python tools/loftr_convert_ckpt.py IN.ckpt OUT.pt` (keeps the \
+                         state_dict only)",
+                        path.display()
+                    )));
+                }
+            },
         }
     };
     let mut out = HashMap::new();
@@ -122,6 +141,10 @@ pub fn read_checkpoint(path: &Path) -> Result<HashMap<String, Tensor>, MatchErro
         out.insert(k, t);
     }
     Ok(out)
+}
+
+fn first_line(s: &str) -> String {
+    s.lines().next().unwrap_or("").to_string()
 }
 
 /// Compare a state dict with what `cfg` needs; the error lists every missing, unexpected
