@@ -1,82 +1,32 @@
 //! `mvassoc match`: correspondences between two images with a learned matcher.
 
-use std::io::Write;
+use crate::common::write_output;
+use crate::matcher_args::MatcherArgs;
+use anyhow::{bail, Context, Result};
+use mvassoc_geometry::{ImageSize, Pixel, Resize};
+use mvassoc_matchers::Correspondence;
 use std::path::{Path, PathBuf};
-
-use anyhow::{anyhow, bail, Context, Result};
-use mvassoc_matchers::xfeat::{XFeat, XFeatConfig, XFeatMode};
-use mvassoc_matchers::{Correspondence, Matcher};
-
-/// Which matcher to run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum MatcherKind {
-    /// XFeat (CVPR 2024) with its published weights (fetched on first use).
-    Xfeat,
-    /// LoFTR (CVPR 2021): needs --weights (the official outdoor_ds.ckpt or kornia's
-    /// loftr_outdoor.ckpt); --loftr-config selects another kornia configuration.
-    Loftr,
-}
-
-/// XFeat's matching procedure.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum ModeArg {
-    /// Top-k keypoints, mutual nearest neighbours with a cosine threshold.
-    Sparse,
-    /// XFeat*: coarse dense features at two scales with sub-pixel refinement.
-    Semidense,
-}
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct MatchArgs {
-    /// The matcher.
-    #[arg(long, value_enum, default_value = "xfeat")]
-    pub matcher: MatcherKind,
+    #[command(flatten)]
+    pub matcher: MatcherArgs,
     /// First image (any format the image crate reads; converted to grayscale).
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub image_a: PathBuf,
     /// Second image.
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub image_b: PathBuf,
-    /// Matching procedure.
-    #[arg(long, value_enum, default_value = "semidense")]
-    pub mode: ModeArg,
     /// Resize both images to WxH (e.g. 1280x720) before matching; the output is
     /// still in pixels of the images as given.
-    #[arg(long, value_parser = parse_size)]
-    pub size: Option<(u32, u32)>,
+    #[arg(long, value_name = "WxH")]
+    pub size: Option<ImageSize>,
     /// Write the correspondences as JSON here (atomically); default: stdout.
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
     /// Write a side-by-side picture of the matches (PNG or JPEG by extension).
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub draw: Option<PathBuf>,
-    /// Model cache folder (default: $MVASSOC_MODELS_DIR, else the XDG cache).
-    #[arg(long)]
-    pub models_dir: Option<PathBuf>,
-    /// Features kept per image.
-    #[arg(long, default_value_t = 4096)]
-    pub top_k: usize,
-    /// LoFTR weights (a Lightning checkpoint or a plain state dict).
-    #[arg(long, value_name = "FILE")]
-    pub weights: Option<PathBuf>,
-    /// LoFTR configuration as JSON with kornia's keys (default: the outdoor model).
-    #[arg(long, value_name = "FILE")]
-    pub loftr_config: Option<PathBuf>,
-    /// Compute device: cpu, cuda, cuda:N or auto (CUDA needs the `cuda` build feature).
-    #[arg(long, default_value = "cpu")]
-    pub device: String,
-}
-
-/// `WxH` with positive integers.
-pub fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
-    let bad = || format!("bad size '{s}': expected WxH with positive integers, e.g. 1280x720");
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
-    let w: u32 = w.trim().parse().map_err(|_| bad())?;
-    let h: u32 = h.trim().parse().map_err(|_| bad())?;
-    if w == 0 || h == 0 || w > 1 << 15 || h > 1 << 15 {
-        return Err(bad());
-    }
-    Ok((w, h))
 }
 
 fn read_image(path: &Path, what: &str) -> Result<image::DynamicImage> {
@@ -86,83 +36,54 @@ fn read_image(path: &Path, what: &str) -> Result<image::DynamicImage> {
     image::open(path).with_context(|| format!("cannot read {what} {}", path.display()))
 }
 
-/// Map a pixel of a `from`-sized image to the `to`-sized image (OpenCV convention).
-fn rescale(p: [f32; 2], from: (u32, u32), to: (u32, u32)) -> [f32; 2] {
-    let sx = to.0 as f32 / from.0 as f32;
-    let sy = to.1 as f32 / from.1 as f32;
-    [(p[0] + 0.5) * sx - 0.5, (p[1] + 0.5) * sy - 0.5]
-}
-
 /// The JSON document `{"keypoints_a": [[x, y], ...], "keypoints_b": [...], "confidence": [...]}`.
 pub fn matches_json(m: &[Correspondence]) -> String {
     let pts = |f: &dyn Fn(&Correspondence) -> [f32; 2]| {
-        serde_json::Value::Array(m.iter().map(|c| { let p = f(c); serde_json::json!([p[0], p[1]]) }).collect())
+        serde_json::Value::Array(m.iter().map(|c| serde_json::json!(f(c))).collect())
     };
-    let doc = serde_json::json!({
+    serde_json::json!({
         "keypoints_a": pts(&|c| c.pa),
         "keypoints_b": pts(&|c| c.pb),
         "confidence": m.iter().map(|c| c.confidence).collect::<Vec<_>>(),
-    });
-    doc.to_string()
+    })
+    .to_string()
 }
 
-/// Write `bytes` to `path` through a temporary file in the same folder.
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).with_context(|| format!("cannot write in {}", dir.display()))?;
-    tmp.write_all(bytes).with_context(|| format!("cannot write {}", path.display()))?;
-    tmp.persist(path).map_err(|e| anyhow!("cannot write {}: {}", path.display(), e.error))?;
-    Ok(())
+fn size_of(img: &image::GrayImage) -> ImageSize {
+    ImageSize::new(img.width(), img.height())
+}
+
+/// Maps a correspondence end back to the image as given (OpenCV convention).
+fn back(p: [f32; 2], r: &Resize) -> [f32; 2] {
+    let q = r.apply(&Pixel::new(p[0] as f64, p[1] as f64));
+    [q.x as f32, q.y as f32]
 }
 
 pub fn run(args: &MatchArgs) -> Result<()> {
     let ia = read_image(&args.image_a, "image A")?;
     let ib = read_image(&args.image_b, "image B")?;
-    let (da, db) = ((ia.width(), ia.height()), (ib.width(), ib.height()));
     let (ga, gb) = (ia.to_luma8(), ib.to_luma8());
     let (wa, wb) = match args.size {
-        Some((w, h)) => {
+        Some(s) => {
             let f = image::imageops::FilterType::Triangle;
-            (image::imageops::resize(&ga, w, h, f), image::imageops::resize(&gb, w, h, f))
+            (image::imageops::resize(&ga, s.width, s.height, f), image::imageops::resize(&gb, s.width, s.height, f))
         }
-        None => (ga, gb),
+        None => (ga.clone(), gb.clone()),
     };
     if wa.width() < 32 || wa.height() < 32 || wb.width() < 32 || wb.height() < 32 {
         bail!("images must be at least 32x32 pixels (got {}x{} and {}x{})", wa.width(), wa.height(), wb.width(), wb.height());
     }
-    let device = mvassoc_matchers::select_device(&args.device)?;
-    let matcher: Box<dyn Matcher> = match args.matcher {
-        MatcherKind::Xfeat => {
-            let mode = match args.mode {
-                ModeArg::Sparse => XFeatMode::Sparse,
-                ModeArg::Semidense => XFeatMode::SemiDense,
-            };
-            let weights = mvassoc_matchers::weights::ensure_xfeat(args.models_dir.as_deref())?;
-            let cfg = XFeatConfig { mode, top_k: args.top_k, ..XFeatConfig::default() };
-            Box::new(XFeat::load(&weights, cfg, &device)?)
-        }
-        MatcherKind::Loftr => {
-            let Some(weights) = &args.weights else {
-                bail!("--matcher loftr needs --weights FILE (the official outdoor_ds.ckpt or kornia's loftr_outdoor.ckpt)")
-            };
-            let cfg = match &args.loftr_config {
-                Some(p) => mvassoc_matchers::loftr::LoftrConfig::from_json_file(p).map_err(anyhow::Error::msg)?,
-                None => mvassoc_matchers::loftr::LoftrConfig::default(),
-            };
-            Box::new(mvassoc_matchers::loftr::Loftr::load(weights, cfg, &device)?)
-        }
-    };
+    let matcher = args.matcher.load()?;
     let mut m = matcher.match_pair(&wa, &wb, None)?;
-    if args.size.is_some() {
-        for c in &mut m {
-            c.pa = rescale(c.pa, wa.dimensions(), da);
-            c.pb = rescale(c.pb, wb.dimensions(), db);
-        }
+    let (ra, rb) = (Resize::new(size_of(&wa), size_of(&ga)), Resize::new(size_of(&wb), size_of(&gb)));
+    for c in &mut m {
+        c.pa = back(c.pa, &ra);
+        c.pb = back(c.pb, &rb);
     }
     let json = matches_json(&m);
     match &args.out {
         Some(p) => {
-            write_atomically(p, json.as_bytes())?;
+            write_output(p, &json)?;
             eprintln!("{}: {} correspondences -> {}", matcher.name(), m.len(), p.display());
         }
         None => println!("{json}"),
@@ -177,7 +98,10 @@ pub fn run(args: &MatchArgs) -> Result<()> {
         };
         let mut buf = std::io::Cursor::new(Vec::new());
         pic.write_to(&mut buf, fmt).with_context(|| format!("cannot encode {}", p.display()))?;
-        write_atomically(p, buf.get_ref())?;
+        if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            mvassoc_datasets::io::create_dir_all(d)?;
+        }
+        mvassoc_datasets::io::write_atomic(p, buf.get_ref())?;
     }
     Ok(())
 }
@@ -185,22 +109,26 @@ pub fn run(args: &MatchArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use clap::Parser;
 
-    #[test]
-    fn sizes_parse_or_fail_with_the_value() {
-        assert_eq!(parse_size("1280x720"), Ok((1280, 720)));
-        assert_eq!(parse_size("64X48"), Ok((64, 48)));
-        for bad in ["", "1280", "0x10", "ax3", "12x-3", "1x2x3"] {
-            let e = parse_size(bad).unwrap_err();
-            assert!(e.contains(bad), "{e}");
-        }
+    #[derive(Parser)]
+    struct T {
+        #[command(flatten)]
+        m: MatchArgs,
+    }
+
+    fn parse(args: &[&str]) -> Result<MatchArgs, clap::Error> {
+        T::try_parse_from(std::iter::once("match").chain(args.iter().copied())).map(|t| t.m)
     }
 
     #[test]
-    fn rescale_follows_the_pixel_centre_convention() {
-        assert_eq!(rescale([0.0, 0.0], (10, 10), (10, 10)), [0.0, 0.0]);
-        assert_eq!(rescale([-0.5, -0.5], (10, 10), (20, 40)), [-0.5, -0.5]);
-        assert_eq!(rescale([9.5, 9.5], (10, 10), (20, 40)), [19.5, 39.5]);
+    fn flags_parse_and_bad_sizes_are_refused() {
+        let a = parse(&["--image-a", "a.png", "--image-b", "b.png", "--mode", "semidense", "--size", "1280x720"]).unwrap();
+        assert_eq!(a.size, Some(ImageSize::new(1280, 720)));
+        assert_eq!(a.matcher.xfeat_mode, crate::matcher_args::XFeatModeArg::Semidense);
+        for bad in ["1280", "0x10", "ax3"] {
+            assert!(parse(&["--image-a", "a", "--image-b", "b", "--size", bad]).is_err(), "{bad}");
+        }
     }
 
     #[test]
@@ -213,21 +141,8 @@ mod tests {
     }
 
     #[test]
-    fn missing_image_is_a_one_line_error_naming_it() {
-        let args = MatchArgs {
-            matcher: MatcherKind::Xfeat,
-            image_a: PathBuf::from("/nonexistent/a.png"),
-            image_b: PathBuf::from("/nonexistent/b.png"),
-            mode: ModeArg::Sparse,
-            size: None,
-            out: None,
-            draw: None,
-            models_dir: None,
-            top_k: 16,
-            weights: None,
-            loftr_config: None,
-            device: "cpu".into(),
-        };
+    fn missing_or_unreadable_image_is_a_one_line_error_naming_it() {
+        let args = parse(&["--image-a", "/nonexistent/a.png", "--image-b", "/nonexistent/b.png"]).unwrap();
         let e = format!("{:#}", run(&args).unwrap_err());
         assert!(e.contains("/nonexistent/a.png") && !e.contains('\n'), "{e}");
         let d = tempfile::tempdir().unwrap();

@@ -48,7 +48,7 @@ enum Command {
     /// The paper's sweep: 48 configurations per pair from cached
     /// correspondences, Table 2 beside the paper's figures, F1 heatmaps.
     Sweep(cmd_sweep::SweepArgs),
-    /// Correspondences between two images with a learned matcher (XFeat), as JSON.
+    /// Correspondences between two images with a learned matcher (XFeat or LoFTR), as JSON.
     Match(cmd_match::MatchArgs),
     /// Pretrained weights: `models fetch xfeat` downloads them and prints the path.
     Models(cmd_models::ModelsArgs),

@@ -36,7 +36,7 @@ pub struct MatcherArgs {
     #[arg(long, value_name = "FILE")]
     pub loftr_config: Option<PathBuf>,
     /// XFeat's matching procedure.
-    #[arg(long = "xfeat-mode", value_enum, default_value_t = XFeatModeArg::Sparse)]
+    #[arg(long = "xfeat-mode", visible_alias = "mode", value_enum, default_value_t = XFeatModeArg::Sparse)]
     pub xfeat_mode: XFeatModeArg,
     /// XFeat features kept per image.
     #[arg(long, default_value_t = 4096, value_name = "K")]
