@@ -194,6 +194,30 @@ pub fn half(img: &RgbImage) -> RgbImage {
     image::imageops::resize(img, img.width() / 2, img.height() / 2, image::imageops::FilterType::Triangle)
 }
 
+/// Writes the paper-style figures of frame `t` of a prepared pair into
+/// `dir`: `assoc_A-B_FRAME.png` (association) and `warp_A-B_FRAME.png`
+/// (view a warped onto b). Returns the two paths.
+pub fn draw_pair_frame(
+    ds: &mvassoc_datasets::Dataset,
+    geom: &crate::pair::PairGeometry,
+    prep: &crate::method::PreparedPair,
+    t: usize,
+    method: crate::method::Method,
+    cfg: &crate::method::Config,
+    dir: &Path,
+) -> Result<[std::path::PathBuf; 2]> {
+    let f = mvassoc_datasets::FrameId(prep.frame_ids[t]);
+    let va = crate::views::load_view(ds, geom.a, f, geom.cam_a.size)?;
+    let vb = crate::views::load_view(ds, geom.b, f, geom.cam_b.size)?;
+    let pairs = prep.associate(t, method, cfg);
+    let tag = format!("{}-{}_{f}", geom.a.one_based(), geom.b.one_based());
+    let assoc = dir.join(format!("assoc_{tag}.png"));
+    let warp = dir.join(format!("warp_{tag}.png"));
+    save_png(&assoc, &half(&association_figure(&va.rgb, &vb.rgb, &prep.frames[t], &pairs)))?;
+    save_png(&warp, &half(&warp_blend(&va.rgb, &vb.rgb, &geom.h_ba, &geom.mask_b)))?;
+    Ok([assoc, warp])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -226,28 +250,4 @@ mod tests {
         // The link between the two box centres is red: ids differ.
         assert_eq!(img.get_pixel(100, 35).0, [230, 0, 0]);
     }
-}
-
-/// Writes the paper-style figures of frame `t` of a prepared pair into
-/// `dir`: `assoc_A-B_FRAME.png` (association) and `warp_A-B_FRAME.png`
-/// (view a warped onto b). Returns the two paths.
-pub fn draw_pair_frame(
-    ds: &mvassoc_datasets::Dataset,
-    geom: &crate::pair::PairGeometry,
-    prep: &crate::method::PreparedPair,
-    t: usize,
-    method: crate::method::Method,
-    cfg: &crate::method::Config,
-    dir: &Path,
-) -> Result<[std::path::PathBuf; 2]> {
-    let f = mvassoc_datasets::FrameId(prep.frame_ids[t]);
-    let va = crate::views::load_view(ds, geom.a, f, geom.cam_a.size)?;
-    let vb = crate::views::load_view(ds, geom.b, f, geom.cam_b.size)?;
-    let pairs = prep.associate(t, method, cfg);
-    let tag = format!("{}-{}_{f}", geom.a.one_based(), geom.b.one_based());
-    let assoc = dir.join(format!("assoc_{tag}.png"));
-    let warp = dir.join(format!("warp_{tag}.png"));
-    save_png(&assoc, &half(&association_figure(&va.rgb, &vb.rgb, &prep.frames[t], &pairs)))?;
-    save_png(&warp, &half(&warp_blend(&va.rgb, &vb.rgb, &geom.h_ba, &geom.mask_b)))?;
-    Ok([assoc, warp])
 }
