@@ -348,7 +348,10 @@ fn dlt_par(pairs: Vec<(Pixel, Pixel)>, tn_src: &Normaliser, tn_dst: &Normaliser)
     if pairs.len() < 4 {
         return None;
     }
-    let ata = pairs
+    // Chunks are summed in a fixed order: a parallel tree reduction would
+    // depend on scheduling and make the fit differ in the last bits from run
+    // to run (the correspondence cache keys on the pair's geometry).
+    let partial: Vec<M9> = pairs
         .par_chunks(4096)
         .map(|chunk| {
             let mut m = M9::zeros();
@@ -357,7 +360,8 @@ fn dlt_par(pairs: Vec<(Pixel, Pixel)>, tn_src: &Normaliser, tn_dst: &Normaliser)
             }
             m
         })
-        .reduce(M9::zeros, |a, b| a + b);
+        .collect();
+    let ata = partial.into_iter().fold(M9::zeros(), |a, b| a + b);
     solve_normal(ata, tn_src, tn_dst)
 }
 
@@ -429,6 +433,17 @@ mod tests {
         assert_eq!(fit.inlier_count, 200);
         let err = (fit.homography.0 - h.0).norm();
         assert!(err < 1e-8, "{err}");
+    }
+
+    #[test]
+    fn the_fit_is_bit_identical_from_run_to_run() {
+        let h = truth();
+        let src: Vec<Pixel> = (0..50_000).map(|i| Pixel::new((i * 37 % 640) as f64 + 0.25, (i * 91 % 480) as f64)).collect();
+        let dst: Vec<Pixel> = src.iter().map(|p| h.apply(p).unwrap()).collect();
+        let first = find_homography(&src, &dst, 1.0).unwrap().homography;
+        for _ in 0..5 {
+            assert_eq!(find_homography(&src, &dst, 1.0).unwrap().homography, first);
+        }
     }
 
     #[test]

@@ -36,8 +36,9 @@ pub struct MatchStats {
 pub type PairCorrespondences = Vec<Vec<Vec<Correspondence>>>;
 
 fn geometry_stamp(g: &PairGeometry, size: ImageSize) -> String {
-    // The masks depend on both calibrations, the plane and the working size.
-    let calib = Sha256::digest(format!("{:?}|{:?}|{:?}", g.cam_a, g.cam_b, g.h_ab).as_bytes());
+    // The masks depend on both calibrations, the plane and the working size
+    // (the homography is a deterministic function of these).
+    let calib = Sha256::digest(format!("{:?}|{:?}", g.cam_a, g.cam_b).as_bytes());
     format!("{size}|h={}|masks=overlap|calib={}", g.plane_height, &hex(&calib)[..16])
 }
 
