@@ -34,7 +34,7 @@ pub struct SweepArgs {
 /// and the best row per pair.
 pub fn sweep_and_write(pairs: &[PreparedPair], base: &Config, out: &Path, title: &str) -> Result<(Vec<GridRow>, Vec<GridRow>)> {
     let t0 = std::time::Instant::now();
-    let rows = sweep(pairs, base);
+    let rows = sweep(pairs, base, &crate::progress::bar(0, "sweeping"));
     let secs = t0.elapsed().as_secs_f64();
     eprintln!("sweep: {} evaluations over {} frames in {secs:.2} s", rows.len(), pairs.first().map_or(0, |p| p.frames.len()));
     let best = best_per_pair(&rows);

@@ -55,7 +55,7 @@ fn bench(c: &mut Criterion) {
     let pairs: Vec<PreparedPair> = (0..8).map(|s| pair(s, 400)).collect();
     let mut g = c.benchmark_group("sweep");
     g.sample_size(10);
-    g.bench_function("384_evaluations_400_frames", |b| b.iter(|| sweep(&pairs, &Config::default()).len()));
+    g.bench_function("384_evaluations_400_frames", |b| b.iter(|| sweep(&pairs, &Config::default(), &indicatif::ProgressBar::hidden()).len()));
     g.finish();
 }
 

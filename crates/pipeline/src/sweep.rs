@@ -30,14 +30,18 @@ pub struct GridRow {
 
 /// Evaluates all 48 configurations on every prepared pair; `base` supplies
 /// alpha, tau and the window. Rows are in (pair, metric, theta, sigma) order.
-pub fn sweep(prepared: &[PreparedPair], base: &Config) -> Vec<GridRow> {
+/// `progress` advances by one per evaluation.
+pub fn sweep(prepared: &[PreparedPair], base: &Config, progress: &indicatif::ProgressBar) -> Vec<GridRow> {
     let jobs: Vec<(usize, Method, f64, f64)> = (0..prepared.len())
         .flat_map(|p| METRICS.into_iter().flat_map(move |m| THETAS.into_iter().flat_map(move |t| SIGMAS.into_iter().map(move |s| (p, m, t, s)))))
         .collect();
-    jobs.par_iter()
+    progress.set_length(jobs.len() as u64);
+    let rows = jobs
+        .par_iter()
         .map(|&(p, metric, theta, sigma)| {
             let cfg = Config { theta, sigma, ..*base };
             let r = prepared[p].evaluate(metric, &cfg);
+            progress.inc(1);
             GridRow {
                 pair: r.pair,
                 metric: metric.to_string(),
@@ -52,7 +56,9 @@ pub fn sweep(prepared: &[PreparedPair], base: &Config) -> Vec<GridRow> {
                 f1: r.f1,
             }
         })
-        .collect()
+        .collect();
+    progress.finish_and_clear();
+    rows
 }
 
 /// Per pair (in first-seen order) the row with the best F1; ties go to the
