@@ -35,6 +35,20 @@ fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
     }
 }
 
+/// [`with_slice`] for the optional fused residual, which must hold `len`
+/// values (the convolution's output size).
+fn with_opt_slice<R>(t: Option<&Tensor>, len: usize, f: impl FnOnce(Option<&[f32]>) -> Result<R>) -> Result<R> {
+    match t {
+        Some(t) => with_slice(t, |s| {
+            if s.len() != len {
+                candle_core::bail!("loftr conv: residual has {} values, the output {len}", s.len());
+            }
+            f(Some(s))
+        }),
+        None => f(None),
+    }
+}
+
 #[derive(Clone, Copy)]
 struct SendPtr(*mut f32);
 unsafe impl Send for SendPtr {}
@@ -67,23 +81,8 @@ pub fn conv2d_fused(x: &Tensor, w: &Tensor, padding: usize, stride: usize, ep: &
     let rows_per = (budget / (kk * ow).max(1)).clamp(1, oh);
     let nstrips = oh.div_ceil(rows_per);
     let mut out = vec![0f32; b * cout * oh * ow];
-    let res_t = match ep.residual {
-        Some(r) => Some(if r.is_contiguous() { r.clone() } else { r.contiguous()? }),
-        None => None,
-    };
     let wv = w.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
-    with_slice(x, |xv| {
-        let res_guard = res_t.as_ref().map(|r| r.storage_and_layout());
-        let res: Option<&[f32]> = match &res_guard {
-            Some((g, l)) => match &**g {
-                candle_core::Storage::Cpu(c) => {
-                    let v = c.as_slice::<f32>()?;
-                    Some(&v[l.start_offset()..l.start_offset() + b * cout * oh * ow])
-                }
-                _ => candle_core::bail!("loftr conv: CPU tensors only"),
-            },
-            None => None,
-        };
+    with_slice(x, |xv| with_opt_slice(ep.residual, b * cout * oh * ow, |res| {
         let op = SendPtr(out.as_mut_ptr());
         (0..b * nstrips).into_par_iter().for_each_init(
             || vec![0f32; if direct { 0 } else { kk * rows_per * ow }],
@@ -149,7 +148,7 @@ pub fn conv2d_fused(x: &Tensor, w: &Tensor, padding: usize, stride: usize, ep: &
             },
         );
         Ok(())
-    })?;
+    }))?;
     Tensor::from_vec(out, (b, cout, oh, ow), x.device())
 }
 
@@ -330,22 +329,7 @@ pub fn conv3x3_winograd(x: &Tensor, u: &[f32], cout: usize, padding: usize, ep: 
     let chunk: usize = std::env::var("LOFTR_WG_CHUNK").ok().and_then(|v| v.parse().ok()).unwrap_or(96);
     let nch = ntx.div_ceil(chunk);
     let mut out = vec![0f32; b * cout * oh * ow];
-    let res_t = match ep.residual {
-        Some(r) => Some(if r.is_contiguous() { r.clone() } else { r.contiguous()? }),
-        None => None,
-    };
-    with_slice(x, |xv| {
-        let res_guard = res_t.as_ref().map(|r| r.storage_and_layout());
-        let res: Option<&[f32]> = match &res_guard {
-            Some((g, l)) => match &**g {
-                candle_core::Storage::Cpu(c) => {
-                    let v = c.as_slice::<f32>()?;
-                    Some(&v[l.start_offset()..l.start_offset() + b * cout * oh * ow])
-                }
-                _ => candle_core::bail!("loftr conv: CPU tensors only"),
-            },
-            None => None,
-        };
+    with_slice(x, |xv| with_opt_slice(ep.residual, b * cout * oh * ow, |res| {
         let op = SendPtr(out.as_mut_ptr());
         (0..b * nty * nch).into_par_iter().for_each_init(
             || (vec![0f32; 16 * cin * chunk], vec![0f32; 16 * cout * chunk]),
@@ -478,6 +462,6 @@ pub fn conv3x3_winograd(x: &Tensor, u: &[f32], cout: usize, padding: usize, ep: 
             },
         );
         Ok(())
-    })?;
+    }))?;
     Tensor::from_vec(out, (b, cout, oh, ow), x.device())
 }
