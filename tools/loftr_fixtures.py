@@ -9,7 +9,15 @@ and stores the intermediate tensors and the final matches as .npy files.
   reduced config -> crates/matchers/tests/fixtures/loftr/   (committed; weights ~1.5 MB)
   full outdoor   -> /work/fixtures-loftr-full/              (not committed)
 
-Usage: /work/venv/bin/python tools/loftr_fixtures.py [--full] [--reduced]
+With --f64 the same model (weights and inputs cast exactly) also runs in float64, and the
+float64 results are stored as references for the precision of the float32 paths (kornia's and
+ours): `*_f64*.npy` (float32 arrays of the float64 values, see `save_f64`). --f64-only writes only
+those files (the float32 fixtures and the weights are left untouched); --out DIR writes the
+reduced fixtures to DIR instead (to check that a rerun reproduces the committed files), and
+--f64-dump DIR also writes the whole float64 and float32 confidence matrices there (analysis).
+
+Usage: /work/venv/bin/python tools/loftr_fixtures.py [--full] [--reduced] [--f64 | --f64-only]
+       [--out DIR] [--f64-dump DIR]
 """
 import argparse
 import copy
@@ -120,13 +128,86 @@ def lightning_like(sd, with_objects=False):
     }
 
 
+# --f64-only: the float32 fixtures are computed (the float64 ones refer to them) but not written
+WRITE_F32 = True
+
+
 def save(d, name, t):
+    if not WRITE_F32:
+        return
     a = t.detach().cpu().numpy() if isinstance(t, torch.Tensor) else np.asarray(t)
     if a.dtype == np.float64:
         a = a.astype(np.float32)
     if a.dtype == np.bool_:
         a = a.astype(np.uint8)
     np.save(os.path.join(d, name + ".npy"), a)
+
+
+def save_f64(d, name, t):
+    """A float64 reference, stored as the float32 nearest to the float64 value (candle's
+    `read_npy` reads both, float32 keeps the fixtures small; rounding adds <= 6e-8 relative)."""
+    np.save(os.path.join(d, name + ".npy"), t.detach().cpu().numpy().astype(np.float32))
+
+
+def capture(model, batch):
+    """Forward pass; returns the output, the coarse transformer outputs and the coarse-matching data."""
+    cap = {}
+    h1 = model.loftr_coarse.register_forward_hook(lambda m, i, o: cap.__setitem__("coarse_tr", o))
+    h2 = model.coarse_matching.register_forward_hook(lambda m, i, o: cap.__setitem__("cm_data", i[2]))
+    with torch.no_grad():
+        out = model(batch)
+    h1.remove()
+    h2.remove()
+    return out, cap["coarse_tr"], cap["cm_data"]
+
+
+def rel(a, b):
+    """max |a - b| / max |b| (the parity test's measure)"""
+    a, b = a.double(), b.double()
+    return ((a - b).abs().max() / b.abs().max().clamp_min(1e-30)).item()
+
+
+def run_f64(model, img0, img1, masks, out, tag, ref32, dump):
+    """Same model and inputs in float64 (weights and the float32 images cast exactly). Stores the
+    float64 coarse transformer outputs at the conf-row tokens (tr0) / every 29th token (tr1), the
+    conf rows at every third conf-row index, and the float64 confidences of the float32 matches."""
+    m64 = copy.deepcopy(model).double().eval()
+    t0 = torch.from_numpy(img0).float()[None, None] / 255.0
+    t1 = torch.from_numpy(img1).float()[None, None] / 255.0
+    batch = {"image0": t0.double(), "image1": t1.double()}
+    if masks is not None:
+        batch["mask0"] = torch.from_numpy(masks[0])[None]
+        batch["mask1"] = torch.from_numpy(masks[1])[None]
+    o64, (c0, c1), d = capture(m64, batch)
+    o32, (e0, e1), d32 = ref32
+    conf64 = d["conf_matrix"][0]
+    conf32 = d32["conf_matrix"][0]
+    rows = torch.arange(0, conf64.shape[0], 29)
+    rows3 = rows[::3]
+    toks1 = torch.arange(0, c1.shape[1], 29)
+    i32, j32 = d32["i_ids"], d32["j_ids"]
+    same = torch.equal(d["i_ids"], i32) and torch.equal(d["j_ids"], j32)
+    save_f64(out, f"coarse_tr0_f64{tag}", c0[0][rows])
+    save_f64(out, f"coarse_tr1_f64{tag}", c1[0][toks1])
+    save_f64(out, f"conf_rows_f64_idx{tag}", rows3.float())
+    save_f64(out, f"conf_rows_f64{tag}", conf64[rows3])
+    save_f64(out, f"mconf_f64{tag}", conf64[i32, j32])
+    if dump:
+        os.makedirs(dump, exist_ok=True)
+        np.save(os.path.join(dump, f"conf64{tag}.npy"), conf64.numpy())
+        np.save(os.path.join(dump, f"conf32{tag}.npy"), conf32.numpy())
+        np.save(os.path.join(dump, f"coarse_tr0_64{tag}.npy"), c0[0].numpy())
+        np.save(os.path.join(dump, f"coarse_tr1_64{tag}.npy"), c1[0].numpy())
+    # kornia float32 against float64: the floor for any float32 implementation
+    mc32 = o32["confidence"].double()
+    mc64 = conf64[i32, j32]
+    print(f"  float64 {tag or 'nomask'}: match sets {'identical' if same else 'DIFFER'} "
+          f"({len(d['i_ids'])} vs {len(i32)})")
+    print(f"  kornia f32 vs f64{tag}: coarse tr0 rel {rel(e0, c0):.3e}, tr1 rel {rel(e1, c1):.3e}, "
+          f"conf all rows rel {rel(conf32, conf64):.3e}, conf rows rel {rel(conf32[rows], conf64[rows]):.3e}, "
+          f"conf rows/3 rel {rel(conf32[rows3], conf64[rows3]):.3e}, mconf rel {rel(mc32, mc64):.3e}, "
+          f"mconf per match {((mc32 - mc64).abs() / mc64.abs()).max().item():.3e}, "
+          f"sim max |.| {(torch.einsum('lc,sc->ls', c0[0], c1[0]) / c0.shape[2] / 0.1).abs().max().item():.1f}")
 
 
 def run(model, cfg, img0, img1, masks, out, tag, crop):
@@ -173,7 +254,7 @@ def run(model, cfg, img0, img1, masks, out, tag, crop):
         save(out, f"fine_tr0{tag}", f0[:16])
         save(out, f"fine_tr1{tag}", f1[:16])
     print(f"{out} {tag or 'nomask'}: {len(ref['confidence'])} matches, conf max {conf.max().item():.4g}")
-    return ref
+    return ref, (c0, c1), d
 
 
 def to_json_cfg(cfg):
@@ -186,20 +267,27 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--full", action="store_true")
     ap.add_argument("--reduced", action="store_true")
+    ap.add_argument("--f64", action="store_true", help="also float64 references")
+    ap.add_argument("--f64-only", action="store_true", help="write only the float64 references")
+    ap.add_argument("--out", default=RED_DIR, help="directory of the reduced fixtures")
+    ap.add_argument("--f64-dump", default=None, help="also dump whole float64/float32 matrices here")
     a = ap.parse_args()
+    global WRITE_F32
+    WRITE_F32 = not a.f64_only
+    a.f64 = a.f64 or a.f64_only
     if not (a.full or a.reduced):
         a.full = a.reduced = True
     torch.set_num_threads(2)
 
     # position encodings, both temp_bug_fix settings
-    os.makedirs(RED_DIR, exist_ok=True)
+    os.makedirs(a.out, exist_ok=True)
     for fix in (False, True):
         pe = PositionEncodingSine(64, max_shape=(30, 40), temp_bug_fix=fix).pe[0]
-        save(RED_DIR, f"pe64_fix{int(fix)}", pe)
+        save(a.out, f"pe64_fix{int(fix)}", pe)
 
     jobs = []
     if a.reduced:
-        jobs.append(("reduced", RED_DIR, 320, 240, 1e-7, (20, 30, 32), 4.0))
+        jobs.append(("reduced", a.out, 320, 240, 1e-7, (20, 30, 32), 4.0))
     if a.full:
         jobs.append(("full", FULL_DIR, 640, 480, 1e-7, (40, 60, 32), 8.0))
     for kind, out, w, h, thr, crop, sharpen in jobs:
@@ -209,20 +297,24 @@ def main():
         img0, img1, hm = make_pair(w, h)
         model = build(cfg, 5, (img0, img1), sharpen)
         sd = {k: v.contiguous() for k, v in model.state_dict().items()}
-        torch.save(sd, os.path.join(out, "loftr_random.pt"))
-        # also a Lightning-style file with a `matcher.` prefix (checkpoint-loading test; not committed)
-        if kind == "reduced":
-            torch.save(lightning_like(sd), os.path.join(out, "loftr_random_lightning.ckpt"))
-            torch.save(lightning_like(sd, True), os.path.join(out, "loftr_random_lightning_objects.ckpt"))
-        with open(os.path.join(out, "config.json"), "w") as f:
-            json.dump(to_json_cfg(cfg), f, indent=1)
-        cv2.imwrite(os.path.join(out, "img0.png"), img0)
-        cv2.imwrite(os.path.join(out, "img1.png"), img1)
-        run(model, cfg, img0, img1, None, out, "", crop)
         m0, m1 = overlap_masks(w, h, hm)
-        cv2.imwrite(os.path.join(out, "mask0.png"), m0.astype(np.uint8) * 255)
-        cv2.imwrite(os.path.join(out, "mask1.png"), m1.astype(np.uint8) * 255)
-        run(model, cfg, img0, img1, (m0, m1), out, "_masked", crop)
+        if WRITE_F32:
+            torch.save(sd, os.path.join(out, "loftr_random.pt"))
+            # also a Lightning-style file with a `matcher.` prefix (checkpoint-loading test; not committed)
+            if kind == "reduced":
+                torch.save(lightning_like(sd), os.path.join(out, "loftr_random_lightning.ckpt"))
+                torch.save(lightning_like(sd, True), os.path.join(out, "loftr_random_lightning_objects.ckpt"))
+            with open(os.path.join(out, "config.json"), "w") as f:
+                json.dump(to_json_cfg(cfg), f, indent=1)
+            cv2.imwrite(os.path.join(out, "img0.png"), img0)
+            cv2.imwrite(os.path.join(out, "img1.png"), img1)
+            cv2.imwrite(os.path.join(out, "mask0.png"), m0.astype(np.uint8) * 255)
+            cv2.imwrite(os.path.join(out, "mask1.png"), m1.astype(np.uint8) * 255)
+        for masks, tag in ((None, ""), ((m0, m1), "_masked")):
+            r32 = run(model, cfg, img0, img1, masks, out, tag, crop)
+            if a.f64:
+                dump = os.path.join(a.f64_dump, kind) if a.f64_dump else None
+                run_f64(model, img0, img1, masks, out, tag, r32, dump)
         n = sum(v.numel() for v in sd.values())
         print(f"{kind}: {n} parameters, {os.path.getsize(os.path.join(out, 'loftr_random.pt')) / 1e6:.2f} MB")
 

@@ -4,6 +4,15 @@
 //!
 //! Tolerances (issue 5): maps within 1e-4 relative (max |a - b| / max |b|), identical coarse
 //! match sets, fine keypoints within 0.05 px, confidences within 1e-4 relative.
+//!
+//! Confidences: kornia's float32 run is itself not exact. The fixtures also hold the float64 run
+//! of the same model (`*_f64*.npy`, `tools/loftr_fixtures.py --f64`), and the 1e-4 is asserted
+//! against that. Measured (reduced config, unmasked / masked), max-normalised over all 1200 rows
+//! (`LOFTR_F64_DUMP`, below): kornia f32 vs f64 4.8e-5 / 3.8e-5 (the floor of a float32
+//! implementation), ours vs f64 1.6e-5 / 1.9e-5, ours vs kornia f32 6.0e-5 / 4.4e-5. Most of it
+//! is the float32 similarity GEMM: |sim| reaches 277 with all terms of one sign, the 64-term
+//! float32 sum is ~1.3e-4 off, and conf ~ exp(2 sim) turns that into ~2e-4 per cell; our coarse
+//! matching fed kornia's float64 features is 2.1e-5 / 3.1e-5 from the float64 matrix.
 
 use std::path::{Path, PathBuf};
 
@@ -78,9 +87,44 @@ fn run(fx: &Fx, masked: bool) -> (LoftrOutput, Trace) {
     (o, tr)
 }
 
+/// Our confidence rows, laid out over the whole grids like kornia's `conf_matrix`.
+struct RowsRef<'a> {
+    f0s: &'a Tensor,
+    f1t: &'a Tensor,
+    temp: f32,
+    st: &'a coarse_matching::DualSoftmaxStats,
+    ids0: &'a [usize],
+    ids1: &'a [usize],
+}
+
+impl RowsRef<'_> {
+    /// (ours, reference) over the rows `rows` (grid indices) that are unmasked; `reference` holds
+    /// one row per entry of `rows` (masked rows, absent here, must be zero in kornia).
+    fn compare(&self, rows: &[usize], reference: &Tensor) -> (Vec<f32>, Vec<f32>) {
+        let s_full = reference.dim(1).unwrap();
+        let (mut mine, mut sel) = (vec![], vec![]);
+        for (k, &gi) in rows.iter().enumerate() {
+            let rr = f32s(&reference.i(k).unwrap());
+            match self.ids0.iter().position(|&v| v == gi) {
+                Some(a) => {
+                    let row = coarse_matching::conf_rows(self.f0s, self.f1t, self.temp, self.st, &[a]).unwrap().remove(0);
+                    let mut full = vec![0f32; s_full];
+                    for (b, &j) in self.ids1.iter().enumerate() {
+                        full[j] = row[b];
+                    }
+                    mine.extend(full);
+                    sel.extend(rr);
+                }
+                None => assert!(rr.iter().all(|&v| v == 0.0), "masked row {gi} not zero in kornia"),
+            }
+        }
+        (mine, sel)
+    }
+}
+
 /// `conf_tol`: max-normalised confidence tolerance (1e-4 for the reduced config; the full
 /// config's sharper softmax, sims up to ~100, turns 2e-6 feature differences into ~1.3e-4).
-fn check_all(fx: &Fx, crop: (usize, usize, usize), conf_tol: f32) {
+fn check_all(fx: &Fx, crop: (usize, usize, usize), conf_tol: f32, f64_tol: Option<f32>) {
     let d = &fx.dir;
     for masked in [false, true] {
         let tag = if masked { "_masked" } else { "" };
@@ -126,27 +170,74 @@ fn check_all(fx: &Fx, crop: (usize, usize, usize), conf_tol: f32) {
         let stt = coarse_matching::dual_softmax_stats(&f0s, &f1t, temp).unwrap();
         let rows_idx = ints(&npy(d, &format!("conf_rows_idx{tag}")));
         let ref_rows = npy(d, &format!("conf_rows{tag}"));
-        let s_full = ref_rows.dim(1).unwrap();
-        let mut mine_rows = vec![];
-        let mut ref_sel = vec![];
-        for (k, &gi) in rows_idx.iter().enumerate() {
-            let rr = f32s(&ref_rows.i(k).unwrap());
-            match ids0.iter().position(|&v| v == gi) {
-                Some(a) => {
-                    let row = coarse_matching::conf_rows(&f0s, &f1t, temp, &stt, &[a]).unwrap().remove(0);
-                    let mut full = vec![0f32; s_full];
-                    for (b, &j) in ids1.iter().enumerate() {
-                        full[j] = row[b];
+        let rr = RowsRef { f0s: &f0s, f1t: &f1t, temp, st: &stt, ids0, ids1 };
+        let (mine_rows, ref_sel) = rr.compare(&rows_idx, &ref_rows);
+        // conf = exp(2 sim - lse_row - lse_col) amplifies the ~1e-6 feature differences by
+        // 2 |sim| (up to ~100 here): 3x the match-confidence tolerance against kornia's float32.
+        check(&format!("confidence rows{tag} vs kornia f32"), &mine_rows, &ref_sel, 3.0 * conf_tol);
+        // against the float64 run of the same model (weights and inputs cast exactly), i.e. the
+        // exact confidences up to float32 rounding: issue 5's 1e-4, where a float64 reference exists
+        if let Some(f64_tol) = f64_tol {
+            let rows64 = ints(&npy(d, &format!("conf_rows_f64_idx{tag}")));
+            let ref64 = npy(d, &format!("conf_rows_f64{tag}"));
+            let (mine64, sel64) = rr.compare(&rows64, &ref64);
+            check(&format!("confidence rows{tag} vs kornia f64"), &mine64, &sel64, f64_tol);
+            // kornia's own float32 deviation on the same rows (the floor), for the log
+            let pos: Vec<usize> = rows64.iter().map(|g| rows_idx.iter().position(|v| v == g).unwrap()).collect();
+            let k32: Vec<f32> = pos.iter().flat_map(|&k| f32s(&ref_rows.i(k).unwrap())).collect();
+            eprintln!("  (kornia f32 vs f64 on these rows: rel {:.3e})", rel(&k32, &f32s(&ref64)));
+            // coarse transformer outputs at sampled tokens
+            for (k, (t, ids)) in [(t0, ids0), (t1, ids1)].into_iter().enumerate() {
+                let r64 = npy(d, &format!("coarse_tr{k}_f64{tag}"));
+                let r32 = npy(d, &format!("coarse_tr{k}{tag}"));
+                let toks: Vec<usize> = if k == 0 { rows_idx.clone() } else { (0..r32.dim(0).unwrap()).step_by(29).collect() };
+                let (mut a, mut b, mut c) = (vec![], vec![], vec![]);
+                for (q, &g) in toks.iter().enumerate() {
+                    if let Some(p) = ids.iter().position(|&v| v == g) {
+                        a.extend(f32s(&t.i(p).unwrap()));
+                        b.extend(f32s(&r64.i(q).unwrap()));
+                        c.extend(f32s(&r32.i(g).unwrap()));
                     }
-                    mine_rows.extend(full);
-                    ref_sel.extend(rr);
                 }
-                None => assert!(rr.iter().all(|&v| v == 0.0), "masked row {gi} not zero in kornia"),
+                eprintln!(
+                    "coarse transformer {k}{tag} at {} tokens: ours vs f64 rel {:.3e}, kornia f32 vs f64 rel {:.3e}",
+                    a.len() / t.dim(1).unwrap(),
+                    rel(&a, &b),
+                    rel(&c, &b)
+                );
             }
         }
-        // conf = exp(2 sim - lse_row - lse_col) amplifies the ~1e-6 feature differences by
-        // 2 |sim| (up to ~100 here): 3x the match-confidence tolerance.
-        check(&format!("confidence rows{tag}"), &mine_rows, &ref_sel, 3.0 * conf_tol);
+        if let Ok(dump) = std::env::var("LOFTR_F64_DUMP") {
+            // analysis only (tools/loftr_fixtures.py --f64-dump): every row of the matrices
+            let dump = Path::new(&dump);
+            let all: Vec<usize> = (0..ref_rows.dim(1).unwrap()).collect();
+            for (name, file) in [("f64", "conf64"), ("f32", "conf32")] {
+                let m = npy(dump, &format!("{file}{tag}"));
+                let (a, b) = rr.compare(&all, &m);
+                eprintln!("  all confidence rows{tag}: ours vs kornia {name} rel {:.3e}", rel(&a, &b));
+            }
+            let (m64, m32) = (npy(dump, &format!("conf64{tag}")), npy(dump, &format!("conf32{tag}")));
+            eprintln!("  all confidence rows{tag}: kornia f32 vs f64 rel {:.3e}", rel(&f32s(&m32), &f32s(&m64)));
+            // our coarse matching alone: fed kornia's float64 transformer outputs (rounded to f32)
+            let sel = |t: Tensor, ids: &[usize]| {
+                let ix = Tensor::from_vec(ids.iter().map(|&i| i as u32).collect::<Vec<_>>(), ids.len(), &Device::Cpu).unwrap();
+                t.index_select(&ix, 0).unwrap().to_dtype(candle_core::DType::F32).unwrap()
+            };
+            let g0 = sel(npy(dump, &format!("coarse_tr0_64{tag}")), ids0);
+            let g1 = sel(npy(dump, &format!("coarse_tr1_64{tag}")), ids1);
+            let (g0s, g1t) = coarse_matching::scaled_features(&g0, &g1).unwrap();
+            let gst = coarse_matching::dual_softmax_stats(&g0s, &g1t, temp).unwrap();
+            let gr = RowsRef { f0s: &g0s, f1t: &g1t, temp, st: &gst, ids0, ids1 };
+            let (a, b) = gr.compare(&all, &m64);
+            let pm = a.iter().zip(&b).filter(|(_, &y)| y > 1e-3).map(|(x, y)| (x - y).abs() / y).fold(0f32, f32::max);
+            eprintln!("  coarse matching alone on f64 features{tag}: rel {:.3e}, per cell (conf > 1e-3) {pm:.3e}", rel(&a, &b));
+            let (a, b) = rr.compare(&all, &m64);
+            let pm = a.iter().zip(&b).filter(|(_, &y)| y > 1e-3).map(|(x, y)| (x - y).abs() / y).fold(0f32, f32::max);
+            let m32v = f32s(&m32);
+            let m64v = f32s(&m64);
+            let pk = m32v.iter().zip(&m64v).filter(|(_, &y)| y > 1e-3).map(|(x, y)| (x - y).abs() / y).fold(0f32, f32::max);
+            eprintln!("  per cell (conf > 1e-3) vs f64{tag}: ours {pm:.3e}, kornia f32 {pk:.3e}");
+        }
         // coarse match sets
         let ri = ints(&npy(d, &format!("i_ids{tag}")));
         let rj = ints(&npy(d, &format!("j_ids{tag}")));
@@ -165,6 +256,20 @@ fn check_all(fx: &Fx, crop: (usize, usize, usize), conf_tol: f32) {
             .fold(0f32, f32::max);
         eprintln!("mconf{tag}: max per-match relative difference {pm:.3e}");
         assert!(pm <= 5.0 * conf_tol, "mconf per match {pm}");
+        if let Some(f64_tol) = f64_tol {
+            let m64 = f32s(&npy(d, &format!("mconf_f64{tag}")));
+            let m32 = f32s(&npy(d, &format!("mconf{tag}")));
+            check(&format!("mconf{tag} vs kornia f64"), &o.confidence, &m64, f64_tol);
+            let pm = |a: &[f32]| a.iter().zip(&m64).map(|(a, b)| (a - b).abs() / b.abs()).fold(0f32, f32::max);
+            // per match, kornia's own float32 run is 1.2e-4 away (masked); the same 5x as above
+            assert!(pm(&o.confidence) <= 5.0 * f64_tol, "mconf per match vs f64 {}", pm(&o.confidence));
+            eprintln!(
+                "mconf{tag} vs f64: max per-match relative difference ours {:.3e}, kornia f32 {:.3e}, kornia f32 max-normalised {:.3e}",
+                pm(&o.confidence),
+                pm(&m32),
+                rel(&m32, &m64)
+            );
+        }
         let k0 = f32s(&npy(d, &format!("kpts0{tag}")));
         let k1 = f32s(&npy(d, &format!("kpts1{tag}")));
         let mine0: Vec<f32> = o.keypoints0.iter().flatten().copied().collect();
@@ -221,7 +326,7 @@ fn position_encoding_both_settings() {
 #[test]
 fn reduced_config_parity() {
     let fx = fixture(red_dir(), "loftr_random.pt");
-    check_all(&fx, (20, 30, 32), 1e-4);
+    check_all(&fx, (20, 30, 32), 1e-4, Some(1e-4));
 }
 
 #[test]
@@ -238,7 +343,7 @@ fn full_outdoor_config_parity() {
         c.match_coarse.thr = fx.model.cfg.match_coarse.thr;
         c
     });
-    check_all(&fx, (40, 60, 32), 5e-4);
+    check_all(&fx, (40, 60, 32), 5e-4, None);
 }
 
 #[test]
