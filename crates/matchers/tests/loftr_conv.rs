@@ -34,24 +34,6 @@ fn im2col_conv_matches_candle() {
     }
 }
 
-#[test]
-#[ignore = "timing"]
-fn conv_timing() {
-    let dev = Device::Cpu;
-    let x = Tensor::randn(0f32, 1.0, (1, 128, 360, 640), &dev).unwrap();
-    let wt = Tensor::randn(0f32, 1.0, (128, 128, 3, 3), &dev).unwrap();
-    let fl = 2.0 * 128.0 * 128.0 * 9.0 * 360.0 * 640.0;
-    for _ in 0..2 {
-        let t = std::time::Instant::now();
-        let _a = conv::conv2d(&x, &wt, 1, 1).unwrap();
-        let e = t.elapsed().as_secs_f64();
-        eprintln!("im2col: {e:.3}s {:.1} GFLOP/s", fl / e / 1e9);
-        let t = std::time::Instant::now();
-        let _b = x.conv2d(&wt, 1, 1, 1, 1).unwrap();
-        let e = t.elapsed().as_secs_f64();
-        eprintln!("candle: {e:.3}s {:.1} GFLOP/s", fl / e / 1e9);
-    }
-}
 
 #[test]
 fn winograd_matches_im2col() {
@@ -79,22 +61,116 @@ fn winograd_matches_im2col() {
     }
 }
 
+/// Random per-row spans over `h x w` (some rows empty).
+fn random_spans(h: usize, w: usize, seed: u64) -> conv::Spans {
+    let mut st = seed;
+    let mut next = move || {
+        st = st.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (st >> 33) as usize
+    };
+    conv::Spans(
+        (0..h)
+            .map(|_| {
+                if next() % 4 == 0 {
+                    return (0, 0);
+                }
+                let a = next() % w;
+                let b = a + 1 + next() % (w - a);
+                (a, b)
+            })
+            .collect(),
+    )
+}
+
+fn values(t: &Tensor) -> Vec<f32> {
+    t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+}
+
+/// Computing only some outputs gives those outputs bit for bit (im2col and Winograd), and the
+/// outputs read only the inputs `Spans::dilate` names: garbage elsewhere changes nothing.
 #[test]
-#[ignore = "timing"]
-fn coarse_matching_timing() {
-    use mvassoc_matchers::loftr::coarse_matching as cm;
+fn span_restricted_convs_equal_the_whole_map() {
     let dev = Device::Cpu;
-    let (l, s, c) = (9500usize, 8300usize, 256usize);
-    let f0 = Tensor::randn(0f32, 1.0, (l, c), &dev).unwrap();
-    let f1 = Tensor::randn(0f32, 1.0, (s, c), &dev).unwrap();
-    let (a, b) = cm::scaled_features(&f0, &f1).unwrap();
-    let t = std::time::Instant::now();
-    let st = cm::dual_softmax_stats(&a, &b, 0.1).unwrap();
-    eprintln!("pass 1: {:.3}s", t.elapsed().as_secs_f64());
-    let t = std::time::Instant::now();
-    let _m = cm::conf_max(&a, &b, 0.1, &st).unwrap();
-    eprintln!("pass 2: {:.3}s", t.elapsed().as_secs_f64());
-    let t = std::time::Instant::now();
-    let _ = a.matmul(&b).unwrap();
-    eprintln!("one full matmul: {:.3}s", t.elapsed().as_secs_f64());
+    for &(cin, cout, k, s, h, w) in &[(8usize, 6usize, 3usize, 1usize, 21usize, 30usize), (8, 6, 3, 2, 21, 30), (64, 6, 3, 2, 15, 20), (70, 6, 3, 1, 15, 20), (5, 4, 1, 2, 16, 19), (3, 4, 7, 2, 23, 26), (8, 5, 1, 1, 9, 11)] {
+        let x = Tensor::randn(0f32, 1.0, (1, cin, h, w), &dev).unwrap();
+        let wt = Tensor::randn(0f32, 1.0, (cout, cin, k, k), &dev).unwrap();
+        let p = k / 2;
+        let (oh, ow) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
+        let r = Tensor::randn(0f32, 1.0, (1, cout, oh, ow), &dev).unwrap();
+        let sc: Vec<f32> = (0..cout).map(|i| 0.5 + i as f32 * 0.1).collect();
+        let sh: Vec<f32> = (0..cout).map(|i| -0.2 + i as f32 * 0.05).collect();
+        let ep = conv::Epilogue { bn: Some((&sc, &sh)), residual: Some(&r), act: conv::Act::Relu };
+        let winograd = k == 3 && s == 1;
+        let u = conv::winograd_weights(&Tensor::randn(0f32, 1.0, (cout, cin, 3, 3), &dev).unwrap()).unwrap();
+        let full_of = |x: &Tensor| {
+            if winograd { conv::conv3x3_winograd(x, &u, cout, p, &ep) } else { conv::conv2d_fused(x, &wt, p, s, &ep) }.unwrap()
+        };
+        let full = values(&full_of(&x));
+        for seed in 0..6 {
+            let sp = random_spans(oh, ow, seed);
+            // the inputs the outputs may depend on; replace everything else with garbage
+            let need = if winograd { sp.tile_aligned(ow) } else { sp.clone() }.dilate(k, s, p, h, w);
+            let mut xv = values(&x);
+            for c in 0..cin {
+                for y in 0..h {
+                    let (a, b) = need.0[y];
+                    for xx in 0..w {
+                        if !(a <= xx && xx < b) {
+                            xv[(c * h + y) * w + xx] = 1e3 * (((c + y * 7 + xx * 13) % 17) as f32 - 8.0);
+                        }
+                    }
+                }
+            }
+            let xg = Tensor::from_vec(xv, (1, cin, h, w), &dev).unwrap();
+            let part = if winograd {
+                conv::conv3x3_winograd_spans(&xg, &u, cout, p, &ep, Some(&sp))
+            } else {
+                conv::conv2d_fused_spans(&xg, &wt, p, s, &ep, Some(&sp))
+            }
+            .unwrap();
+            let pv = values(&part);
+            let mut n = 0;
+            for c in 0..cout {
+                for y in 0..oh {
+                    let (a, b) = sp.0[y];
+                    for xx in a..b {
+                        let i = (c * oh + y) * ow + xx;
+                        assert_eq!(pv[i].to_bits(), full[i].to_bits(), "k{k} s{s} seed {seed} at c{c} y{y} x{xx}");
+                        n += 1;
+                    }
+                }
+            }
+            assert_eq!(n, cout * sp.area());
+        }
+    }
+}
+
+/// `Spans::dilate` names every input pixel in the window of a needed output, and no row or
+/// column outside the hull of those windows.
+#[test]
+fn dilate_covers_the_windows() {
+    for &(k, s, p, h, w) in &[(3usize, 1usize, 1usize, 20usize, 25usize), (3, 2, 1, 20, 25), (7, 2, 3, 41, 33), (1, 2, 0, 20, 25)] {
+        let (oh, ow) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
+        for seed in 0..10 {
+            let sp = random_spans(oh, ow, seed + 100);
+            let d = sp.dilate(k, s, p, h, w);
+            let mut hull = vec![(usize::MAX, 0usize); h];
+            for (oy, &(a, b)) in sp.0.iter().enumerate() {
+                for ox in a..b {
+                    for ky in 0..k {
+                        for kx in 0..k {
+                            let (iy, ix) = ((oy * s + ky) as isize - p as isize, (ox * s + kx) as isize - p as isize);
+                            if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
+                                let e = &mut hull[iy as usize];
+                                e.0 = e.0.min(ix as usize);
+                                e.1 = e.1.max(ix as usize + 1);
+                            }
+                        }
+                    }
+                }
+            }
+            let want: Vec<_> = hull.into_iter().map(|(a, b)| if a < b { (a, b) } else { (0, 0) }).collect();
+            assert_eq!(d.0, want, "k{k} s{s} seed {seed}");
+        }
+    }
 }

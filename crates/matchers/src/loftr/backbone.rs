@@ -87,6 +87,38 @@ impl Conv {
         }
         conv::conv2d_fused(x, &self.weight, pad, self.stride, &ep)
     }
+    fn k(&self) -> usize {
+        self.weight.dims()[2]
+    }
+    fn runs_winograd(&self) -> bool {
+        self.winograd.is_some() && use_winograd()
+    }
+    /// Output size along one axis for an input of `n`.
+    fn out_len(&self, n: usize) -> usize {
+        (n + 2 * self.padding - self.k()) / self.stride + 1
+    }
+    /// The input pixels (of an `h x w` input) whose values the outputs `out` depend on,
+    /// numerically: a Winograd tile reads all 16 of its inputs, so its whole 2x2 output tile
+    /// counts as needed.
+    pub fn input_spans(&self, out: &conv::Spans, h: usize, w: usize) -> conv::Spans {
+        let out = if self.runs_winograd() { out.tile_aligned(self.out_len(w)) } else { out.clone() };
+        out.dilate(self.k(), self.stride, self.padding, h, w)
+    }
+    /// [`Self::forward_fused`] (padded) computing only the outputs `spans` (the rest is 0).
+    pub fn forward_fused_spans(
+        &self,
+        x: &Tensor,
+        bn: Option<&BatchNorm>,
+        residual: Option<&Tensor>,
+        act: conv::Act,
+        spans: Option<&conv::Spans>,
+    ) -> Result<Tensor> {
+        let ep = conv::Epilogue { bn: bn.map(|b| b.vecs()), residual, act };
+        if let (Some(u), true) = (&self.winograd, use_winograd()) {
+            return conv::conv3x3_winograd_spans(x, u, self.weight.dim(0)?, self.padding, &ep, spans);
+        }
+        conv::conv2d_fused_spans(x, &self.weight, self.padding, self.stride, &ep, spans)
+    }
 }
 
 /// `BasicBlock` (two 3x3 convs, optional 1x1 downsample).
@@ -123,6 +155,38 @@ impl BasicBlock {
         };
         // relu(x + bn2(conv2(y)))
         self.conv2.forward_fused(&y, Some(&self.bn2), Some(&x), Act::Relu, false)
+    }
+
+    /// Output size for an `h x w` input.
+    fn out_size(&self, h: usize, w: usize) -> (usize, usize) {
+        (self.conv1.out_len(h), self.conv1.out_len(w))
+    }
+
+    /// Input pixels (of an `h x w` input) that the outputs `out` depend on.
+    pub fn input_spans(&self, out: &conv::Spans, h: usize, w: usize) -> conv::Spans {
+        let (mh, mw) = self.out_size(h, w);
+        let mid = self.conv2.input_spans(out, mh, mw);
+        let a = self.conv1.input_spans(&mid, h, w);
+        let r = match &self.downsample {
+            Some((c, _)) => c.input_spans(out, h, w),
+            None => out.clone(),
+        };
+        a.union(&r)
+    }
+
+    /// [`Self::forward`] computing only the outputs `out`; exact there when `x` is exact on
+    /// [`Self::input_spans`].
+    pub fn forward_spans(&self, x: &Tensor, out: &conv::Spans) -> Result<Tensor> {
+        use conv::Act;
+        let (_, _, h, w) = x.dims4()?;
+        let (mh, mw) = self.out_size(h, w);
+        let mid = self.conv2.input_spans(out, mh, mw);
+        let y = self.conv1.forward_fused_spans(x, Some(&self.bn1), None, Act::Relu, Some(&mid))?;
+        let x = match &self.downsample {
+            Some((c, bn)) => c.forward_fused_spans(x, Some(bn), None, Act::None, Some(out))?,
+            None => x.clone(),
+        };
+        self.conv2.forward_fused_spans(&y, Some(&self.bn2), Some(&x), Act::Relu, Some(out))
     }
 }
 
@@ -203,6 +267,46 @@ impl ResNetFpn82 {
         let x3 = self.layer3[1].forward(&self.layer3[0].forward(&x2)?)?;
         let x3_out = self.layer3_outconv.forward(&x3)?;
         Ok(CoarseOut { x1, x2, x3_out })
+    }
+
+    /// [`Self::forward_coarse`] computing only what the coarse outputs `need` (spans of the
+    /// 1/8 map) depend on: every layer's output restricted to the receptive field of those
+    /// cells, exact there (same arithmetic as the whole map); elsewhere the maps hold 0.
+    /// Returns the maps and the fraction of the full backbone's conv outputs computed.
+    pub fn forward_coarse_spans(&self, x: &Tensor, need: &conv::Spans) -> Result<(CoarseOut, f64)> {
+        let (_, _, h, w) = x.dims4()?;
+        let s0 = (self.conv1.out_len(h), self.conv1.out_len(w));
+        let blocks = [&self.layer1[0], &self.layer1[1], &self.layer2[0], &self.layer2[1], &self.layer3[0], &self.layer3[1]];
+        // input size of every block
+        let mut sizes = vec![s0];
+        for b in &blocks {
+            let (hh, ww) = *sizes.last().unwrap();
+            sizes.push(b.out_size(hh, ww));
+        }
+        let h3 = sizes[6].0;
+        if need.0.len() != h3 {
+            candle_core::bail!("backbone: {} spans for {h3} coarse rows", need.0.len());
+        }
+        // backwards: outs[k] = outputs block k must produce; outs[6] = `need`
+        let mut outs = vec![need.clone(); 7];
+        for k in (0..6).rev() {
+            let (hh, ww) = sizes[k];
+            outs[k] = blocks[k].input_spans(&outs[k + 1], hh, ww);
+        }
+        let (done, total): (usize, usize) =
+            (0..7).map(|k| (outs[k].area(), sizes[k].0 * sizes[k].1)).fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        let mut y = self.conv1.forward_fused_spans(x, Some(&self.bn1), None, conv::Act::Relu, Some(&outs[0]))?;
+        let mut kept = vec![];
+        for (k, b) in blocks.iter().enumerate() {
+            y = b.forward_spans(&y, &outs[k + 1])?;
+            if k == 1 || k == 3 {
+                kept.push(y.clone());
+            }
+        }
+        let x3_out = self.layer3_outconv.forward_fused_spans(&y, None, None, conv::Act::None, Some(need))?;
+        let x2 = kept.pop().unwrap();
+        let x1 = kept.pop().unwrap();
+        Ok((CoarseOut { x1, x2, x3_out }, done as f64 / total as f64))
     }
 
     /// The FPN top-down branch over the whole image: the 1/2-resolution fine map.

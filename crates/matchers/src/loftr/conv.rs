@@ -54,11 +54,81 @@ struct SendPtr(*mut f32);
 unsafe impl Send for SendPtr {}
 unsafe impl Sync for SendPtr {}
 
+/// `dst (m, n) = lhs (m, k) @ rhs (k, n)`, row-major with the given row strides, single
+/// threaded. The `gemm` crate picks its depth blocking from the matrix sizes (whole `k` up
+/// to 512 when `m` and `n` are small, a cache-derived block otherwise) and a different
+/// summation for `n == 1`; calling it on depth blocks of at most 512 (each one then summed
+/// whole) makes every output's rounding independent of how many columns are computed at once,
+/// so a span-restricted layer rounds exactly like the whole map (callers keep `n >= 2`).
+unsafe fn gemm_rowmajor(m: usize, n: usize, k: usize, dst: *mut f32, dst_rs: usize, lhs: *const f32, lhs_rs: usize, rhs: *const f32, rhs_rs: usize) {
+    let blocks = k.div_ceil(512).max(1);
+    let kb = k.div_ceil(blocks);
+    let mut k0 = 0;
+    while k0 < k {
+        let kn = kb.min(k - k0);
+        gemm::gemm(
+            m,
+            n,
+            kn,
+            dst,
+            1,
+            dst_rs as isize,
+            k0 > 0,
+            lhs.add(k0),
+            1,
+            lhs_rs as isize,
+            rhs.add(k0 * rhs_rs),
+            1,
+            rhs_rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+        k0 += kn;
+    }
+}
+
+/// Splits `lo..hi` into chunks of at most about `chunk` items, balanced so that no chunk has a
+/// single item unless the range has (see [`gemm_rowmajor`]).
+fn balanced_chunks(lo: usize, hi: usize, chunk: usize) -> impl Iterator<Item = (usize, usize)> {
+    let n = hi.saturating_sub(lo);
+    let parts = n.div_ceil(chunk.max(2)).max(1);
+    let per = n.div_ceil(parts);
+    (0..parts).map(move |i| (lo + i * per, (lo + (i + 1) * per).min(hi))).filter(|(a, b)| a < b)
+}
+
+/// Widens `lo..hi` to at least two items within `0..n` (see [`gemm_rowmajor`]).
+fn at_least_two(lo: usize, hi: usize, n: usize) -> (usize, usize) {
+    if hi - lo == 1 && n >= 2 {
+        let a = lo.min(n - 2);
+        (a, a + 2)
+    } else {
+        (lo, hi)
+    }
+}
+
 /// Bias-free 2-D convolution, square kernel, zero padding, with a fused epilogue.
 /// Strips of output rows run in parallel (rayon); each does im2col into a small buffer (or
 /// reads the input directly for 1x1 stride-1 convs) and one single-threaded GEMM
 /// `weight (Cout, Cin k k) @ columns (Cin k k, pixels)` straight into the output.
 pub fn conv2d_fused(x: &Tensor, w: &Tensor, padding: usize, stride: usize, ep: &Epilogue) -> Result<Tensor> {
+    conv2d_fused_spans(x, w, padding, stride, ep, None)
+}
+
+/// [`conv2d_fused`] computing only the output pixels of `spans` (one strip per output row;
+/// the other outputs stay 0). Each computed output reads its own window only, so it is
+/// exact wherever the input is exact over `spans.dilate(k, stride, padding, ..)`.
+pub fn conv2d_fused_spans(
+    x: &Tensor,
+    w: &Tensor,
+    padding: usize,
+    stride: usize,
+    ep: &Epilogue,
+    spans: Option<&Spans>,
+) -> Result<Tensor> {
     use rayon::prelude::*;
     if !x.device().is_cpu() {
         return conv2d_candle(x, w, padding, stride, ep);
@@ -74,76 +144,56 @@ pub fn conv2d_fused(x: &Tensor, w: &Tensor, padding: usize, stride: usize, ep: &
     }
     let oh = (h + 2 * padding - k) / stride + 1;
     let ow = (wd + 2 * padding - k) / stride + 1;
+    if let Some(s) = spans {
+        if s.0.len() != oh {
+            candle_core::bail!("conv2d: {} spans for {oh} output rows", s.0.len());
+        }
+    }
     let kk = cin * k * k;
     let direct = k == 1 && stride == 1 && padding == 0;
     // ~2 MB of columns per strip
     let budget: usize = std::env::var("LOFTR_COLBUF").ok().and_then(|v| v.parse().ok()).unwrap_or(512usize << 10);
-    let rows_per = (budget / (kk * ow).max(1)).clamp(1, oh);
-    let nstrips = oh.div_ceil(rows_per);
+    let rows_per = if spans.is_some() { 1 } else { (budget / (kk * ow).max(1)).clamp(1, oh) };
+    // strips: (batch, first row, last row + 1, first column, last column + 1)
+    let strips: Vec<(usize, usize, usize, usize, usize)> = (0..b)
+        .flat_map(|bi| {
+            (0..oh.div_ceil(rows_per)).filter_map(move |si| {
+                let r0 = si * rows_per;
+                let (c0, c1) = match spans {
+                    Some(s) => (s.0[r0].0, s.0[r0].1.min(ow)),
+                    None => (0, ow),
+                };
+                (c0 < c1).then(|| {
+                    let (c0, c1) = at_least_two(c0, c1, ow);
+                    (bi, r0, (r0 + rows_per).min(oh), c0, c1)
+                })
+            })
+        })
+        .collect();
     let mut out = vec![0f32; b * cout * oh * ow];
     let wv = w.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
     with_slice(x, |xv| with_opt_slice(ep.residual, b * cout * oh * ow, |res| {
         let op = SendPtr(out.as_mut_ptr());
-        (0..b * nstrips).into_par_iter().for_each_init(
+        strips.par_iter().for_each_init(
             || vec![0f32; if direct { 0 } else { kk * rows_per * ow }],
-            |col, job| {
+            |col, &(bi, r0, r1, c0, c1)| {
                 let op = op;
-                let (bi, si) = (job / nstrips, job % nstrips);
-                let r0 = si * rows_per;
-                let r1 = (r0 + rows_per).min(oh);
-                let n = (r1 - r0) * ow;
+                let n = (r1 - r0) * (c1 - c0);
                 let xb = &xv[bi * cin * h * wd..(bi + 1) * cin * h * wd];
                 let (rhs, rhs_rs) = if direct {
-                    (xb[r0 * wd..].as_ptr(), (h * wd) as isize)
+                    (xb[r0 * wd + c0..].as_ptr(), (h * wd) as isize)
                 } else {
-                    im2col(xb, cin, h, wd, k, stride, padding, r0, r1, ow, &mut col[..kk * n]);
+                    im2col(xb, cin, h, wd, k, stride, padding, r0..r1, c0..c1, &mut col[..kk * n]);
                     (col.as_ptr(), n as isize)
                 };
                 let plane = (oh * ow) as isize;
-                let dst = unsafe { op.0.add(bi * cout * oh * ow + r0 * ow) };
-                unsafe {
-                    gemm::gemm(
-                        cout,
-                        n,
-                        kk,
-                        dst,
-                        1,
-                        plane,
-                        false,
-                        wv.as_ptr(),
-                        1,
-                        kk as isize,
-                        rhs,
-                        1,
-                        rhs_rs,
-                        0.0,
-                        1.0,
-                        false,
-                        false,
-                        false,
-                        gemm::Parallelism::None,
-                    );
-                }
-                // epilogue on this strip
+                // n is either whole rows (c0..c1 = 0..ow) or part of one row: contiguous in `out`
+                let dst = unsafe { op.0.add(bi * cout * oh * ow + r0 * ow + c0) };
+                unsafe { gemm_rowmajor(cout, n, kk, dst, plane as usize, wv.as_ptr(), kk, rhs, rhs_rs as usize) };
                 for co in 0..cout {
-                    let off = (bi * cout + co) * oh * ow + r0 * ow;
+                    let off = (bi * cout + co) * oh * ow + r0 * ow + c0;
                     let seg = unsafe { std::slice::from_raw_parts_mut(op.0.add(off), n) };
-                    if let Some((sc, sh)) = ep.bn {
-                        let (a, c) = (sc[co], sh[co]);
-                        seg.iter_mut().for_each(|v| *v = *v * a + c);
-                    }
-                    if let Some(r) = res {
-                        seg.iter_mut().zip(&r[off..off + n]).for_each(|(v, q)| *v = q + *v);
-                    }
-                    match ep.act {
-                        Act::None => {}
-                        Act::Relu => seg.iter_mut().for_each(|v| *v = v.max(0.0)),
-                        Act::Leaky(s) => seg.iter_mut().for_each(|v| {
-                            if *v < 0.0 {
-                                *v *= s
-                            }
-                        }),
-                    }
+                    epilogue(seg, ep.bn.map(|(a, c)| (a[co], c[co])), res.map(|r| &r[off..off + n]), ep.act);
                 }
             },
         );
@@ -176,6 +226,7 @@ pub fn conv2d(x: &Tensor, w: &Tensor, padding: usize, stride: usize) -> Result<T
     conv2d_fused(x, w, padding, stride, &Epilogue::NONE)
 }
 
+/// Columns of output rows `rows`, output columns `cols` (`(Cin k k, rows x cols)`, row-major).
 #[allow(clippy::too_many_arguments)]
 fn im2col(
     x: &[f32],
@@ -185,19 +236,19 @@ fn im2col(
     k: usize,
     stride: usize,
     pad: usize,
-    r0: usize,
-    r1: usize,
-    ow: usize,
+    rows: std::ops::Range<usize>,
+    cols: std::ops::Range<usize>,
     col: &mut [f32],
 ) {
-    let n = (r1 - r0) * ow;
+    let nc = cols.len();
+    let n = rows.len() * nc;
     for ci in 0..cin {
         let plane = &x[ci * h * w..(ci + 1) * h * w];
         for ky in 0..k {
             for kx in 0..k {
                 let row = &mut col[((ci * k + ky) * k + kx) * n..((ci * k + ky) * k + kx + 1) * n];
-                for (ri, oy) in (r0..r1).enumerate() {
-                    let dst = &mut row[ri * ow..(ri + 1) * ow];
+                for (ri, oy) in rows.clone().enumerate() {
+                    let dst = &mut row[ri * nc..(ri + 1) * nc];
                     let iy = (oy * stride + ky) as isize - pad as isize;
                     if iy < 0 || iy >= h as isize {
                         dst.iter_mut().for_each(|v| *v = 0.0);
@@ -205,14 +256,15 @@ fn im2col(
                     }
                     let src = &plane[iy as usize * w..(iy as usize + 1) * w];
                     if stride == 1 {
-                        // ix = ox + kx - pad
-                        let lo = pad.saturating_sub(kx).min(ow);
-                        let hi = (w + pad).saturating_sub(kx).min(ow).max(lo);
-                        dst[..lo].iter_mut().for_each(|v| *v = 0.0);
-                        dst[lo..hi].copy_from_slice(&src[lo + kx - pad..hi + kx - pad]);
-                        dst[hi..].iter_mut().for_each(|v| *v = 0.0);
+                        // ix = ox + kx - pad, valid for ox in [pad - kx, w + pad - kx)
+                        let lo = pad.saturating_sub(kx).clamp(cols.start, cols.end);
+                        let hi = (w + pad).saturating_sub(kx).clamp(lo, cols.end);
+                        let (a, b) = (lo - cols.start, hi - cols.start);
+                        dst[..a].iter_mut().for_each(|v| *v = 0.0);
+                        dst[a..b].copy_from_slice(&src[lo + kx - pad..hi + kx - pad]);
+                        dst[b..].iter_mut().for_each(|v| *v = 0.0);
                     } else {
-                        for (ox, d) in dst.iter_mut().enumerate() {
+                        for (d, ox) in dst.iter_mut().zip(cols.clone()) {
                             let ix = (ox * stride + kx) as isize - pad as isize;
                             *d = if ix < 0 || ix >= w as isize { 0.0 } else { src[ix as usize] };
                         }
@@ -313,10 +365,167 @@ pub fn winograd_weights(w: &Tensor) -> Result<Vec<f32>> {
     Ok(u)
 }
 
+/// Output columns `lo..hi` of each output row that a layer must compute; rows with
+/// `lo >= hi` are skipped. Everything else in the output is left at zero. Used to compute the
+/// backbone only where the masked coarse tokens' receptive fields reach ([`Spans::dilate`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Spans(pub Vec<(usize, usize)>);
+
+impl Spans {
+    pub fn full(h: usize, w: usize) -> Self {
+        Spans(vec![(0, w); h])
+    }
+    /// Number of pixels covered.
+    pub fn area(&self) -> usize {
+        self.0.iter().map(|&(a, b)| b.saturating_sub(a)).sum()
+    }
+    /// The spans over the union of 2x2 Winograd output tiles touching `self` (a tile is
+    /// computed whole, so all its outputs must be exact for its neighbours' sake).
+    pub fn tile_aligned(&self, w: usize) -> Self {
+        let mut v = self.0.clone();
+        for ty in 0..v.len().div_ceil(2) {
+            let a = v[2 * ty];
+            let b = v.get(2 * ty + 1).copied().unwrap_or((0, 0));
+            let mut lo = usize::MAX;
+            let mut hi = 0;
+            for (l, h) in [a, b] {
+                if l < h {
+                    lo = lo.min(l);
+                    hi = hi.max(h);
+                }
+            }
+            let s = if lo < hi { (lo & !1, (hi + 1 & !1).min(w)) } else { (0, 0) };
+            v[2 * ty] = s;
+            if 2 * ty + 1 < v.len() {
+                v[2 * ty + 1] = s;
+            }
+        }
+        Spans(v)
+    }
+    /// The input spans a `k x k`, `stride`, `pad` convolution reads to produce `self` on an
+    /// input of `h x w` (every pixel of every needed output's window).
+    pub fn dilate(&self, k: usize, stride: usize, pad: usize, h: usize, w: usize) -> Self {
+        let mut v = vec![(usize::MAX, 0usize); h];
+        for (oy, &(lo, hi)) in self.0.iter().enumerate() {
+            if lo >= hi {
+                continue;
+            }
+            let x0 = (lo * stride).saturating_sub(pad);
+            let x1 = ((hi - 1) * stride + k).saturating_sub(pad).min(w);
+            for ky in 0..k {
+                let iy = (oy * stride + ky) as isize - pad as isize;
+                if iy < 0 || iy >= h as isize {
+                    continue;
+                }
+                let e = &mut v[iy as usize];
+                e.0 = e.0.min(x0);
+                e.1 = e.1.max(x1);
+            }
+        }
+        Spans(v.into_iter().map(|(a, b)| if a < b { (a, b) } else { (0, 0) }).collect())
+    }
+    /// Union with `other` (same height), row by row (hull of both spans).
+    pub fn union(&self, other: &Spans) -> Self {
+        Spans(
+            self.0
+                .iter()
+                .zip(&other.0)
+                .map(|(&(a, b), &(c, d))| match (a < b, c < d) {
+                    (true, true) => (a.min(c), b.max(d)),
+                    (true, false) => (a, b),
+                    (false, true) => (c, d),
+                    _ => (0, 0),
+                })
+                .collect(),
+        )
+    }
+}
+
+/// One channel's Winograd input transform `V = B^T d B` for `nt` tiles of one tile row,
+/// vectorised across tiles: each of the 4 input rows is split into its even and odd columns,
+/// so that the 4 values of tile `t` are `E[t], O[t], E[t+1], O[t+1]` (contiguous loads).
+/// Writes `vbuf[(p * cin + ci) * nt + t]` for the 16 positions `p`.
+#[allow(clippy::too_many_arguments)]
+fn wg_input(
+    plane: &[f32],
+    h: usize,
+    wd: usize,
+    iy0: isize,
+    ix0: isize,
+    nt: usize,
+    eo: &mut [f32],
+    hs: &mut [f32],
+    vbuf: &mut [f32],
+    ci: usize,
+    cin: usize,
+) {
+    let n1 = nt + 1;
+    for r in 0..4 {
+        let (e, o) = eo[2 * r * n1..(2 * r + 2) * n1].split_at_mut(n1);
+        let iy = iy0 + r as isize;
+        if iy < 0 || iy >= h as isize {
+            e.fill(0.0);
+            o.fill(0.0);
+            continue;
+        }
+        let row = &plane[iy as usize * wd..(iy as usize + 1) * wd];
+        if ix0 >= 0 && (ix0 as usize) + 2 * n1 <= wd {
+            let src = &row[ix0 as usize..ix0 as usize + 2 * n1];
+            for ((ev, ov), p) in e.iter_mut().zip(o.iter_mut()).zip(src.chunks_exact(2)) {
+                *ev = p[0];
+                *ov = p[1];
+            }
+        } else {
+            let at = |ix: isize| if ix >= 0 && ix < wd as isize { row[ix as usize] } else { 0.0 };
+            for k in 0..n1 {
+                e[k] = at(ix0 + 2 * k as isize);
+                o[k] = at(ix0 + 2 * k as isize + 1);
+            }
+        }
+    }
+    for q in 0..4 {
+        // horizontal transform of column q for the 4 rows: hs[r][t]
+        for r in 0..4 {
+            let e = &eo[2 * r * n1..(2 * r + 1) * n1];
+            let o = &eo[(2 * r + 1) * n1..(2 * r + 2) * n1];
+            let d = &mut hs[r * nt..(r + 1) * nt];
+            match q {
+                0 => d.iter_mut().enumerate().for_each(|(t, v)| *v = e[t] - e[t + 1]),
+                1 => d.iter_mut().enumerate().for_each(|(t, v)| *v = o[t] + e[t + 1]),
+                2 => d.iter_mut().enumerate().for_each(|(t, v)| *v = e[t + 1] - o[t]),
+                _ => d.iter_mut().enumerate().for_each(|(t, v)| *v = o[t] - o[t + 1]),
+            }
+        }
+        let (h0, h1, h2, h3) = (&hs[..nt], &hs[nt..2 * nt], &hs[2 * nt..3 * nt], &hs[3 * nt..4 * nt]);
+        // vertical transform (B^T over the rows) into the 4 disjoint rows p = a * 4 + q
+        let vp = vbuf.as_mut_ptr();
+        let row = |a: usize| unsafe { std::slice::from_raw_parts_mut(vp.add(((a * 4 + q) * cin + ci) * nt), nt) };
+        let (v0, v1, v2, v3) = (row(0), row(1), row(2), row(3));
+        for t in 0..nt {
+            v0[t] = h0[t] - h2[t];
+            v1[t] = h1[t] + h2[t];
+            v2[t] = h2[t] - h1[t];
+            v3[t] = h1[t] - h3[t];
+        }
+    }
+}
+
 /// 3x3 stride-1 convolution by Winograd F(2x2, 3x3) (2.25x fewer multiplications than the
 /// direct GEMM; the transforms only use 0, +-1, +-0.5, so the values stay within ~1e-6 of it),
 /// with the same fused epilogue as [`conv2d_fused`]. `u` from [`winograd_weights`].
+/// With `spans`, only the 2x2 tiles touching those outputs are computed (the rest stays 0).
 pub fn conv3x3_winograd(x: &Tensor, u: &[f32], cout: usize, padding: usize, ep: &Epilogue) -> Result<Tensor> {
+    conv3x3_winograd_spans(x, u, cout, padding, ep, None)
+}
+
+pub fn conv3x3_winograd_spans(
+    x: &Tensor,
+    u: &[f32],
+    cout: usize,
+    padding: usize,
+    ep: &Epilogue,
+    spans: Option<&Spans>,
+) -> Result<Tensor> {
     use rayon::prelude::*;
     let (b, cin, h, wd) = x.dims4()?;
     if u.len() != 16 * cout * cin || h + 2 * padding < 3 || wd + 2 * padding < 3 {
@@ -324,139 +533,114 @@ pub fn conv3x3_winograd(x: &Tensor, u: &[f32], cout: usize, padding: usize, ep: 
     }
     let oh = h + 2 * padding - 2;
     let ow = wd + 2 * padding - 2;
+    if let Some(s) = spans {
+        if s.0.len() != oh {
+            candle_core::bail!("winograd: {} spans for {oh} output rows", s.0.len());
+        }
+    }
     let (nty, ntx) = (oh.div_ceil(2), ow.div_ceil(2));
-    // tiles per job (one tile row is split into chunks)
-    let chunk: usize = std::env::var("LOFTR_WG_CHUNK").ok().and_then(|v| v.parse().ok()).unwrap_or(96);
-    let nch = ntx.div_ceil(chunk);
+    // tile range of each tile row
+    let tiles: Vec<(usize, usize)> = (0..nty)
+        .map(|ty| match spans {
+            None => (0, ntx),
+            Some(s) => {
+                let mut lo = usize::MAX;
+                let mut hi = 0;
+                for oy in [2 * ty, 2 * ty + 1] {
+                    if let Some(&(a, bb)) = s.0.get(oy) {
+                        if a < bb {
+                            lo = lo.min(a / 2);
+                            hi = hi.max(bb.min(ow).div_ceil(2));
+                        }
+                    }
+                }
+                if lo < hi { at_least_two(lo, hi, ntx) } else { (0, 0) }
+            }
+        })
+        .collect();
+    // tiles per job (a tile row is split into chunks)
+    let chunk: usize = std::env::var("LOFTR_WG_CHUNK").ok().and_then(|v| v.parse().ok()).unwrap_or(192);
+    let jobs: Vec<(usize, usize, usize, usize)> = (0..b)
+        .flat_map(|bi| {
+            let tiles = &tiles;
+            (0..nty).flat_map(move |ty| {
+                let (lo, hi) = tiles[ty];
+                balanced_chunks(lo, hi, chunk).map(move |(t0, t1)| (bi, ty, t0, t1 - t0))
+            })
+        })
+        .collect();
     let mut out = vec![0f32; b * cout * oh * ow];
     with_slice(x, |xv| with_opt_slice(ep.residual, b * cout * oh * ow, |res| {
         let op = SendPtr(out.as_mut_ptr());
-        (0..b * nty * nch).into_par_iter().for_each_init(
-            || (vec![0f32; 16 * cin * chunk], vec![0f32; 16 * cout * chunk]),
-            |(vbuf, mbuf), job| {
+        jobs.par_iter().for_each_init(
+            || (vec![0f32; 16 * cin * chunk], vec![0f32; 16 * cout * chunk], vec![0f32; 8 * (chunk + 1)], vec![0f32; 4 * chunk]),
+            |(vbuf, mbuf, eo, hs), &(bi, ty, t0, nt)| {
                 let op = op;
-                let bi = job / (nty * nch);
-                let ty = (job / nch) % nty;
-                let cx = job % nch;
-                let t0 = cx * chunk;
-                let nt = (ntx - t0).min(chunk);
                 let xb = &xv[bi * cin * h * wd..(bi + 1) * cin * h * wd];
-                // input transform V = B^T d B for every channel and tile
                 let iy0 = (2 * ty) as isize - padding as isize;
+                let ix0 = (2 * t0) as isize - padding as isize;
                 for ci in 0..cin {
                     let plane = &xb[ci * h * wd..(ci + 1) * h * wd];
-                    for t in 0..nt {
-                        let ix0 = (2 * (t0 + t)) as isize - padding as isize;
-                        let mut d = [[0f32; 4]; 4];
-                        for (r, dr) in d.iter_mut().enumerate() {
-                            let iy = iy0 + r as isize;
-                            if iy < 0 || iy >= h as isize {
-                                continue;
-                            }
-                            let row = &plane[iy as usize * wd..(iy as usize + 1) * wd];
-                            for (c, dv) in dr.iter_mut().enumerate() {
-                                let ix = ix0 + c as isize;
-                                if ix >= 0 && ix < wd as isize {
-                                    *dv = row[ix as usize];
-                                }
-                            }
-                        }
-                        // B^T d
-                        let mut e = [[0f32; 4]; 4];
-                        for c in 0..4 {
-                            e[0][c] = d[0][c] - d[2][c];
-                            e[1][c] = d[1][c] + d[2][c];
-                            e[2][c] = d[2][c] - d[1][c];
-                            e[3][c] = d[1][c] - d[3][c];
-                        }
-                        // (B^T d) B
-                        for r in 0..4 {
-                            let v = [e[r][0] - e[r][2], e[r][1] + e[r][2], e[r][2] - e[r][1], e[r][1] - e[r][3]];
-                            for c in 0..4 {
-                                vbuf[((r * 4 + c) * cin + ci) * nt + t] = v[c];
-                            }
-                        }
-                    }
+                    wg_input(plane, h, wd, iy0, ix0, nt, eo, hs, vbuf, ci, cin);
                 }
                 // 16 GEMMs: M[p] (Cout, nt) = U[p] (Cout, Cin) @ V[p] (Cin, nt)
                 for p in 0..16 {
                     unsafe {
-                        gemm::gemm(
+                        gemm_rowmajor(
                             cout,
                             nt,
                             cin,
                             mbuf.as_mut_ptr().add(p * cout * nt),
-                            1,
-                            nt as isize,
-                            false,
+                            nt,
                             u.as_ptr().add(p * cout * cin),
-                            1,
-                            cin as isize,
+                            cin,
                             vbuf.as_ptr().add(p * cin * nt),
-                            1,
-                            nt as isize,
-                            0.0,
-                            1.0,
-                            false,
-                            false,
-                            false,
-                            gemm::Parallelism::None,
-                        );
-                    }
-                }
-                // output transform Y = A^T M A, epilogue, store
-                let plane_sz = oh * ow;
-                for co in 0..cout {
-                    let (sc, sh) = match ep.bn {
-                        Some((a, c)) => (a[co], c[co]),
-                        None => (1.0, 0.0),
+                            nt,
+                        )
                     };
+                }
+                // output transform Y = A^T M A (vectorised across tiles), epilogue, store
+                let plane_sz = oh * ow;
+                let (y, rest) = hs.split_at_mut(2 * nt);
+                let _ = rest;
+                let x0 = 2 * t0;
+                let x1 = (2 * (t0 + nt)).min(ow);
+                for co in 0..cout {
                     let base = (bi * cout + co) * plane_sz;
-                    for t in 0..nt {
-                        let mut m = [[0f32; 4]; 4];
-                        for r in 0..4 {
-                            for c in 0..4 {
-                                m[r][c] = mbuf[((r * 4 + c) * cout + co) * nt + t];
-                            }
+                    for r in 0..2 {
+                        let oy = 2 * ty + r;
+                        if oy >= oh {
+                            continue;
                         }
-                        // A^T m: rows (m0 + m1 + m2, m1 - m2 - m3)
-                        let mut a = [[0f32; 4]; 2];
-                        for c in 0..4 {
-                            a[0][c] = m[0][c] + m[1][c] + m[2][c];
-                            a[1][c] = m[1][c] - m[2][c] - m[3][c];
+                        // A^T over rows (r = 0: m0 + m1 + m2; r = 1: m1 - m2 - m3, per column q),
+                        // then over columns
+                        let (ye, yo) = y.split_at_mut(nt);
+                        let (ye, yo) = (&mut ye[..nt], &mut yo[..nt]);
+                        let ms: [&[f32]; 16] = std::array::from_fn(|p| &mbuf[(p * cout + co) * nt..(p * cout + co + 1) * nt]);
+                        let (p0, p1, p2) = if r == 0 { (0, 4, 8) } else { (4, 8, 12) };
+                        let s2 = if r == 0 { 1.0 } else { -1.0 };
+                        let [a0, a1, a2] = [&ms[p0..p0 + 4], &ms[p1..p1 + 4], &ms[p2..p2 + 4]];
+                        for t in 0..nt {
+                            // r = 0: a0 + a1 + a2; r = 1: a0 - a1 - a2 (a0 = m1, a1 = m2, a2 = m3)
+                            let c = |q: usize| {
+                                let (x0, x1, x2) = (a0[q][t], a1[q][t], a2[q][t]);
+                                if s2 > 0.0 { x0 + x1 + x2 } else { x0 - x1 - x2 }
+                            };
+                            let (c0, c1, c2, c3) = (c(0), c(1), c(2), c(3));
+                            ye[t] = c0 + c1 + c2;
+                            yo[t] = c1 - c2 - c3;
                         }
-                        let oy0 = 2 * ty;
-                        let ox0 = 2 * (t0 + t);
-                        for (r, ar) in a.iter().enumerate() {
-                            let oy = oy0 + r;
-                            if oy >= oh {
-                                continue;
-                            }
-                            let y2 = [ar[0] + ar[1] + ar[2], ar[1] - ar[2] - ar[3]];
-                            for (c, &yv) in y2.iter().enumerate() {
-                                let ox = ox0 + c;
-                                if ox >= ow {
-                                    continue;
-                                }
-                                let idx = base + oy * ow + ox;
-                                let mut v = if ep.bn.is_some() { yv * sc + sh } else { yv };
-                                if let Some(rr) = res {
-                                    v += rr[idx];
-                                }
-                                v = match ep.act {
-                                    Act::None => v,
-                                    Act::Relu => v.max(0.0),
-                                    Act::Leaky(s) => {
-                                        if v < 0.0 {
-                                            v * s
-                                        } else {
-                                            v
-                                        }
-                                    }
-                                };
-                                unsafe { *op.0.add(idx) = v };
-                            }
+                        let seg = unsafe { std::slice::from_raw_parts_mut(op.0.add(base + oy * ow + x0), x1 - x0) };
+                        let mut pairs = seg.chunks_exact_mut(2);
+                        for (t, pr) in (&mut pairs).enumerate() {
+                            pr[0] = ye[t];
+                            pr[1] = yo[t];
                         }
+                        if let [last] = pairs.into_remainder() {
+                            *last = ye[(x1 - x0) / 2];
+                        }
+                        let rr = res.map(|rr| &rr[base + oy * ow + x0..base + oy * ow + x1]);
+                        epilogue(seg, ep.bn.map(|(a, c)| (a[co], c[co])), rr, ep.act);
                     }
                 }
             },
@@ -464,4 +648,23 @@ pub fn conv3x3_winograd(x: &Tensor, u: &[f32], cout: usize, padding: usize, ep: 
         Ok(())
     }))?;
     Tensor::from_vec(out, (b, cout, oh, ow), x.device())
+}
+
+/// `y * scale + shift`, `+ residual`, activation, in PyTorch's order, over one output segment.
+fn epilogue(seg: &mut [f32], bn: Option<(f32, f32)>, res: Option<&[f32]>, act: Act) {
+    if let Some((a, c)) = bn {
+        seg.iter_mut().for_each(|v| *v = *v * a + c);
+    }
+    if let Some(r) = res {
+        seg.iter_mut().zip(r).for_each(|(v, q)| *v = q + *v);
+    }
+    match act {
+        Act::None => {}
+        Act::Relu => seg.iter_mut().for_each(|v| *v = v.max(0.0)),
+        Act::Leaky(s) => seg.iter_mut().for_each(|v| {
+            if *v < 0.0 {
+                *v *= s
+            }
+        }),
+    }
 }

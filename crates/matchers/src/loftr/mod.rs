@@ -261,7 +261,29 @@ fn fnv(h: &mut u64, bytes: &[u8]) {
 }
 
 /// Coarse grid size of an image side (kornia: `ceil(n / 8)` for any size).
-fn coarse_len(n: usize) -> usize {
+/// Coarse cells around a matched cell that the fine branch reads (through the FPN's 3x3
+/// convs and two bilinear upsamplings: rows y-2..=y+3 of the 1/8 map, plus one for the
+/// Winograd tiles of `layer2_outconv2`).
+const FINE_MARGIN: usize = 4;
+
+/// The coarse cells whose backbone values a masked run uses: the unmasked cells (row hulls)
+/// grown by [`FINE_MARGIN`] in every direction.
+pub fn coarse_need(cm: &[bool], hc: usize, wc: usize) -> conv::Spans {
+    let rows = (0..hc)
+        .map(|y| {
+            let row = &cm[y * wc..(y + 1) * wc];
+            match (row.iter().position(|&v| v), row.iter().rposition(|&v| v)) {
+                (Some(a), Some(b)) => (a, b + 1),
+                _ => (0, 0),
+            }
+        })
+        .collect();
+    let k = 2 * FINE_MARGIN + 1;
+    conv::Spans(rows).dilate(k, 1, FINE_MARGIN, hc, wc)
+}
+
+
+pub fn coarse_len(n: usize) -> usize {
     n.div_ceil(8)
 }
 
@@ -342,8 +364,26 @@ impl Loftr {
         // only the coarse map and the fine map, so that at most one image's 1/2-resolution
         // intermediates are alive. Box-restricted runs keep the ResNet maps for later.
         let want_trace = trace.is_some();
-        let side = |img: &Tensor| -> Result<(Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>), MatchError> {
-            let c = bb.forward_coarse(img)?;
+        let (cm0, cm1) = match pix_masks {
+            Some((m0, m1)) => (Some(Self::coarse_mask(m0)), Some(Self::coarse_mask(m1))),
+            None => (None, None),
+        };
+        // With masks, the ResNet runs only on the receptive field of the unmasked cells grown by
+        // FINE_MARGIN cells (what the fine branch reads around a matched cell): kornia computes
+        // everything and then ignores the masked cells, so the values used are the same.
+        let side = |img: &Tensor, cm: Option<&Vec<bool>>| -> Result<(Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>), MatchError> {
+            let c = match cm {
+                Some(cm) => {
+                    let (_, _, h, w) = img.dims4()?;
+                    let need = coarse_need(cm, coarse_len(h), coarse_len(w));
+                    let (c, frac) = bb.forward_coarse_spans(img, &need)?;
+                    if prof {
+                        eprintln!("loftr backbone on {:.0}% of the pixels", 100.0 * frac);
+                    }
+                    c
+                }
+                None => bb.forward_coarse(img)?,
+            };
             if boxes0.is_some() {
                 return Ok((c.x3_out.clone(), Some(c), None, None));
             }
@@ -353,8 +393,8 @@ impl Loftr {
             let fm = FineMap::whole(&f)?;
             Ok((x3, None, Some(fm), if want_trace { Some(f) } else { None }))
         };
-        let (x3_0, c0, fm0, tf0) = side(img0)?;
-        let (x3_1, c1, fm1, tf1) = side(img1)?;
+        let (x3_0, c0, fm0, tf0) = side(img0, cm0.as_ref())?;
+        let (x3_1, c1, fm1, tf1) = side(img1, cm1.as_ref())?;
         lap("backbone");
         if let Some(t) = trace.as_deref_mut() {
             t.coarse0 = Some(x3_0.clone());
@@ -370,10 +410,6 @@ impl Loftr {
         };
         let t0 = tokens(&x3_0, h0c, w0c)?;
         let t1 = tokens(&x3_1, h1c, w1c)?;
-        let (cm0, cm1) = match pix_masks {
-            Some((m0, m1)) => (Some(Self::coarse_mask(m0)), Some(Self::coarse_mask(m1))),
-            None => (None, None),
-        };
         let ids = |m: &Option<Vec<bool>>, n: usize| -> Vec<usize> {
             match m {
                 Some(m) => (0..n).filter(|&i| m[i]).collect(),
