@@ -23,7 +23,7 @@ impl Epilogue<'_> {
     pub const NONE: Epilogue<'static> = Epilogue { bn: None, residual: None, act: Act::None };
 }
 
-fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
+pub(crate) fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
     let t = if t.is_contiguous() { t.clone() } else { t.contiguous()? };
     let (g, l) = t.storage_and_layout();
     match &*g {
@@ -60,7 +60,33 @@ unsafe impl Sync for SendPtr {}
 /// summation for `n == 1`; calling it on depth blocks of at most 512 (each one then summed
 /// whole) makes every output's rounding independent of how many columns are computed at once,
 /// so a span-restricted layer rounds exactly like the whole map (callers keep `n >= 2`).
-unsafe fn gemm_rowmajor(m: usize, n: usize, k: usize, dst: *mut f32, dst_rs: usize, lhs: *const f32, lhs_rs: usize, rhs: *const f32, rhs_rs: usize) {
+pub(crate) unsafe fn gemm_rowmajor(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    dst_rs: usize,
+    lhs: *const f32,
+    lhs_rs: usize,
+    rhs: *const f32,
+    rhs_rs: usize,
+) {
+    gemm_strided(m, n, k, dst, dst_rs, (lhs, lhs_rs, 1), (rhs, rhs_rs, 1), false)
+}
+
+/// [`gemm_rowmajor`] with explicit `(pointer, row stride, column stride)` operands;
+/// `accumulate` adds to `dst` instead of overwriting it.
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn gemm_strided(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    dst_rs: usize,
+    lhs: (*const f32, usize, usize),
+    rhs: (*const f32, usize, usize),
+    accumulate: bool,
+) {
     let blocks = k.div_ceil(512).max(1);
     let kb = k.div_ceil(blocks);
     let mut k0 = 0;
@@ -73,13 +99,13 @@ unsafe fn gemm_rowmajor(m: usize, n: usize, k: usize, dst: *mut f32, dst_rs: usi
             dst,
             1,
             dst_rs as isize,
-            k0 > 0,
-            lhs.add(k0),
-            1,
-            lhs_rs as isize,
-            rhs.add(k0 * rhs_rs),
-            1,
-            rhs_rs as isize,
+            accumulate || k0 > 0,
+            lhs.0.add(k0 * lhs.2),
+            lhs.2 as isize,
+            lhs.1 as isize,
+            rhs.0.add(k0 * rhs.1),
+            rhs.2 as isize,
+            rhs.1 as isize,
             1.0,
             1.0,
             false,

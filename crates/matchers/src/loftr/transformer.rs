@@ -9,6 +9,8 @@
 use candle_core::{Result, Tensor, D};
 use candle_nn::VarBuilder;
 
+use super::conv::{gemm_rowmajor, gemm_strided, with_slice};
+
 fn linear_nobias(x: &Tensor, w: &Tensor) -> Result<Tensor> {
     // x: (N, L, Cin), w: (Cout, Cin)
     let (n, l, c) = x.dims3()?;
@@ -44,6 +46,21 @@ pub struct EncoderLayer {
     norm2: LayerNorm,
     nhead: usize,
     dim: usize,
+    cpu: Option<std::sync::Arc<CpuLayer>>,
+}
+
+/// The layer's weights laid out for [`EncoderLayer::forward_cpu`]: transposed `(Cin, Cout)`
+/// matrices (GEMM right-hand sides) and the LayerNorm affines.
+#[derive(Debug)]
+struct CpuLayer {
+    wq: Vec<f32>,
+    wk: Vec<f32>,
+    wv: Vec<f32>,
+    wm: Vec<f32>,
+    w0: Vec<f32>,
+    w2: Vec<f32>,
+    n1: (Vec<f32>, Vec<f32>),
+    n2: (Vec<f32>, Vec<f32>),
 }
 
 /// `elu(x) + 1`.
@@ -53,7 +70,7 @@ fn elu_feature_map(x: &Tensor) -> Result<Tensor> {
 
 impl EncoderLayer {
     pub fn load(vb: VarBuilder, d: usize, nhead: usize) -> Result<Self> {
-        Ok(Self {
+        let mut l = Self {
             q_proj: vb.pp("q_proj").get((d, d), "weight")?,
             k_proj: vb.pp("k_proj").get((d, d), "weight")?,
             v_proj: vb.pp("v_proj").get((d, d), "weight")?,
@@ -64,7 +81,23 @@ impl EncoderLayer {
             norm2: LayerNorm::load(vb.pp("norm2"), d)?,
             nhead,
             dim: d / nhead,
-        })
+            cpu: None,
+        };
+        if l.q_proj.device().is_cpu() {
+            let t = |w: &Tensor| -> Result<Vec<f32>> { w.t()?.contiguous()?.flatten_all()?.to_vec1::<f32>() };
+            let v = |w: &Tensor| -> Result<Vec<f32>> { w.to_vec1::<f32>() };
+            l.cpu = Some(std::sync::Arc::new(CpuLayer {
+                wq: t(&l.q_proj)?,
+                wk: t(&l.k_proj)?,
+                wv: t(&l.v_proj)?,
+                wm: t(&l.merge)?,
+                w0: t(&l.mlp0)?,
+                w2: t(&l.mlp2)?,
+                n1: (v(&l.norm1.w)?, v(&l.norm1.b)?),
+                n2: (v(&l.norm2.w)?, v(&l.norm2.b)?),
+            }));
+        }
+        Ok(l)
     }
 
     /// Multi-head linear attention: queries (N, L, H, D), keys/values (N, S, H, D).
@@ -85,6 +118,11 @@ impl EncoderLayer {
     }
 
     pub fn forward(&self, x: &Tensor, source: &Tensor) -> Result<Tensor> {
+        if let Some(cpu) = &self.cpu {
+            if std::env::var_os("LOFTR_CANDLE_TRANSFORMER").is_none() {
+                return self.forward_cpu(cpu, x, source);
+            }
+        }
         let q = linear_nobias(x, &self.q_proj)?;
         let k = linear_nobias(source, &self.k_proj)?;
         let v = linear_nobias(source, &self.v_proj)?;
@@ -97,6 +135,172 @@ impl EncoderLayer {
         x + msg
     }
 }
+
+/// `elu(x) + 1` in place (`exp` via the vectorisable [`fast_exp`]).
+fn elu1(v: &mut [f32]) {
+    for x in v.iter_mut() {
+        *x = if *x > 0.0 { *x + 1.0 } else { fast_exp(*x) };
+    }
+}
+
+use super::coarse_matching::fast_exp;
+
+/// LayerNorm over each `c`-long row of `v` (biased variance, eps 1e-5, statistics in f64).
+fn layer_norm_rows(v: &mut [f32], c: usize, w: &[f32], b: &[f32]) {
+    for row in v.chunks_exact_mut(c) {
+        let mean = row.iter().map(|&x| x as f64).sum::<f64>() / c as f64;
+        let var = row.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / c as f64;
+        let rstd = (1.0 / (var + 1e-5).sqrt()) as f32;
+        let mean = mean as f32;
+        for ((x, &g), &bb) in row.iter_mut().zip(w).zip(b) {
+            *x = (*x - mean) * rstd * g + bb;
+        }
+    }
+}
+
+/// Rows per parallel job of the token-wise stages.
+const ROWS: usize = 256;
+
+impl EncoderLayer {
+    /// The layer on the CPU in three parallel passes over row blocks, with every token-wise
+    /// step (projections, elu+1, merge, LayerNorms, the MLP, the residual) fused per block:
+    /// 1. `K = elu(src Wk^T) + 1`, `V = src Wv^T / S`; 2. per batch item and head
+    /// `KV = K^T V` and `ksum = sum K` (partial sums over fixed row blocks, added in order);
+    /// 3. per query block `Q = elu(x Wq^T) + 1`, `msg = (Q KV) / (Q ksum + 1e-6) * S`, then
+    /// `x + norm2(mlp([x, norm1(msg Wm^T)]))`. Same arithmetic as kornia's
+    /// `LinearAttention` / `LoFTREncoderLayer` up to summation order.
+    fn forward_cpu(&self, w: &CpuLayer, x: &Tensor, source: &Tensor) -> Result<Tensor> {
+        use rayon::prelude::*;
+        let (n, l, c) = x.dims3()?;
+        let (n2, s, c2) = source.dims3()?;
+        if n2 != n || c2 != c || c != self.nhead * self.dim {
+            candle_core::bail!("encoder layer: x {:?}, source {:?}", x.dims(), source.dims());
+        }
+        let (h, d) = (self.nhead, self.dim);
+        let out = with_slice(x, |xv| {
+            with_slice(source, |sv| {
+                // pass 1: K, V over all source rows
+                let mut kf = vec![0f32; n * s * c];
+                let mut vv = vec![0f32; n * s * c];
+                let inv_s = 1.0 / s as f32;
+                kf.par_chunks_mut(ROWS * c).zip(vv.par_chunks_mut(ROWS * c)).enumerate().for_each(|(bi, (kb, vb))| {
+                    let rows = kb.len() / c;
+                    let src = sv[bi * ROWS * c..].as_ptr();
+                    unsafe {
+                        gemm_rowmajor(rows, c, c, kb.as_mut_ptr(), c, src, c, w.wk.as_ptr(), c);
+                        gemm_rowmajor(rows, c, c, vb.as_mut_ptr(), c, src, c, w.wv.as_ptr(), c);
+                    }
+                    elu1(kb);
+                    vb.iter_mut().for_each(|v| *v *= inv_s);
+                });
+                // pass 2: KV (n, h, d, d) and ksum (n, h, d), partial sums over blocks of rows
+                let blk = 512usize;
+                let nb = s.div_ceil(blk);
+                let parts: Vec<(Vec<f32>, Vec<f32>)> = (0..n * nb)
+                    .into_par_iter()
+                    .map(|job| {
+                        let (item, b) = (job / nb, job % nb);
+                        let r0 = b * blk;
+                        let rows = blk.min(s - r0);
+                        let base = (item * s + r0) * c;
+                        let mut kv = vec![0f32; h * d * d];
+                        let mut ks = vec![0f32; h * d];
+                        for hh in 0..h {
+                            // (d, rows) @ (rows, d): K^T as a strided view
+                            unsafe {
+                                gemm_strided(
+                                    d,
+                                    d,
+                                    rows,
+                                    kv.as_mut_ptr().add(hh * d * d),
+                                    d,
+                                    (kf.as_ptr().add(base + hh * d), 1, c),
+                                    (vv.as_ptr().add(base + hh * d), c, 1),
+                                    false,
+                                );
+                            }
+                        }
+                        for row in kf[base..base + rows * c].chunks_exact(c) {
+                            ks.iter_mut().zip(row).for_each(|(a, &b)| *a += b);
+                        }
+                        (kv, ks)
+                    })
+                    .collect();
+                let mut kv = vec![0f32; n * h * d * d];
+                let mut ks = vec![0f32; n * h * d];
+                for (job, (pkv, pks)) in parts.iter().enumerate() {
+                    let item = job / nb;
+                    kv[item * h * d * d..(item + 1) * h * d * d].iter_mut().zip(pkv).for_each(|(a, &b)| *a += b);
+                    ks[item * h * d..(item + 1) * h * d].iter_mut().zip(pks).for_each(|(a, &b)| *a += b);
+                }
+                drop((kf, vv));
+                // pass 3: query blocks (never across batch items)
+                let per_item = l.div_ceil(ROWS);
+                let mut out = vec![0f32; n * l * c];
+                let jobs: Vec<(usize, usize, usize)> =
+                    (0..n).flat_map(|i| (0..per_item).map(move |b| (i, b * ROWS, (b * ROWS + ROWS).min(l)))).collect();
+                let op = SendOut(out.as_mut_ptr());
+                jobs.par_iter().for_each_init(
+                    || (vec![0f32; ROWS * c], vec![0f32; ROWS * c], vec![0f32; ROWS * 2 * c], vec![0f32; ROWS * 2 * c]),
+                    |(q, msg, cat, hid), &(item, r0, r1)| {
+                        let op = &op;
+                        let rows = r1 - r0;
+                        let xb = &xv[(item * l + r0) * c..(item * l + r1) * c];
+                        let (q, msg) = (&mut q[..rows * c], &mut msg[..rows * c]);
+                        unsafe { gemm_rowmajor(rows, c, c, q.as_mut_ptr(), c, xb.as_ptr(), c, w.wq.as_ptr(), c) };
+                        elu1(q);
+                        let kvi = &kv[item * h * d * d..(item + 1) * h * d * d];
+                        let ksi = &ks[item * h * d..(item + 1) * h * d];
+                        for hh in 0..h {
+                            unsafe {
+                                gemm_strided(
+                                    rows,
+                                    d,
+                                    d,
+                                    msg.as_mut_ptr().add(hh * d),
+                                    c,
+                                    (q.as_ptr().add(hh * d), c, 1),
+                                    (kvi.as_ptr().add(hh * d * d), d, 1),
+                                    false,
+                                );
+                            }
+                        }
+                        let sf = s as f32;
+                        for (qr, mr) in q.chunks_exact(c).zip(msg.chunks_exact_mut(c)) {
+                            for hh in 0..h {
+                                let qs = &qr[hh * d..(hh + 1) * d];
+                                let z = 1.0 / (qs.iter().zip(&ksi[hh * d..(hh + 1) * d]).map(|(a, b)| a * b).sum::<f32>() + 1e-6);
+                                mr[hh * d..(hh + 1) * d].iter_mut().for_each(|v| *v = *v * z * sf);
+                            }
+                        }
+                        // merge, norm1 -> second half of [x, msg]
+                        let cat = &mut cat[..rows * 2 * c];
+                        for (cr, xr) in cat.chunks_exact_mut(2 * c).zip(xb.chunks_exact(c)) {
+                            cr[..c].copy_from_slice(xr);
+                        }
+                        unsafe { gemm_rowmajor(rows, c, c, cat.as_mut_ptr().add(c), 2 * c, msg.as_ptr(), c, w.wm.as_ptr(), c) };
+                        for cr in cat.chunks_exact_mut(2 * c) {
+                            layer_norm_rows(&mut cr[c..], c, &w.n1.0, &w.n1.1);
+                        }
+                        let hid = &mut hid[..rows * 2 * c];
+                        unsafe { gemm_rowmajor(rows, 2 * c, 2 * c, hid.as_mut_ptr(), 2 * c, cat.as_ptr(), 2 * c, w.w0.as_ptr(), 2 * c) };
+                        hid.iter_mut().for_each(|v| *v = v.max(0.0));
+                        let dst = unsafe { std::slice::from_raw_parts_mut(op.0.add((item * l + r0) * c), rows * c) };
+                        unsafe { gemm_rowmajor(rows, c, 2 * c, dst.as_mut_ptr(), c, hid.as_ptr(), 2 * c, w.w2.as_ptr(), c) };
+                        layer_norm_rows(dst, c, &w.n2.0, &w.n2.1);
+                        dst.iter_mut().zip(xb).for_each(|(v, &xx)| *v += xx);
+                    },
+                );
+                Ok(out)
+            })
+        })?;
+        Tensor::from_vec(out, (n, l, c), x.device())
+    }
+}
+
+struct SendOut(*mut f32);
+unsafe impl Send for SendOut {}
+unsafe impl Sync for SendOut {}
 
 /// `LocalFeatureTransformer`: `self` / `cross` layers, feat1's cross update seeing the updated feat0.
 #[derive(Clone, Debug)]
