@@ -49,7 +49,7 @@ fn masked_backbone_equals_the_whole_image_on_the_needed_cells() {
         let x = model.image_tensor(&g).unwrap();
         let (hc, wc) = (loftr::coarse_len(g.height() as usize), loftr::coarse_len(g.width() as usize));
         let cm = Loftr::coarse_mask(&m);
-        let need = loftr::coarse_need(&cm, hc, wc);
+        let need = loftr::coarse_need(&cm, None, hc, wc);
         // every unmasked cell is needed
         for (i, &v) in cm.iter().enumerate() {
             let (y, xx) = (i / wc, i % wc);

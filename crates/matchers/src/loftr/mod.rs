@@ -266,22 +266,44 @@ fn fnv(h: &mut u64, bytes: &[u8]) {
 /// Winograd tiles of `layer2_outconv2`).
 const FINE_MARGIN: usize = 4;
 
-/// The coarse cells whose backbone values a masked run uses: the unmasked cells (row hulls)
-/// grown by [`FINE_MARGIN`] in every direction.
-pub fn coarse_need(cm: &[bool], hc: usize, wc: usize) -> conv::Spans {
-    let rows = (0..hc)
-        .map(|y| {
-            let row = &cm[y * wc..(y + 1) * wc];
-            match (row.iter().position(|&v| v), row.iter().rposition(|&v| v)) {
-                (Some(a), Some(b)) => (a, b + 1),
-                _ => (0, 0),
-            }
-        })
-        .collect();
-    let k = 2 * FINE_MARGIN + 1;
-    conv::Spans(rows).dilate(k, 1, FINE_MARGIN, hc, wc)
+/// Row hulls of the set cells of an `hc x wc` grid.
+fn row_hulls(cells: &[bool], hc: usize, wc: usize) -> conv::Spans {
+    conv::Spans(
+        (0..hc)
+            .map(|y| {
+                let row = &cells[y * wc..(y + 1) * wc];
+                match (row.iter().position(|&v| v), row.iter().rposition(|&v| v)) {
+                    (Some(a), Some(b)) => (a, b + 1),
+                    _ => (0, 0),
+                }
+            })
+            .collect(),
+    )
 }
 
+/// The coarse cells whose backbone values a masked run uses: the unmasked cells `cm` (their
+/// row hulls), and around those that may be matched with a fine refinement (`fine`: all of
+/// them, or in the association setting those in a box) the [`FINE_MARGIN`] the fine branch
+/// reads.
+pub fn coarse_need(cm: &[bool], fine: Option<&[bool]>, hc: usize, wc: usize) -> conv::Spans {
+    let k = 2 * FINE_MARGIN + 1;
+    let f: Vec<bool> = match fine {
+        Some(f) => cm.iter().zip(f).map(|(&a, &b)| a && b).collect(),
+        None => cm.to_vec(),
+    };
+    row_hulls(cm, hc, wc).union(&row_hulls(&f, hc, wc).dilate(k, 1, FINE_MARGIN, hc, wc))
+}
+
+/// Coarse cells of an `hc x wc` grid whose keypoint (OpenCV pixels: `8 x` cell - 0.5) lies in
+/// one of `boxes` (`[x0, y0, x1, y1]`, inclusive).
+pub fn cells_in_boxes(boxes: &[[f32; 4]], hc: usize, wc: usize) -> Vec<bool> {
+    (0..hc * wc)
+        .map(|i| {
+            let (x, y) = (((i % wc) * 8) as f32 - 0.5, ((i / wc) * 8) as f32 - 0.5);
+            boxes.iter().any(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
+        })
+        .collect()
+}
 
 pub fn coarse_len(n: usize) -> usize {
     n.div_ceil(8)
@@ -371,11 +393,13 @@ impl Loftr {
         // With masks, the ResNet runs only on the receptive field of the unmasked cells grown by
         // FINE_MARGIN cells (what the fine branch reads around a matched cell): kornia computes
         // everything and then ignores the masked cells, so the values used are the same.
-        let side = |img: &Tensor, cm: Option<&Vec<bool>>| -> Result<(Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>), MatchError> {
+        let side = |img: &Tensor, cm: Option<&Vec<bool>>, boxes: Option<&[[f32; 4]]>| -> Result<(Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>), MatchError> {
             let c = match cm {
                 Some(cm) => {
                     let (_, _, h, w) = img.dims4()?;
-                    let need = coarse_need(cm, coarse_len(h), coarse_len(w));
+                    let (hc, wc) = (coarse_len(h), coarse_len(w));
+                    let inb = boxes.map(|b| cells_in_boxes(b, hc, wc));
+                    let need = coarse_need(cm, inb.as_deref(), hc, wc);
                     let (c, frac) = bb.forward_coarse_spans(img, &need)?;
                     if prof {
                         eprintln!("loftr backbone on {:.0}% of the pixels", 100.0 * frac);
@@ -393,8 +417,8 @@ impl Loftr {
             let fm = FineMap::whole(&f)?;
             Ok((x3, None, Some(fm), if want_trace { Some(f) } else { None }))
         };
-        let (x3_0, c0, fm0, tf0) = side(img0, cm0.as_ref())?;
-        let (x3_1, c1, fm1, tf1) = side(img1, cm1.as_ref())?;
+        let (x3_0, c0, fm0, tf0) = side(img0, cm0.as_ref(), boxes0)?;
+        let (x3_1, c1, fm1, tf1) = side(img1, cm1.as_ref(), None)?;
         lap("backbone");
         if let Some(t) = trace.as_deref_mut() {
             t.coarse0 = Some(x3_0.clone());
@@ -442,10 +466,8 @@ impl Loftr {
             coarse_matching::coarse_match(&f0, &f1, &ids0, &ids1, &border0, &border1, mc.dsmax_temperature, mc.thr)?;
         lap("coarse matching");
         if let Some(boxes) = boxes0 {
-            matches.retain(|m| {
-                let (x, y) = (((m.i % w0c) * 8) as f32 - 0.5, ((m.i / w0c) * 8) as f32 - 0.5);
-                boxes.iter().any(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
-            });
+            let inb = cells_in_boxes(boxes, h0c, w0c);
+            matches.retain(|m| inb[m.i]);
         }
         let mut out = LoftrOutput::default();
         if matches.is_empty() {
