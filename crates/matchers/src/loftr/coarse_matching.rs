@@ -1,20 +1,33 @@
 //! Coarse matching: `CoarseMatching` (dual softmax) of kornia's
-//! `kornia/feature/loftr/utils/coarse_matching.py`, streamed in row tiles so that the
-//! `L x S` similarity / confidence matrix is never materialised.
+//! `kornia/feature/loftr/utils/coarse_matching.py`, streamed in tiles so that the `L x S`
+//! similarity / confidence matrix is never materialised.
 //!
 //! kornia: `sim = <f0/sqrt(C), f1/sqrt(C)> / temperature`, `conf = softmax(sim, 1) *
 //! softmax(sim, 2)`, a match is row `i`'s first arg-max `j` with `conf > max(thr, 0)`, `conf`
-//! also the maximum of column `j`, and both cells off the border. Here:
-//! 1. pass 1 over row tiles: each row's max `m_i` and `z_i = sum exp(sim - m_i)` (exact), each
-//!    column's max `M_j` and sum `Z_j` (online log-sum-exp, rescaled as tiles arrive);
-//! 2. pass 2 recomputes the tiles, `conf = exp(sim - m_i) / z_i * exp(sim - M_j) / Z_j`, and keeps
-//!    each row's max and first arg-max and each column's max;
-//! 3. the mutual test reads only those vectors.
+//! also the maximum of column `j`, and both cells off the border. Here the rows are cut into
+//! blocks of [`RB`] rows (the parallel work units, fixed, so results do not depend on the thread
+//! count) and each block into tiles of [`CB`] columns; each tile is one single-threaded GEMM and
+//! is used while it is in cache:
+//! 1. pass 1: each row's max `m_i` and `z_i = sum exp(sim - m_i)` (merged over the tiles of the
+//!    row), each column's max `M_j` and sum `Z_j` per row block (merged over the blocks, in
+//!    order, at the end);
+//! 2. `conf = exp((sim - m_i) + (sim - M_j)) / z_i / Z_j`; each row's max and first arg-max, each
+//!    column's max. With `thr > 0` only cells with `softmax(sim, 2) > thr` can be a match or
+//!    decide one (`conf <= softmax(sim, 2)`: a cell with `conf > thr` has it, and a row or
+//!    column maximum that is a match is `> thr`), so pass 1 keeps the cells with `sim > m_i +
+//!    ln thr - 1` (margin e against rounding) and pass 2 reads only those: no second GEMM. A row
+//!    with more than [`MAX_CAND`] such cells (a flat row) falls back to recomputing its tiles;
+//! 3. the mutual test reads only the row / column maxima.
 //!
 //! Masked cells (kornia fills their similarity with -1e9 and their confidence with 0) are not
 //! passed in at all: they add exact zeros to kornia's sums and can never be a positive maximum.
+//!
+//! Precision (tests/loftr_parity.rs): the float32 similarity GEMM dominates (|sim| reaches
+//! hundreds with random weights, with a 64- or 256-term sum of one sign); the rest is float32
+//! `exp` within 2 ulp and sums over tiles.
 
-use candle_core::{Result, Tensor};
+use candle_core::{DType, Result, Tensor};
+use rayon::prelude::*;
 
 /// One coarse match, in coarse-grid indices of the whole maps.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -31,6 +44,13 @@ pub struct DualSoftmaxStats {
     pub col_max: Vec<f32>,
     pub col_sum: Vec<f32>,
 }
+
+/// Rows per work unit.
+pub const RB: usize = 128;
+/// Columns per tile (`RB x CB` floats, 256 KB, stay in L2).
+pub const CB: usize = 512;
+/// Candidate cells kept per row before the row falls back to recomputation.
+pub const MAX_CAND: usize = 512;
 
 /// `exp` for f32 (Cephes `expf` scheme: range reduction by ln 2 in two parts, degree-6
 /// polynomial; within 2 ulp of the correctly rounded value), written so that it vectorises.
@@ -49,161 +69,343 @@ pub fn fast_exp(x: f32) -> f32 {
     p = p * r + 8.333_452e-3;
     p = p * r + 4.166_579_6e-2;
     p = p * r + 1.666_666_5e-1;
-    p = p * r + 5.000_000_1e-1;
+    p = p * r + 0.5; // Cephes: 5.0000001e-1, the same f32
     let e = p * r * r + r + 1.0;
     let bits = ((n as i32 + 127) as u32) << 23;
     e * f32::from_bits(bits)
 }
 
-fn tile_rows(s: usize) -> usize {
-    // ~8 MB tiles
-    ((2 << 20) / s.max(1)).clamp(16, 4096)
-}
-
-fn sim_tile(f0: &Tensor, f1t: &Tensor, r0: usize, r1: usize, temperature: f32) -> Result<Vec<f32>> {
-    let t = f0.narrow(0, r0, r1 - r0)?.matmul(f1t)?;
-    let mut v = t.flatten_all()?.to_vec1::<f32>()?;
-    for x in v.iter_mut() {
-        *x /= temperature;
-    }
-    Ok(v)
-}
-
-// Hot loops; compiled twice (baseline and AVX2+FMA, picked at run time). Rust does not
-// contract `a * b + c` into FMA, so both give the same bits.
+/// The confidence of one cell from its similarity and the softmax statistics (the one formula
+/// used everywhere, so that a cell has the same value in every pass).
 #[inline(always)]
-fn row_stats_body(row: &[f32]) -> (f32, f32) {
-    let m = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-    let mut acc = [0f32; 8];
-    let ch = row.chunks_exact(8);
+fn conf_cell(x: f32, m: f32, iz: f32, cm: f32, ic: f32) -> f32 {
+    fast_exp((x - m) + (x - cm)) * iz * ic
+}
+
+// ---------------------------------------------------------------------------------------------
+// Hot loops; compiled three times (baseline, AVX2+FMA, AVX-512F; picked at run time). Rust does
+// not contract `a * b + c` into FMA, so all give the same bits.
+
+const LANES: usize = 16;
+
+#[inline(always)]
+fn max_body(v: &[f32]) -> f32 {
+    let mut acc = [f32::NEG_INFINITY; LANES];
+    let ch = v.chunks_exact(LANES);
     let rem = ch.remainder();
     for c in ch {
-        for k in 0..8 {
+        for k in 0..LANES {
+            acc[k] = if c[k] > acc[k] { c[k] } else { acc[k] };
+        }
+    }
+    let mut m = acc.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+    for &x in rem {
+        m = m.max(x);
+    }
+    m
+}
+
+#[inline(always)]
+fn col_max_body(cm: &mut [f32], row: &[f32]) {
+    for (c, &x) in cm.iter_mut().zip(row) {
+        *c = if x > *c { x } else { *c };
+    }
+}
+
+/// `sum_j exp(row_j - m)`, and `cs_j += exp(row_j - cm_j)`.
+#[inline(always)]
+fn exp_sums_body(row: &[f32], m: f32, cm: &[f32], cs: &mut [f32]) -> f32 {
+    let mut acc = [0f32; LANES];
+    let n = row.len() / LANES * LANES;
+    for ((c, cmc), csc) in row[..n].chunks_exact(LANES).zip(cm[..n].chunks_exact(LANES)).zip(cs[..n].chunks_exact_mut(LANES)) {
+        for k in 0..LANES {
             acc[k] += fast_exp(c[k] - m);
+            csc[k] += fast_exp(c[k] - cmc[k]);
         }
     }
     let mut z: f32 = acc.iter().sum();
-    for &x in rem {
-        z += fast_exp(x - m);
+    for j in n..row.len() {
+        z += fast_exp(row[j] - m);
+        cs[j] += fast_exp(row[j] - cm[j]);
     }
-    (m, z)
-}
-
-#[inline(always)]
-fn col_acc_body(cs: &mut [f32], cm: &[f32], row: &[f32]) {
-    for ((c, &m), &x) in cs.iter_mut().zip(cm).zip(row) {
-        *c += fast_exp(x - m);
-    }
+    z
 }
 
 #[inline(always)]
 fn conf_row_body(conf: &mut [f32], row: &[f32], m: f32, iz: f32, cm: &[f32], ic: &[f32]) {
     for (((c, &x), &cmx), &icx) in conf.iter_mut().zip(row).zip(cm).zip(ic) {
-        *c = fast_exp(x - m) * iz * (fast_exp(x - cmx) * icx);
+        *c = conf_cell(x, m, iz, cmx, icx);
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn row_stats_avx2(row: &[f32]) -> (f32, f32) {
-    row_stats_body(row)
-}
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn col_acc_avx2(cs: &mut [f32], cm: &[f32], row: &[f32]) {
-    col_acc_body(cs, cm, row)
-}
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn conf_row_avx2(conf: &mut [f32], row: &[f32], m: f32, iz: f32, cm: &[f32], ic: &[f32]) {
-    conf_row_body(conf, row, m, iz, cm, ic)
+#[inline(always)]
+fn div_body(v: &mut [f32], t: f32) {
+    for x in v.iter_mut() {
+        *x /= t;
+    }
 }
 
-fn has_avx2() -> bool {
+macro_rules! dispatch {
+    ($name:ident, $body:ident, ($($a:ident: $t:ty),*) -> $r:ty) => {
+        fn $name($($a: $t),*) -> $r {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx2,fma")]
+                unsafe fn v4($($a: $t),*) -> $r { $body($($a),*) }
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn v3($($a: $t),*) -> $r { $body($($a),*) }
+                match simd_level() {
+                    2 => return unsafe { v4($($a),*) },
+                    1 => return unsafe { v3($($a),*) },
+                    _ => {}
+                }
+            }
+            $body($($a),*)
+        }
+    };
+}
+
+/// 2: AVX-512F, 1: AVX2+FMA, 0: neither.
+fn simd_level() -> u8 {
     #[cfg(target_arch = "x86_64")]
     {
-        static F: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-        *F.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
+        static F: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
+        *F.get_or_init(|| {
+            if is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                2
+            } else if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                1
+            } else {
+                0
+            }
+        })
     }
     #[cfg(not(target_arch = "x86_64"))]
-    false
+    0
 }
 
-fn row_stats(row: &[f32]) -> (f32, f32) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        return unsafe { row_stats_avx2(row) };
-    }
-    row_stats_body(row)
+dispatch!(vmax, max_body, (v: &[f32]) -> f32);
+dispatch!(col_max, col_max_body, (cm: &mut [f32], row: &[f32]) -> ());
+dispatch!(exp_sums, exp_sums_body, (row: &[f32], m: f32, cm: &[f32], cs: &mut [f32]) -> f32);
+dispatch!(conf_row, conf_row_body, (conf: &mut [f32], row: &[f32], m: f32, iz: f32, cm: &[f32], ic: &[f32]) -> ());
+dispatch!(vdiv, div_body, (v: &mut [f32], t: f32) -> ());
+
+// ---------------------------------------------------------------------------------------------
+// Similarity tiles
+
+/// The features of both sides, on the host for the GEMM crate or (other devices) as tensors.
+enum Feats {
+    Host { a: Vec<f32>, bt: Vec<f32>, c: usize },
+    Device { f0: Tensor, f1t: Tensor },
 }
-fn col_acc(cs: &mut [f32], cm: &[f32], row: &[f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        return unsafe { col_acc_avx2(cs, cm, row) };
-    }
-    col_acc_body(cs, cm, row)
+
+/// Rows of `f0` for a tile: a range (start, count), or gathered (host copy and count, or device copy).
+enum Lhs {
+    Range(usize, usize),
+    Host(Vec<f32>, usize),
+    Device(Tensor),
 }
-fn conf_row(conf: &mut [f32], row: &[f32], m: f32, iz: f32, cm: &[f32], ic: &[f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        return unsafe { conf_row_avx2(conf, row, m, iz, cm, ic) };
+
+struct Sim {
+    feats: Feats,
+    l: usize,
+    s: usize,
+    temperature: f32,
+}
+
+impl Sim {
+    /// `f0` (L, C), `f1t` (C, S), already divided by sqrt(C).
+    fn new(f0: &Tensor, f1t: &Tensor, temperature: f32) -> Result<Self> {
+        let (l, c) = f0.dims2()?;
+        let (_, s) = f1t.dims2()?;
+        let feats = if f0.device().is_cpu() {
+            let v = |t: &Tensor| t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>();
+            Feats::Host { a: v(f0)?, bt: v(f1t)?, c }
+        } else {
+            Feats::Device { f0: f0.clone(), f1t: f1t.clone() }
+        };
+        Ok(Sim { feats, l, s, temperature })
     }
-    conf_row_body(conf, row, m, iz, cm, ic)
+
+    /// The rows `rows`: a range of the features, or (not contiguous) gathered.
+    fn lhs(&self, rows: &[usize]) -> Result<Lhs> {
+        let contiguous = rows.windows(2).all(|w| w[1] == w[0] + 1);
+        Ok(match &self.feats {
+            _ if contiguous => Lhs::Range(rows.first().copied().unwrap_or(0), rows.len()),
+            Feats::Host { a, c, .. } => Lhs::Host(rows.iter().flat_map(|&i| a[i * c..(i + 1) * c].iter().copied()).collect(), rows.len()),
+            Feats::Device { f0, .. } => {
+                let ix = Tensor::from_vec(rows.iter().map(|&i| i as u32).collect::<Vec<_>>(), rows.len(), f0.device())?;
+                Lhs::Device(f0.index_select(&ix, 0)?)
+            }
+        })
+    }
+
+    /// `out[r * nc + q] = sim(row r of lhs, j0 + q)`, one single-threaded GEMM.
+    fn tile(&self, lhs: &Lhs, j0: usize, nc: usize, out: &mut Vec<f32>) -> Result<()> {
+        match (&self.feats, lhs) {
+            (Feats::Host { a, bt, c }, _) => {
+                let (ptr, nr) = match lhs {
+                    Lhs::Range(r0, nr) => (a[r0 * c..].as_ptr(), *nr),
+                    Lhs::Host(v, nr) => (v.as_ptr(), *nr),
+                    Lhs::Device(_) => unreachable!(),
+                };
+                out.resize(nr * nc, 0.0);
+                // SAFETY: dst is nr x nc row-major in `out`; lhs nr rows of C (row-major, in
+                // bounds: a range of `a` or a gathered copy); rhs columns j0..j0+nc of the
+                // (C, S) row-major `bt`.
+                unsafe {
+                    gemm::gemm(
+                        nr,
+                        nc,
+                        *c,
+                        out.as_mut_ptr(),
+                        1,
+                        nc as isize,
+                        false,
+                        ptr,
+                        1,
+                        *c as isize,
+                        bt.as_ptr().add(j0),
+                        1,
+                        self.s as isize,
+                        0.0,
+                        1.0,
+                        false,
+                        false,
+                        false,
+                        gemm::Parallelism::None,
+                    );
+                }
+            }
+            (Feats::Device { f0, f1t }, _) => {
+                let x = match lhs {
+                    Lhs::Range(r0, nr) => f0.narrow(0, *r0, *nr)?,
+                    Lhs::Device(t) => t.clone(),
+                    Lhs::Host(..) => unreachable!(),
+                };
+                let t = x.matmul(&f1t.narrow(1, j0, nc)?.contiguous()?)?;
+                *out = t.flatten_all()?.to_vec1::<f32>()?;
+            }
+        }
+        vdiv(out, self.temperature);
+        Ok(())
+    }
+
+    fn units(&self) -> usize {
+        self.l.div_ceil(RB)
+    }
+}
+
+/// A row's candidate cells (column, sim) in column order; `None`: more than [`MAX_CAND`].
+type Cand = Option<Vec<(u32, f32)>>;
+/// Per row (max, first arg-max), and the column maxima, of a group of rows.
+type RowsMax = (Vec<(f32, usize)>, Vec<f32>);
+
+/// Pass-1 result of one row block.
+struct Block {
+    row_max: Vec<f32>,
+    row_sum: Vec<f32>,
+    /// per column: max and sum over this block's rows
+    col_max: Vec<f32>,
+    col_sum: Vec<f32>,
+    /// per row: candidate cells
+    cand: Vec<Cand>,
+}
+
+/// Pass 1 over one row block; `cut` = ln(thr) - 1 to collect candidates.
+fn stats_block(sim: &Sim, u: usize, cut: Option<f32>) -> Result<Block> {
+    let r0 = u * RB;
+    let nr = RB.min(sim.l - r0);
+    let s = sim.s;
+    let mut b = Block {
+        row_max: vec![f32::NEG_INFINITY; nr],
+        row_sum: vec![0.0; nr],
+        col_max: vec![f32::NEG_INFINITY; s],
+        col_sum: vec![0.0; s],
+        cand: vec![cut.map(|_| vec![]); nr],
+    };
+    let mut zr = vec![0f64; nr];
+    let mut tile = vec![];
+    let lhs = Lhs::Range(r0, nr);
+    let mut j0 = 0;
+    while j0 < s {
+        let nc = CB.min(s - j0);
+        sim.tile(&lhs, j0, nc, &mut tile)?;
+        let cm = &mut b.col_max[j0..j0 + nc];
+        for row in tile.chunks_exact(nc) {
+            col_max(cm, row);
+        }
+        let cs = &mut b.col_sum[j0..j0 + nc];
+        for (r, row) in tile.chunks_exact(nc).enumerate() {
+            let mt = vmax(row);
+            let zt = exp_sums(row, mt, cm, cs);
+            // merge this tile into the row's running (max, sum)
+            let m = b.row_max[r];
+            let nm = m.max(mt);
+            zr[r] = zr[r] * fast_exp(m - nm) as f64 + zt as f64 * fast_exp(mt - nm) as f64;
+            b.row_max[r] = nm;
+            if let (Some(cut), Some(list)) = (cut, b.cand[r].as_mut()) {
+                let lim = nm + cut;
+                if mt >= lim {
+                    for (q, &x) in row.iter().enumerate() {
+                        if x >= lim {
+                            list.push(((j0 + q) as u32, x));
+                        }
+                    }
+                    if list.len() > MAX_CAND {
+                        list.retain(|c| c.1 >= lim);
+                        if list.len() > MAX_CAND {
+                            b.cand[r] = None;
+                        }
+                    }
+                }
+            }
+        }
+        j0 += nc;
+    }
+    for (((rs, &z), &m), cand) in b.row_sum.iter_mut().zip(&zr).zip(&b.row_max).zip(b.cand.iter_mut()) {
+        *rs = z as f32;
+        if let (Some(cut), Some(list)) = (cut, cand.as_mut()) {
+            let lim = m + cut;
+            list.retain(|c| c.1 >= lim);
+        }
+    }
+    Ok(b)
+}
+
+/// Pass 1 over all row blocks in parallel; the column statistics merged in block order.
+fn stats_blocks(sim: &Sim, cut: Option<f32>) -> Result<(DualSoftmaxStats, Vec<Cand>)> {
+    let blocks: Vec<Block> = (0..sim.units()).into_par_iter().map(|u| stats_block(sim, u, cut)).collect::<Result<_>>()?;
+    let s = sim.s;
+    let mut col_max = vec![f32::NEG_INFINITY; s];
+    for b in &blocks {
+        col_max_body(&mut col_max, &b.col_max);
+    }
+    let mut zc = vec![0f64; s];
+    for b in &blocks {
+        for j in 0..s {
+            zc[j] += b.col_sum[j] as f64 * fast_exp(b.col_max[j] - col_max[j]) as f64;
+        }
+    }
+    let mut st = DualSoftmaxStats {
+        row_max: Vec::with_capacity(sim.l),
+        row_sum: Vec::with_capacity(sim.l),
+        col_max,
+        col_sum: zc.iter().map(|&z| z as f32).collect(),
+    };
+    let mut cand = Vec::with_capacity(sim.l);
+    for b in blocks {
+        st.row_max.extend(b.row_max);
+        st.row_sum.extend(b.row_sum);
+        cand.extend(b.cand);
+    }
+    Ok((st, cand))
 }
 
 /// Pass 1: softmax statistics. `f0` (L, C), `f1t` (C, S), already divided by sqrt(C).
 pub fn dual_softmax_stats(f0: &Tensor, f1t: &Tensor, temperature: f32) -> Result<DualSoftmaxStats> {
-    use rayon::prelude::*;
-    let l = f0.dim(0)?;
-    let s = f1t.dim(1)?;
-    let mut st = DualSoftmaxStats {
-        row_max: vec![f32::NEG_INFINITY; l],
-        row_sum: vec![0.0; l],
-        col_max: vec![f32::NEG_INFINITY; s],
-        col_sum: vec![0.0; s],
-    };
-    let tr = tile_rows(s);
-    let cblk = 256;
-    let mut r0 = 0;
-    while r0 < l {
-        let r1 = (r0 + tr).min(l);
-        let v = sim_tile(f0, f1t, r0, r1, temperature)?;
-        // rows: exact max and sum
-        st.row_max[r0..r1]
-            .par_iter_mut()
-            .zip(st.row_sum[r0..r1].par_iter_mut())
-            .zip(v.par_chunks_exact(s))
-            .for_each(|((m, z), row)| {
-                let (a, b) = row_stats(row);
-                *m = a;
-                *z = b;
-            });
-        // columns: online log-sum-exp, blocks of columns in parallel
-        st.col_max.par_chunks_mut(cblk).zip(st.col_sum.par_chunks_mut(cblk)).enumerate().for_each(
-            |(bi, (cm, cs))| {
-                let j0 = bi * cblk;
-                let nb = cm.len();
-                let mut tmax = vec![f32::NEG_INFINITY; nb];
-                for row in v.chunks_exact(s) {
-                    for (t, &x) in tmax.iter_mut().zip(&row[j0..j0 + nb]) {
-                        *t = t.max(x);
-                    }
-                }
-                for j in 0..nb {
-                    let nm = cm[j].max(tmax[j]);
-                    if cm[j] != nm {
-                        cs[j] *= fast_exp(cm[j] - nm);
-                        cm[j] = nm;
-                    }
-                }
-                for row in v.chunks_exact(s) {
-                    col_acc(cs, cm, &row[j0..j0 + nb]);
-                }
-            },
-        );
-        r0 = r1;
-    }
-    Ok(st)
+    let sim = Sim::new(f0, f1t, temperature)?;
+    Ok(stats_blocks(&sim, None)?.0)
 }
 
 /// Per-row max / first arg-max and per-column max of the confidence matrix (pass 2).
@@ -213,72 +415,127 @@ pub struct ConfMax {
     pub col_max: Vec<f32>,
 }
 
-pub fn conf_max(f0: &Tensor, f1t: &Tensor, temperature: f32, st: &DualSoftmaxStats) -> Result<ConfMax> {
-    use rayon::prelude::*;
-    let l = f0.dim(0)?;
-    let s = f1t.dim(1)?;
-    let mut out = ConfMax { row_max: vec![0.0; l], row_arg: vec![0; l], col_max: vec![0.0; s] };
-    let inv_col: Vec<f32> = st.col_sum.iter().map(|z| 1.0 / z).collect();
-    let tr = tile_rows(s);
-    let mut r0 = 0;
-    while r0 < l {
-        let r1 = (r0 + tr).min(l);
-        let v = sim_tile(f0, f1t, r0, r1, temperature)?;
-        let nchunks = rayon::current_num_threads().max(1);
-        let per = (r1 - r0).div_ceil(nchunks);
-        let parts: Vec<(Vec<f32>, Vec<(f32, usize)>)> = v
-            .par_chunks(per * s)
-            .map(|rows| {
-                let mut cmax = vec![0f32; s];
-                let mut conf = vec![0f32; s];
-                let mut rm = vec![];
-                for (ri, row) in rows.chunks_exact(s).enumerate() {
-                    let _ = ri;
-                    rm.push((0.0, 0));
-                    let last = rm.len() - 1;
-                    let i = r0 + (rows.as_ptr() as usize - v.as_ptr() as usize) / 4 / s + last;
-                    conf_row(&mut conf, row, st.row_max[i], 1.0 / st.row_sum[i], &st.col_max, &inv_col);
-                    let (mut best, mut arg) = (f32::NEG_INFINITY, 0);
-                    for (j, &c) in conf.iter().enumerate() {
-                        if c > best {
-                            best = c;
-                            arg = j;
-                        }
+/// `(max, first arg-max)` of a row.
+fn row_best(conf: &[f32]) -> (f32, usize) {
+    let best = vmax(conf);
+    (best, conf.iter().position(|&c| c == best).unwrap_or(0))
+}
+
+/// Pass 2 over all cells of the row groups `groups` (row blocks, or gathered rows): each row's
+/// max and first arg-max, and the column maxima over the group.
+fn conf_max_rows(sim: &Sim, st: &DualSoftmaxStats, inv_col: &[f32], groups: &[Vec<usize>]) -> Result<Vec<RowsMax>> {
+    let s = sim.s;
+    groups
+        .par_iter()
+        .map(|rows| {
+            let lhs = sim.lhs(rows)?;
+            let nr = rows.len();
+            let mut best = vec![(f32::NEG_INFINITY, 0usize); nr];
+            let mut cmax = vec![0f32; s];
+            let mut tile = vec![];
+            let mut conf = vec![0f32; CB];
+            let mut j0 = 0;
+            while j0 < s {
+                let nc = CB.min(s - j0);
+                sim.tile(&lhs, j0, nc, &mut tile)?;
+                let conf = &mut conf[..nc];
+                for (r, row) in tile.chunks_exact(nc).enumerate() {
+                    let i = rows[r];
+                    conf_row(conf, row, st.row_max[i], 1.0 / st.row_sum[i], &st.col_max[j0..j0 + nc], &inv_col[j0..j0 + nc]);
+                    let (v, q) = row_best(conf);
+                    if v > best[r].0 {
+                        best[r] = (v, j0 + q);
                     }
-                    rm[last] = (best, arg);
-                    for (m, &c) in cmax.iter_mut().zip(&conf) {
-                        *m = m.max(c);
+                    col_max(&mut cmax[j0..j0 + nc], conf);
+                }
+                j0 += nc;
+            }
+            Ok((best, cmax))
+        })
+        .collect()
+}
+
+pub fn conf_max(f0: &Tensor, f1t: &Tensor, temperature: f32, st: &DualSoftmaxStats) -> Result<ConfMax> {
+    let sim = Sim::new(f0, f1t, temperature)?;
+    conf_max_sim(&sim, st)
+}
+
+fn conf_max_sim(sim: &Sim, st: &DualSoftmaxStats) -> Result<ConfMax> {
+    let inv_col: Vec<f32> = st.col_sum.iter().map(|z| 1.0 / z).collect();
+    let blocks: Vec<Vec<usize>> = (0..sim.units()).map(|u| (u * RB..(u * RB + RB).min(sim.l)).collect()).collect();
+    let parts = conf_max_rows(sim, st, &inv_col, &blocks)?;
+    let mut out = ConfMax { row_max: Vec::with_capacity(sim.l), row_arg: Vec::with_capacity(sim.l), col_max: vec![0.0; sim.s] };
+    for (best, cmax) in parts {
+        col_max_body(&mut out.col_max, &cmax);
+        for (v, a) in best {
+            out.row_max.push(v);
+            out.row_arg.push(a);
+        }
+    }
+    Ok(out)
+}
+
+/// Pass 2 from the candidate cells of pass 1 (`thr > 0`); rows without a list recomputed.
+/// Row and column maxima equal those of [`conf_max`] wherever they exceed `thr`.
+fn conf_max_cand(sim: &Sim, st: &DualSoftmaxStats, cand: &[Cand]) -> Result<ConfMax> {
+    let inv_col: Vec<f32> = st.col_sum.iter().map(|z| 1.0 / z).collect();
+    let mut out = ConfMax { row_max: vec![0.0; sim.l], row_arg: vec![0; sim.l], col_max: vec![0.0; sim.s] };
+    let mut flat = vec![];
+    for (i, c) in cand.iter().enumerate() {
+        match c {
+            Some(list) => {
+                let (m, iz) = (st.row_max[i], 1.0 / st.row_sum[i]);
+                let mut best = (0f32, 0usize);
+                for &(j, x) in list {
+                    let j = j as usize;
+                    let v = conf_cell(x, m, iz, st.col_max[j], inv_col[j]);
+                    if v > best.0 {
+                        best = (v, j);
+                    }
+                    if v > out.col_max[j] {
+                        out.col_max[j] = v;
                     }
                 }
-                (cmax, rm)
-            })
-            .collect();
-        let mut i = r0;
-        for (cmax, rm) in parts {
-            for (m, c) in out.col_max.iter_mut().zip(cmax) {
-                *m = m.max(c);
+                out.row_max[i] = best.0;
+                out.row_arg[i] = best.1;
             }
-            for (b, a) in rm {
-                out.row_max[i] = b;
+            None => flat.push(i),
+        }
+    }
+    if !flat.is_empty() {
+        // the rows with too many candidates, gathered in groups of RB rows, every cell
+        let groups: Vec<Vec<usize>> = flat.chunks(RB).map(|c| c.to_vec()).collect();
+        for ((best, cmax), rows) in conf_max_rows(sim, st, &inv_col, &groups)?.into_iter().zip(&groups) {
+            col_max_body(&mut out.col_max, &cmax);
+            for ((v, a), &i) in best.into_iter().zip(rows) {
+                out.row_max[i] = v;
                 out.row_arg[i] = a;
-                i += 1;
             }
         }
-        r0 = r1;
     }
     Ok(out)
 }
 
 /// Explicit confidences of some rows (for tests against kornia's `conf_matrix`).
 pub fn conf_rows(f0: &Tensor, f1t: &Tensor, temperature: f32, st: &DualSoftmaxStats, rows: &[usize]) -> Result<Vec<Vec<f32>>> {
-    let s = f1t.dim(1)?;
+    let sim = Sim::new(f0, f1t, temperature)?;
+    let s = sim.s;
+    let inv_col: Vec<f32> = st.col_sum.iter().map(|z| 1.0 / z).collect();
     let mut res = vec![];
+    let mut tile = vec![];
     for &i in rows {
-        let v = sim_tile(f0, f1t, i, i + 1, temperature)?;
-        let (m, iz) = (st.row_max[i], 1.0 / st.row_sum[i]);
-        let inv_col: Vec<f32> = st.col_sum.iter().map(|z| 1.0 / z).collect();
+        // the same tiles as the passes (a GEMM's rounding can depend on the row's position)
+        let (u0, r) = (i / RB * RB, i % RB);
+        let lhs = Lhs::Range(u0, RB.min(sim.l - u0));
         let mut conf = vec![0f32; s];
-        conf_row(&mut conf, &v, m, iz, &st.col_max, &inv_col);
+        let mut j0 = 0;
+        while j0 < s {
+            let nc = CB.min(s - j0);
+            sim.tile(&lhs, j0, nc, &mut tile)?;
+            let row = &tile[r * nc..(r + 1) * nc];
+            conf_row(&mut conf[j0..j0 + nc], row, st.row_max[i], 1.0 / st.row_sum[i], &st.col_max[j0..j0 + nc], &inv_col[j0..j0 + nc]);
+            j0 += nc;
+        }
         res.push(conf);
     }
     Ok(res)
@@ -325,10 +582,16 @@ pub fn coarse_match(
         return Ok(vec![]);
     }
     let (f0s, f1t) = scaled_features(f0, f1)?;
-    let t = temperature as f32;
-    let st = dual_softmax_stats(&f0s, &f1t, t)?;
-    let cm = conf_max(&f0s, &f1t, t, &st)?;
+    let sim = Sim::new(&f0s, &f1t, temperature as f32)?;
+    drop((f0s, f1t));
     let thr = thr.max(0.0) as f32;
+    let cm = if thr > 0.0 {
+        let (st, cand) = stats_blocks(&sim, Some(thr.ln() - 1.0))?;
+        conf_max_cand(&sim, &st, &cand)?
+    } else {
+        let (st, _) = stats_blocks(&sim, None)?;
+        conf_max_sim(&sim, &st)?
+    };
     let mut out = vec![];
     for (a, &i) in ids0.iter().enumerate() {
         let (v, b) = (cm.row_max[a], cm.row_arg[a]);
