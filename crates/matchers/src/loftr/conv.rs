@@ -49,6 +49,53 @@ fn with_opt_slice<R>(t: Option<&Tensor>, len: usize, f: impl FnOnce(Option<&[f32
     }
 }
 
+/// The widest SIMD level of this CPU (2: AVX-512F, 1: AVX2 + FMA, 0: baseline), detected once.
+pub(crate) fn simd_level() -> u8 {
+    static LEVEL: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                return 2;
+            }
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                return 1;
+            }
+        }
+        0
+    })
+}
+
+/// Calls `f(args)` (an `#[inline(always)]` kernel body) compiled for the CPU's widest SIMD
+/// level: the build targets baseline x86-64 (SSE2), so the element-wise loops of the
+/// transforms and epilogues only use wide vectors inside these `target_feature` wrappers.
+/// No fast-math: every level gives the same bits.
+macro_rules! simd_dispatch {
+    ($f:ident($($a:expr),* $(,)?)) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx512f,avx2,fma")]
+            unsafe fn wide<F: FnOnce()>(g: F) {
+                g()
+            }
+            #[target_feature(enable = "avx2,fma")]
+            unsafe fn mid<F: FnOnce()>(g: F) {
+                g()
+            }
+            match $crate::loftr::conv::simd_level() {
+                2 => unsafe { wide(|| $f($($a),*)) },
+                1 => unsafe { mid(|| $f($($a),*)) },
+                _ => $f($($a),*),
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            $f($($a),*)
+        }
+    }};
+}
+pub(crate) use simd_dispatch;
+
 #[derive(Clone, Copy)]
 struct SendPtr(*mut f32);
 unsafe impl Send for SendPtr {}
@@ -472,6 +519,7 @@ impl Spans {
 /// so that the 4 values of tile `t` are `E[t], O[t], E[t+1], O[t+1]` (contiguous loads).
 /// Writes `vbuf[(p * cin + ci) * nt + t]` for the 16 positions `p`.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn wg_input(
     plane: &[f32],
     h: usize,
@@ -495,43 +543,53 @@ fn wg_input(
             continue;
         }
         let row = &plane[iy as usize * wd..(iy as usize + 1) * wd];
-        if ix0 >= 0 && (ix0 as usize) + 2 * n1 <= wd {
-            let src = &row[ix0 as usize..ix0 as usize + 2 * n1];
-            for ((ev, ov), p) in e.iter_mut().zip(o.iter_mut()).zip(src.chunks_exact(2)) {
+        // k in lo..hi reads two columns inside the row (the fast, vectorised copy); the few
+        // others touch the zero padding
+        let lo = if ix0 < 0 { ((-ix0) as usize).div_ceil(2) } else { 0 }.min(n1);
+        let hi = if (ix0 + 2) as usize <= wd { ((wd as isize - ix0) as usize / 2).min(n1) } else { 0 }.max(lo);
+        let at = |ix: isize| if ix >= 0 && ix < wd as isize { row[ix as usize] } else { 0.0 };
+        for k in (0..lo).chain(hi..n1) {
+            e[k] = at(ix0 + 2 * k as isize);
+            o[k] = at(ix0 + 2 * k as isize + 1);
+        }
+        if lo < hi {
+            let s0 = (ix0 + 2 * lo as isize) as usize;
+            let src = &row[s0..s0 + 2 * (hi - lo)];
+            for ((ev, ov), p) in e[lo..hi].iter_mut().zip(o[lo..hi].iter_mut()).zip(src.chunks_exact(2)) {
                 *ev = p[0];
                 *ov = p[1];
             }
-        } else {
-            let at = |ix: isize| if ix >= 0 && ix < wd as isize { row[ix as usize] } else { 0.0 };
-            for k in 0..n1 {
-                e[k] = at(ix0 + 2 * k as isize);
-                o[k] = at(ix0 + 2 * k as isize + 1);
-            }
         }
     }
-    for q in 0..4 {
-        // horizontal transform of column q for the 4 rows: hs[r][t]
-        for r in 0..4 {
-            let e = &eo[2 * r * n1..(2 * r + 1) * n1];
-            let o = &eo[(2 * r + 1) * n1..(2 * r + 2) * n1];
-            let d = &mut hs[r * nt..(r + 1) * nt];
-            match q {
-                0 => d.iter_mut().enumerate().for_each(|(t, v)| *v = e[t] - e[t + 1]),
-                1 => d.iter_mut().enumerate().for_each(|(t, v)| *v = o[t] + e[t + 1]),
-                2 => d.iter_mut().enumerate().for_each(|(t, v)| *v = e[t + 1] - o[t]),
-                _ => d.iter_mut().enumerate().for_each(|(t, v)| *v = o[t] - o[t + 1]),
-            }
+    // vertical transform (B^T over the 4 rows) on the even and the odd columns, in place
+    let _ = hs;
+    for par in 0..2 {
+        let at = |r: usize| (2 * r + par) * n1;
+        let (r0, rest) = eo[at(0)..].split_at_mut(2 * n1);
+        let (r1, rest) = rest.split_at_mut(2 * n1);
+        let (r2, r3) = rest.split_at_mut(2 * n1);
+        let (r0, r1, r2, r3) = (&mut r0[..n1], &mut r1[..n1], &mut r2[..n1], &mut r3[..n1]);
+        for k in 0..n1 {
+            let (d0, d1, d2, d3) = (r0[k], r1[k], r2[k], r3[k]);
+            r0[k] = d0 - d2;
+            r1[k] = d1 + d2;
+            r2[k] = d2 - d1;
+            r3[k] = d1 - d3;
         }
-        let (h0, h1, h2, h3) = (&hs[..nt], &hs[nt..2 * nt], &hs[2 * nt..3 * nt], &hs[3 * nt..4 * nt]);
-        // vertical transform (B^T over the rows) into the 4 disjoint rows p = a * 4 + q
-        let vp = vbuf.as_mut_ptr();
-        let row = |a: usize| unsafe { std::slice::from_raw_parts_mut(vp.add(((a * 4 + q) * cin + ci) * nt), nt) };
+    }
+    // horizontal transform of each transformed row a into the 4 positions p = a * 4 + q
+    let vp = vbuf.as_mut_ptr();
+    for a in 0..4 {
+        let e = &eo[2 * a * n1..(2 * a + 1) * n1];
+        let o = &eo[(2 * a + 1) * n1..(2 * a + 2) * n1];
+        let row = |q: usize| unsafe { std::slice::from_raw_parts_mut(vp.add(((a * 4 + q) * cin + ci) * nt), nt) };
         let (v0, v1, v2, v3) = (row(0), row(1), row(2), row(3));
         for t in 0..nt {
-            v0[t] = h0[t] - h2[t];
-            v1[t] = h1[t] + h2[t];
-            v2[t] = h2[t] - h1[t];
-            v3[t] = h1[t] - h3[t];
+            let (e0, o0, e1, o1) = (e[t], o[t], e[t + 1], o[t + 1]);
+            v0[t] = e0 - e1;
+            v1[t] = o0 + e1;
+            v2[t] = e1 - o0;
+            v3[t] = o0 - o1;
         }
     }
 }
@@ -600,75 +658,9 @@ pub fn conv3x3_winograd_spans(
         let op = SendPtr(out.as_mut_ptr());
         jobs.par_iter().for_each_init(
             || (vec![0f32; 16 * cin * chunk], vec![0f32; 16 * cout * chunk], vec![0f32; 8 * (chunk + 1)], vec![0f32; 4 * chunk]),
-            |(vbuf, mbuf, eo, hs), &(bi, ty, t0, nt)| {
-                let op = op;
-                let xb = &xv[bi * cin * h * wd..(bi + 1) * cin * h * wd];
-                let iy0 = (2 * ty) as isize - padding as isize;
-                let ix0 = (2 * t0) as isize - padding as isize;
-                for ci in 0..cin {
-                    let plane = &xb[ci * h * wd..(ci + 1) * h * wd];
-                    wg_input(plane, h, wd, iy0, ix0, nt, eo, hs, vbuf, ci, cin);
-                }
-                // 16 GEMMs: M[p] (Cout, nt) = U[p] (Cout, Cin) @ V[p] (Cin, nt)
-                for p in 0..16 {
-                    unsafe {
-                        gemm_rowmajor(
-                            cout,
-                            nt,
-                            cin,
-                            mbuf.as_mut_ptr().add(p * cout * nt),
-                            nt,
-                            u.as_ptr().add(p * cout * cin),
-                            cin,
-                            vbuf.as_ptr().add(p * cin * nt),
-                            nt,
-                        )
-                    };
-                }
-                // output transform Y = A^T M A (vectorised across tiles), epilogue, store
-                let plane_sz = oh * ow;
-                let (y, rest) = hs.split_at_mut(2 * nt);
-                let _ = rest;
-                let x0 = 2 * t0;
-                let x1 = (2 * (t0 + nt)).min(ow);
-                for co in 0..cout {
-                    let base = (bi * cout + co) * plane_sz;
-                    for r in 0..2 {
-                        let oy = 2 * ty + r;
-                        if oy >= oh {
-                            continue;
-                        }
-                        // A^T over rows (r = 0: m0 + m1 + m2; r = 1: m1 - m2 - m3, per column q),
-                        // then over columns
-                        let (ye, yo) = y.split_at_mut(nt);
-                        let (ye, yo) = (&mut ye[..nt], &mut yo[..nt]);
-                        let ms: [&[f32]; 16] = std::array::from_fn(|p| &mbuf[(p * cout + co) * nt..(p * cout + co + 1) * nt]);
-                        let (p0, p1, p2) = if r == 0 { (0, 4, 8) } else { (4, 8, 12) };
-                        let s2 = if r == 0 { 1.0 } else { -1.0 };
-                        let [a0, a1, a2] = [&ms[p0..p0 + 4], &ms[p1..p1 + 4], &ms[p2..p2 + 4]];
-                        for t in 0..nt {
-                            // r = 0: a0 + a1 + a2; r = 1: a0 - a1 - a2 (a0 = m1, a1 = m2, a2 = m3)
-                            let c = |q: usize| {
-                                let (x0, x1, x2) = (a0[q][t], a1[q][t], a2[q][t]);
-                                if s2 > 0.0 { x0 + x1 + x2 } else { x0 - x1 - x2 }
-                            };
-                            let (c0, c1, c2, c3) = (c(0), c(1), c(2), c(3));
-                            ye[t] = c0 + c1 + c2;
-                            yo[t] = c1 - c2 - c3;
-                        }
-                        let seg = unsafe { std::slice::from_raw_parts_mut(op.0.add(base + oy * ow + x0), x1 - x0) };
-                        let mut pairs = seg.chunks_exact_mut(2);
-                        for (t, pr) in (&mut pairs).enumerate() {
-                            pr[0] = ye[t];
-                            pr[1] = yo[t];
-                        }
-                        if let [last] = pairs.into_remainder() {
-                            *last = ye[(x1 - x0) / 2];
-                        }
-                        let rr = res.map(|rr| &rr[base + oy * ow + x0..base + oy * ow + x1]);
-                        epilogue(seg, ep.bn.map(|(a, c)| (a[co], c[co])), rr, ep.act);
-                    }
-                }
+            |(vbuf, mbuf, eo, hs), &job| {
+                let ctx = WgCtx { xv, u, res, ep, op, cin, cout, h, wd, oh, ow, padding };
+                simd_dispatch!(wg_job(&ctx, vbuf, mbuf, eo, hs, job));
             },
         );
         Ok(())
@@ -676,7 +668,97 @@ pub fn conv3x3_winograd_spans(
     Tensor::from_vec(out, (b, cout, oh, ow), x.device())
 }
 
+/// What every Winograd job reads.
+struct WgCtx<'a> {
+    xv: &'a [f32],
+    u: &'a [f32],
+    res: Option<&'a [f32]>,
+    ep: &'a Epilogue<'a>,
+    op: SendPtr,
+    cin: usize,
+    cout: usize,
+    h: usize,
+    wd: usize,
+    oh: usize,
+    ow: usize,
+    padding: usize,
+}
+
+/// One Winograd job: tiles `t0..t0 + nt` of tile row `ty` of image `bi`.
+#[inline(always)]
+fn wg_job(c: &WgCtx, vbuf: &mut [f32], mbuf: &mut [f32], eo: &mut [f32], hs: &mut [f32], (bi, ty, t0, nt): (usize, usize, usize, usize)) {
+    let WgCtx { xv, u, res, ep, op, cin, cout, h, wd, oh, ow, padding } = *c;
+    let xb = &xv[bi * cin * h * wd..(bi + 1) * cin * h * wd];
+                    let iy0 = (2 * ty) as isize - padding as isize;
+                    let ix0 = (2 * t0) as isize - padding as isize;
+                    for ci in 0..cin {
+                        let plane = &xb[ci * h * wd..(ci + 1) * h * wd];
+                        wg_input(plane, h, wd, iy0, ix0, nt, eo, hs, vbuf, ci, cin);
+                    }
+                    // 16 GEMMs: M[p] (Cout, nt) = U[p] (Cout, Cin) @ V[p] (Cin, nt)
+                    for p in 0..16 {
+                        unsafe {
+                            gemm_rowmajor(
+                                cout,
+                                nt,
+                                cin,
+                                mbuf.as_mut_ptr().add(p * cout * nt),
+                                nt,
+                                u.as_ptr().add(p * cout * cin),
+                                cin,
+                                vbuf.as_ptr().add(p * cin * nt),
+                                nt,
+                            )
+                        };
+                    }
+                    // output transform Y = A^T M A (vectorised across tiles), epilogue, store
+                    let plane_sz = oh * ow;
+                    let (y, rest) = hs.split_at_mut(2 * nt);
+                    let _ = rest;
+                    let x0 = 2 * t0;
+                    let x1 = (2 * (t0 + nt)).min(ow);
+                    for co in 0..cout {
+                        let base = (bi * cout + co) * plane_sz;
+                        for r in 0..2 {
+                            let oy = 2 * ty + r;
+                            if oy >= oh {
+                                continue;
+                            }
+                            // A^T over rows (r = 0: m0 + m1 + m2; r = 1: m1 - m2 - m3, per column q),
+                            // then over columns
+                            let (ye, yo) = y.split_at_mut(nt);
+                            let (ye, yo) = (&mut ye[..nt], &mut yo[..nt]);
+                            let ms: [&[f32]; 16] = std::array::from_fn(|p| &mbuf[(p * cout + co) * nt..(p * cout + co + 1) * nt]);
+                            let (p0, p1, p2) = if r == 0 { (0, 4, 8) } else { (4, 8, 12) };
+                            let s2 = if r == 0 { 1.0 } else { -1.0 };
+                            let [a0, a1, a2] = [&ms[p0..p0 + 4], &ms[p1..p1 + 4], &ms[p2..p2 + 4]];
+                            for t in 0..nt {
+                                // r = 0: a0 + a1 + a2; r = 1: a0 - a1 - a2 (a0 = m1, a1 = m2, a2 = m3)
+                                let c = |q: usize| {
+                                    let (x0, x1, x2) = (a0[q][t], a1[q][t], a2[q][t]);
+                                    if s2 > 0.0 { x0 + x1 + x2 } else { x0 - x1 - x2 }
+                                };
+                                let (c0, c1, c2, c3) = (c(0), c(1), c(2), c(3));
+                                ye[t] = c0 + c1 + c2;
+                                yo[t] = c1 - c2 - c3;
+                            }
+                            let seg = unsafe { std::slice::from_raw_parts_mut(op.0.add(base + oy * ow + x0), x1 - x0) };
+                            let mut pairs = seg.chunks_exact_mut(2);
+                            for (t, pr) in (&mut pairs).enumerate() {
+                                pr[0] = ye[t];
+                                pr[1] = yo[t];
+                            }
+                            if let [last] = pairs.into_remainder() {
+                                *last = ye[(x1 - x0) / 2];
+                            }
+                            let rr = res.map(|rr| &rr[base + oy * ow + x0..base + oy * ow + x1]);
+                            epilogue(seg, ep.bn.map(|(a, c)| (a[co], c[co])), rr, ep.act);
+                        }
+                    }
+}
+
 /// `y * scale + shift`, `+ residual`, activation, in PyTorch's order, over one output segment.
+#[inline(always)]
 fn epilogue(seg: &mut [f32], bn: Option<(f32, f32)>, res: Option<&[f32]>, act: Act) {
     if let Some((a, c)) = bn {
         seg.iter_mut().for_each(|v| *v = *v * a + c);

@@ -9,7 +9,7 @@
 use candle_core::{Result, Tensor, D};
 use candle_nn::VarBuilder;
 
-use super::conv::{gemm_rowmajor, gemm_strided, with_slice};
+use super::conv::{gemm_rowmajor, gemm_strided, simd_dispatch, with_slice};
 
 fn linear_nobias(x: &Tensor, w: &Tensor) -> Result<Tensor> {
     // x: (N, L, Cin), w: (Cout, Cin)
@@ -137,6 +137,7 @@ impl EncoderLayer {
 }
 
 /// `elu(x) + 1` in place (`exp` via the vectorisable [`fast_exp`]).
+#[inline(always)]
 fn elu1(v: &mut [f32]) {
     for x in v.iter_mut() {
         *x = if *x > 0.0 { *x + 1.0 } else { fast_exp(*x) };
@@ -146,6 +147,7 @@ fn elu1(v: &mut [f32]) {
 use super::coarse_matching::fast_exp;
 
 /// LayerNorm over each `c`-long row of `v` (biased variance, eps 1e-5, statistics in f64).
+#[inline(always)]
 fn layer_norm_rows(v: &mut [f32], c: usize, w: &[f32], b: &[f32]) {
     for row in v.chunks_exact_mut(c) {
         let mean = row.iter().map(|&x| x as f64).sum::<f64>() / c as f64;
@@ -184,14 +186,7 @@ impl EncoderLayer {
                 let mut vv = vec![0f32; n * s * c];
                 let inv_s = 1.0 / s as f32;
                 kf.par_chunks_mut(ROWS * c).zip(vv.par_chunks_mut(ROWS * c)).enumerate().for_each(|(bi, (kb, vb))| {
-                    let rows = kb.len() / c;
-                    let src = sv[bi * ROWS * c..].as_ptr();
-                    unsafe {
-                        gemm_rowmajor(rows, c, c, kb.as_mut_ptr(), c, src, c, w.wk.as_ptr(), c);
-                        gemm_rowmajor(rows, c, c, vb.as_mut_ptr(), c, src, c, w.wv.as_ptr(), c);
-                    }
-                    elu1(kb);
-                    vb.iter_mut().for_each(|v| *v *= inv_s);
+                    simd_dispatch!(kv_block(w, &sv[bi * ROWS * c..], kb, vb, c, inv_s))
                 });
                 // pass 2: KV (n, h, d, d) and ksum (n, h, d), partial sums over blocks of rows
                 let blk = 512usize;
@@ -243,52 +238,8 @@ impl EncoderLayer {
                 jobs.par_iter().for_each_init(
                     || (vec![0f32; ROWS * c], vec![0f32; ROWS * c], vec![0f32; ROWS * 2 * c], vec![0f32; ROWS * 2 * c]),
                     |(q, msg, cat, hid), &(item, r0, r1)| {
-                        let op = &op;
-                        let rows = r1 - r0;
-                        let xb = &xv[(item * l + r0) * c..(item * l + r1) * c];
-                        let (q, msg) = (&mut q[..rows * c], &mut msg[..rows * c]);
-                        unsafe { gemm_rowmajor(rows, c, c, q.as_mut_ptr(), c, xb.as_ptr(), c, w.wq.as_ptr(), c) };
-                        elu1(q);
-                        let kvi = &kv[item * h * d * d..(item + 1) * h * d * d];
-                        let ksi = &ks[item * h * d..(item + 1) * h * d];
-                        for hh in 0..h {
-                            unsafe {
-                                gemm_strided(
-                                    rows,
-                                    d,
-                                    d,
-                                    msg.as_mut_ptr().add(hh * d),
-                                    c,
-                                    (q.as_ptr().add(hh * d), c, 1),
-                                    (kvi.as_ptr().add(hh * d * d), d, 1),
-                                    false,
-                                );
-                            }
-                        }
-                        let sf = s as f32;
-                        for (qr, mr) in q.chunks_exact(c).zip(msg.chunks_exact_mut(c)) {
-                            for hh in 0..h {
-                                let qs = &qr[hh * d..(hh + 1) * d];
-                                let z = 1.0 / (qs.iter().zip(&ksi[hh * d..(hh + 1) * d]).map(|(a, b)| a * b).sum::<f32>() + 1e-6);
-                                mr[hh * d..(hh + 1) * d].iter_mut().for_each(|v| *v = *v * z * sf);
-                            }
-                        }
-                        // merge, norm1 -> second half of [x, msg]
-                        let cat = &mut cat[..rows * 2 * c];
-                        for (cr, xr) in cat.chunks_exact_mut(2 * c).zip(xb.chunks_exact(c)) {
-                            cr[..c].copy_from_slice(xr);
-                        }
-                        unsafe { gemm_rowmajor(rows, c, c, cat.as_mut_ptr().add(c), 2 * c, msg.as_ptr(), c, w.wm.as_ptr(), c) };
-                        for cr in cat.chunks_exact_mut(2 * c) {
-                            layer_norm_rows(&mut cr[c..], c, &w.n1.0, &w.n1.1);
-                        }
-                        let hid = &mut hid[..rows * 2 * c];
-                        unsafe { gemm_rowmajor(rows, 2 * c, 2 * c, hid.as_mut_ptr(), 2 * c, cat.as_ptr(), 2 * c, w.w0.as_ptr(), 2 * c) };
-                        hid.iter_mut().for_each(|v| *v = v.max(0.0));
-                        let dst = unsafe { std::slice::from_raw_parts_mut(op.0.add((item * l + r0) * c), rows * c) };
-                        unsafe { gemm_rowmajor(rows, c, 2 * c, dst.as_mut_ptr(), c, hid.as_ptr(), 2 * c, w.w2.as_ptr(), c) };
-                        layer_norm_rows(dst, c, &w.n2.0, &w.n2.1);
-                        dst.iter_mut().zip(xb).for_each(|(v, &xx)| *v += xx);
+                        let ctx = QueryCtx { w, xv, kv: &kv, ks: &ks, out: &op, h, d, c, l, s };
+                        simd_dispatch!(query_block(&ctx, q, msg, cat, hid, item, r0, r1))
                     },
                 );
                 Ok(out)
@@ -296,6 +247,85 @@ impl EncoderLayer {
         })?;
         Tensor::from_vec(out, (n, l, c), x.device())
     }
+}
+
+/// What the query blocks of [`EncoderLayer::forward_cpu`] read.
+struct QueryCtx<'a> {
+    w: &'a CpuLayer,
+    xv: &'a [f32],
+    kv: &'a [f32],
+    ks: &'a [f32],
+    out: &'a SendOut,
+    h: usize,
+    d: usize,
+    c: usize,
+    l: usize,
+    s: usize,
+}
+
+/// Pass 1 of [`EncoderLayer::forward_cpu`] on one block of source rows.
+#[inline(always)]
+fn kv_block(w: &CpuLayer, src: &[f32], kb: &mut [f32], vb: &mut [f32], c: usize, inv_s: f32) {
+    let rows = kb.len() / c;
+    unsafe {
+        gemm_rowmajor(rows, c, c, kb.as_mut_ptr(), c, src.as_ptr(), c, w.wk.as_ptr(), c);
+        gemm_rowmajor(rows, c, c, vb.as_mut_ptr(), c, src.as_ptr(), c, w.wv.as_ptr(), c);
+    }
+    elu1(kb);
+    vb.iter_mut().for_each(|v| *v *= inv_s);
+}
+
+/// Pass 3 of [`EncoderLayer::forward_cpu`] on query rows `r0..r1` of batch item `item`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn query_block(ctx: &QueryCtx, q: &mut [f32], msg: &mut [f32], cat: &mut [f32], hid: &mut [f32], item: usize, r0: usize, r1: usize) {
+    let QueryCtx { w, xv, kv, ks, out, h, d, c, l, s } = *ctx;
+    let op = out;
+let rows = r1 - r0;
+let xb = &xv[(item * l + r0) * c..(item * l + r1) * c];
+let (q, msg) = (&mut q[..rows * c], &mut msg[..rows * c]);
+unsafe { gemm_rowmajor(rows, c, c, q.as_mut_ptr(), c, xb.as_ptr(), c, w.wq.as_ptr(), c) };
+elu1(q);
+let kvi = &kv[item * h * d * d..(item + 1) * h * d * d];
+let ksi = &ks[item * h * d..(item + 1) * h * d];
+for hh in 0..h {
+    unsafe {
+        gemm_strided(
+            rows,
+            d,
+            d,
+            msg.as_mut_ptr().add(hh * d),
+            c,
+            (q.as_ptr().add(hh * d), c, 1),
+            (kvi.as_ptr().add(hh * d * d), d, 1),
+            false,
+        );
+    }
+}
+let sf = s as f32;
+for (qr, mr) in q.chunks_exact(c).zip(msg.chunks_exact_mut(c)) {
+    for hh in 0..h {
+        let qs = &qr[hh * d..(hh + 1) * d];
+        let z = 1.0 / (qs.iter().zip(&ksi[hh * d..(hh + 1) * d]).map(|(a, b)| a * b).sum::<f32>() + 1e-6);
+        mr[hh * d..(hh + 1) * d].iter_mut().for_each(|v| *v = *v * z * sf);
+    }
+}
+// merge, norm1 -> second half of [x, msg]
+let cat = &mut cat[..rows * 2 * c];
+for (cr, xr) in cat.chunks_exact_mut(2 * c).zip(xb.chunks_exact(c)) {
+    cr[..c].copy_from_slice(xr);
+}
+unsafe { gemm_rowmajor(rows, c, c, cat.as_mut_ptr().add(c), 2 * c, msg.as_ptr(), c, w.wm.as_ptr(), c) };
+for cr in cat.chunks_exact_mut(2 * c) {
+    layer_norm_rows(&mut cr[c..], c, &w.n1.0, &w.n1.1);
+}
+let hid = &mut hid[..rows * 2 * c];
+unsafe { gemm_rowmajor(rows, 2 * c, 2 * c, hid.as_mut_ptr(), 2 * c, cat.as_ptr(), 2 * c, w.w0.as_ptr(), 2 * c) };
+hid.iter_mut().for_each(|v| *v = v.max(0.0));
+let dst = unsafe { std::slice::from_raw_parts_mut(op.0.add((item * l + r0) * c), rows * c) };
+unsafe { gemm_rowmajor(rows, c, 2 * c, dst.as_mut_ptr(), c, hid.as_ptr(), 2 * c, w.w2.as_ptr(), c) };
+layer_norm_rows(dst, c, &w.n2.0, &w.n2.1);
+dst.iter_mut().zip(xb).for_each(|(v, &xx)| *v += xx);
 }
 
 struct SendOut(*mut f32);
