@@ -72,7 +72,7 @@ fn main() {
         let ids0: Vec<usize> = (0..l).collect();
         let ids1: Vec<usize> = (0..s).collect();
         let (b0, b1) = (vec![true; l], vec![true; s]);
-        let (mut best, mut best_st, mut best_cm) = (f64::MAX, f64::MAX, f64::MAX);
+        let (mut best, mut best_st, mut best_cm, mut best_g) = (f64::MAX, f64::MAX, f64::MAX, f64::MAX);
         let mut res = vec![];
         for _ in 0..reps {
             let t = Instant::now();
@@ -86,13 +86,18 @@ fn main() {
             let t = Instant::now();
             let _ = coarse_matching::conf_max(&f0s, &f1t, 0.1, &st).unwrap();
             best_cm = best_cm.min(t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            coarse_matching::gemm_only(&f0s, &f1t).unwrap();
+            best_g = best_g.min(t.elapsed().as_secs_f64());
         }
         // one similarity GEMM: 2 L S C flop
         let gflop = 2.0 * (l * s * c) as f64 / 1e9;
         println!(
             "{l} x {s} x {c}: coarse_match {best:.3} s (best of {reps}), dual_softmax_stats {best_st:.3} s \
-             ({:.0} GFLOP/s for its GEMM), conf_max {best_cm:.3} s, {} matches",
+             ({:.0} GFLOP/s for its GEMM), conf_max {best_cm:.3} s, tile GEMMs alone {best_g:.3} s \
+             ({:.0} GFLOP/s), {} matches",
             gflop / best_st,
+            gflop / best_g,
             res.len()
         );
         all.push(res);

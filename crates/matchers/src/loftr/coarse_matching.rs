@@ -62,7 +62,8 @@ pub fn fast_exp(x: f32) -> f32 {
     // round to nearest with the 1.5 * 2^23 trick (vectorises without SSE4.1 `roundps`)
     const MAGIC: f32 = 12_582_912.0;
     let x = x.clamp(-87.3, 88.3);
-    let n = (x * LOG2E + MAGIC) - MAGIC;
+    let t = x * LOG2E + MAGIC;
+    let n = t - MAGIC;
     let r = x - n * C1 - n * C2;
     let mut p = 1.987_569_1e-4f32;
     p = p * r + 1.398_199_9e-3;
@@ -71,7 +72,11 @@ pub fn fast_exp(x: f32) -> f32 {
     p = p * r + 1.666_666_5e-1;
     p = p * r + 0.5; // Cephes: 5.0000001e-1, the same f32
     let e = p * r * r + r + 1.0;
-    let bits = ((n as i32 + 127) as u32) << 23;
+    // 2^n: the integer n sits in the low mantissa bits of t (t = 1.5 * 2^23 + n), and n + 127
+    // is in 1..=255, so the low 9 bits of t's bits + 127 are those of n + 127; the shift drops
+    // the rest. (Same bits as `((n as i32 + 127) as u32) << 23`, whose saturating
+    // conversion does not vectorise.)
+    let bits = t.to_bits().wrapping_add(127) << 23;
     e * f32::from_bits(bits)
 }
 
@@ -145,6 +150,20 @@ fn div_body(v: &mut [f32], t: f32) {
     }
 }
 
+/// Appends the cells `>= lim` of a tile row (column offset `j0`); 16-wide chunks tested first.
+#[inline(always)]
+fn collect_body(row: &[f32], lim: f32, j0: usize, list: &mut Vec<(u32, f32)>) {
+    for (k, c) in row.chunks(LANES).enumerate() {
+        if c.iter().fold(false, |a, &x| a | (x >= lim)) {
+            for (q, &x) in c.iter().enumerate() {
+                if x >= lim {
+                    list.push(((j0 + k * LANES + q) as u32, x));
+                }
+            }
+        }
+    }
+}
+
 macro_rules! dispatch {
     ($name:ident, $body:ident, ($($a:ident: $t:ty),*) -> $r:ty) => {
         fn $name($($a: $t),*) -> $r {
@@ -189,6 +208,7 @@ dispatch!(col_max, col_max_body, (cm: &mut [f32], row: &[f32]) -> ());
 dispatch!(exp_sums, exp_sums_body, (row: &[f32], m: f32, cm: &[f32], cs: &mut [f32]) -> f32);
 dispatch!(conf_row, conf_row_body, (conf: &mut [f32], row: &[f32], m: f32, iz: f32, cm: &[f32], ic: &[f32]) -> ());
 dispatch!(vdiv, div_body, (v: &mut [f32], t: f32) -> ());
+dispatch!(collect, collect_body, (row: &[f32], lim: f32, j0: usize, list: &mut Vec<(u32, f32)>) -> ());
 
 // ---------------------------------------------------------------------------------------------
 // Similarity tiles
@@ -347,11 +367,7 @@ fn stats_block(sim: &Sim, u: usize, cut: Option<f32>) -> Result<Block> {
             if let (Some(cut), Some(list)) = (cut, b.cand[r].as_mut()) {
                 let lim = nm + cut;
                 if mt >= lim {
-                    for (q, &x) in row.iter().enumerate() {
-                        if x >= lim {
-                            list.push(((j0 + q) as u32, x));
-                        }
-                    }
+                    collect(row, lim, j0, list);
                     if list.len() > MAX_CAND {
                         list.retain(|c| c.1 >= lim);
                         if list.len() > MAX_CAND {
@@ -400,6 +416,23 @@ fn stats_blocks(sim: &Sim, cut: Option<f32>) -> Result<(DualSoftmaxStats, Vec<Ca
         cand.extend(b.cand);
     }
     Ok((st, cand))
+}
+
+/// The tile GEMMs of one pass alone (the same blocks, in parallel, results dropped): the floor
+/// of a pass, for the benchmark.
+pub fn gemm_only(f0: &Tensor, f1t: &Tensor) -> Result<()> {
+    let sim = Sim::new(f0, f1t, 1.0)?;
+    (0..sim.units()).into_par_iter().try_for_each(|u| {
+        let lhs = Lhs::Range(u * RB, RB.min(sim.l - u * RB));
+        let mut tile = vec![];
+        let mut j0 = 0;
+        while j0 < sim.s {
+            let nc = CB.min(sim.s - j0);
+            sim.tile(&lhs, j0, nc, &mut tile)?;
+            j0 += nc;
+        }
+        Ok(())
+    })
 }
 
 /// Pass 1: softmax statistics. `f0` (L, C), `f1t` (C, S), already divided by sqrt(C).
