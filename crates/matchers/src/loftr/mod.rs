@@ -36,12 +36,23 @@
 //! removal measures the valid extent from the coarse masks (`mask_border_with_padding`).
 //! Masked coarse tokens are dropped before the transformer instead of being zeroed.
 //!
-//! # Memory and the association setting
+//! # Memory, masks and the association setting
 //! The dual softmax is streamed in row tiles ([`coarse_matching`]): the `N0 x N1` confidence
-//! matrix (830 MB at 1280x720) is never materialised. [`Loftr::match_pair_in_boxes`] computes
-//! coarse tokens only inside the masks and the fine FPN branch (the 1/4 and 1/2 levels) only in
-//! the windows of coarse matches whose image-a point lies in a box; the result equals filtering
-//! [`Matcher::match_pair`]'s output by the boxes (tests/loftr_parity.rs).
+//! matrix (830 MB at 1280x720) is never materialised. With masks, the ResNet computes each
+//! layer only on the receptive field of the unmasked coarse cells, grown by the margin the fine
+//! branch reads ([`conv::Spans`], [`backbone::ResNetFpn82::forward_coarse_spans`]): those cells'
+//! features are bit-identical to the whole-image computation (tests/loftr_spans.rs), which is
+//! all kornia uses of its full maps. [`Loftr::match_pair_in_boxes`] also computes the fine FPN
+//! branch (the 1/4 and 1/2 levels) only in the windows of coarse matches whose image-a point
+//! lies in a box; the result equals filtering [`Matcher::match_pair`]'s output by the boxes,
+//! bit for bit (tests/loftr_parity.rs).
+//!
+//! # CPU kernels
+//! Convolutions are im2col + GEMM (the `gemm` crate, AVX-512 kernels when the CPU has them)
+//! with BatchNorm, residual and activation fused into the output pass, and Winograd
+//! F(2x2, 3x3) for 3x3 stride-1 layers ([`conv`]); the encoder layers run as three fused,
+//! parallel passes over row blocks ([`transformer`]). `cargo bench --bench loftr_layers`
+//! prints each kernel's throughput.
 //!
 //! Image sizes need not be multiples of 8 (kornia 0.9's behaviour: ceil-sized maps, the FPN
 //! upsampling cropped to the skip size).
@@ -264,7 +275,7 @@ fn fnv(h: &mut u64, bytes: &[u8]) {
 /// Coarse cells around a matched cell that the fine branch reads (through the FPN's 3x3
 /// convs and two bilinear upsamplings: rows y-2..=y+3 of the 1/8 map, plus one for the
 /// Winograd tiles of `layer2_outconv2`).
-const FINE_MARGIN: usize = 4;
+pub const FINE_MARGIN: usize = 4;
 
 /// Row hulls of the set cells of an `hc x wc` grid.
 fn row_hulls(cells: &[bool], hc: usize, wc: usize) -> conv::Spans {

@@ -41,7 +41,7 @@ fn linear_taps(scale: f32, dst: usize, in_size: usize) -> (usize, usize, f32, f3
 
 /// Bilinear resize of every plane (PyTorch `F.interpolate(mode='bilinear',
 /// align_corners=False)`, no antialias). `scale_h`, `scale_w`: input pixels per
-/// output pixel as PyTorch computes them (see [`linear_taps`]).
+/// output pixel as PyTorch computes them (see `linear_taps`).
 pub fn resize_bilinear(src: &Planes, oh: usize, ow: usize, scale_h: f32, scale_w: f32) -> Planes {
     let xs: Vec<_> = (0..ow).map(|x| linear_taps(scale_w, x, src.w)).collect();
     let mut out = vec![0f32; src.c * oh * ow];
