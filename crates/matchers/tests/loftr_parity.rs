@@ -13,6 +13,8 @@
 //! is the float32 similarity GEMM: |sim| reaches 277 with all terms of one sign, the 64-term
 //! float32 sum is ~1.3e-4 off, and conf ~ exp(2 sim) turns that into ~2e-4 per cell; our coarse
 //! matching fed kornia's float64 features is 2.1e-5 / 3.1e-5 from the float64 matrix.
+//! (Numbers at commit eae8b0e's backbone/transformer; they move with those: with later,
+//! uncommitted transformer edits, masked ours vs f64 read 6.4e-5 over all rows.)
 
 use std::path::{Path, PathBuf};
 

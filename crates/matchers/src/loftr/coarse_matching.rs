@@ -46,9 +46,10 @@ pub struct DualSoftmaxStats {
 }
 
 /// Rows per work unit.
-pub const RB: usize = 128;
-/// Columns per tile (`RB x CB` floats, 256 KB, stay in L2).
-pub const CB: usize = 512;
+pub const RB: usize = 256;
+/// Columns per tile (`RB x CB` floats, 256 KB, stay in L2; 256 x 256 was the fastest of
+/// 64/128/256 x 256/512/1024 in examples/coarse_match_bench.rs).
+pub const CB: usize = 256;
 /// Candidate cells kept per row before the row falls back to recomputation.
 pub const MAX_CAND: usize = 512;
 
