@@ -40,10 +40,10 @@ fn plain_and_lightning_checkpoints_load() {
     let plain = read_checkpoint(&dir().join("loftr_random.pt")).unwrap();
     check_state_dict(&plain, &cfg).unwrap();
     Loftr::load(&dir().join("loftr_random.pt"), cfg.clone(), &Device::Cpu).unwrap();
-    // Lightning-style file (`state_dict`, `matcher.` prefix), written by tools/loftr_fixtures.py
-    // next to the committed one; not committed itself (*.ckpt is ignored).
+    // Lightning-style file (`state_dict` with a `matcher.` prefix, optimizer states, callbacks,
+    // schedulers), written by tools/loftr_fixtures.py next to the plain one (both committed).
     let l = dir().join("loftr_random_lightning.ckpt");
-    if l.exists() {
+    {
         let sd = read_checkpoint(&l).unwrap();
         assert_eq!(sd.len(), plain.len());
         for (k, v) in &plain {
@@ -55,12 +55,10 @@ fn plain_and_lightning_checkpoints_load() {
         let b = Loftr::load(&dir().join("loftr_random.pt"), cfg, &Device::Cpu).unwrap();
         use mvassoc_matchers::Matcher;
         assert_eq!(a.fingerprint(), b.fingerprint());
-    } else {
-        eprintln!("no Lightning-style fixture; run tools/loftr_fixtures.py --reduced");
     }
     // a Lightning file that also pickles a custom object: a clear error naming the converter
     let o = dir().join("loftr_random_lightning_objects.ckpt");
-    if o.exists() {
+    {
         let MatchError::Weights(msg) = read_checkpoint(&o).err().expect("must fail") else { panic!() };
         eprintln!("{msg}");
         assert!(msg.contains("tools/loftr_convert_ckpt.py") && !msg.contains('\n'), "{msg}");
