@@ -83,6 +83,38 @@ pub trait Matcher: Send + Sync {
         b: &GrayImage,
         masks: Option<(&Mask, &Mask)>,
     ) -> Result<Vec<Correspondence>, MatchError>;
+    /// Only the correspondences that can count for person boxes (SPEC §1.5-1.7: a
+    /// correspondence carries mass when `pa` lies in a box of view a or `pb` in a box of view
+    /// b): [`filter_for_boxes`] of [`Self::match_pair`]'s output. Matchers that can skip the
+    /// work elsewhere (LoFTR's fine stage) override it; the result must stay the same.
+    fn match_pair_for_boxes(
+        &self,
+        a: &GrayImage,
+        b: &GrayImage,
+        masks: Option<(&Mask, &Mask)>,
+        boxes: BoxesAB,
+    ) -> Result<Vec<Correspondence>, MatchError> {
+        Ok(filter_for_boxes(self.match_pair(a, b, masks)?, boxes))
+    }
+}
+
+/// Boxes `[x0, y0, x1, y1]` (inclusive, OpenCV pixels) of view a and of view b.
+#[derive(Clone, Copy, Debug)]
+pub struct BoxesAB<'a> {
+    pub a: &'a [[f32; 4]],
+    pub b: &'a [[f32; 4]],
+}
+
+/// Whether `p` lies in one of `boxes` (edges included).
+pub fn in_any_box(p: [f32; 2], boxes: &[[f32; 4]]) -> bool {
+    boxes.iter().any(|b| p[0] >= b[0] && p[0] <= b[2] && p[1] >= b[1] && p[1] <= b[3])
+}
+
+/// The correspondences whose `pa` lies in a box of view a or whose `pb` lies in a box of
+/// view b, in their order.
+pub fn filter_for_boxes(mut v: Vec<Correspondence>, boxes: BoxesAB) -> Vec<Correspondence> {
+    v.retain(|c| in_any_box(c.pa, boxes.a) || in_any_box(c.pb, boxes.b));
+    v
 }
 
 impl fmt::Debug for dyn Matcher {

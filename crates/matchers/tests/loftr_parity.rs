@@ -310,6 +310,16 @@ fn check_all(fx: &Fx, crop: (usize, usize, usize), conf_tol: f32, f64_tol: Optio
         // tiles included) rounds as on the whole map
         assert_eq!(rb, inb);
         assert_eq!(dd, 0.0);
+        // what the box affinities count: pa in a box of a or pb in a box of b
+        let (wb, hb) = (fx.b.width() as f32, fx.b.height() as f32);
+        let boxes_b = [[0.05 * wb, 0.5 * hb, 0.5 * wb, 0.95 * hb], [0.6 * wb, 0.05 * hb, 0.95 * wb, 0.6 * hb]];
+        let ab = mvassoc_matchers::BoxesAB { a: &boxes, b: &boxes_b };
+        let want = mvassoc_matchers::filter_for_boxes(c.clone(), ab);
+        let only_b = want.iter().filter(|m| !mvassoc_matchers::in_any_box(m.pa, &boxes)).count();
+        let got = fx.model.match_pair_for_boxes(&fx.a, &fx.b, masks, ab).unwrap();
+        eprintln!("boxes of a or b{tag}: {} of {} matches ({only_b} through b's boxes only)", got.len(), c.len());
+        assert_eq!(got, want);
+        assert!(only_b > 0, "the boxes of b should add matches");
     }
 }
 

@@ -107,6 +107,7 @@ unsafe impl Sync for SendPtr {}
 /// summation for `n == 1`; calling it on depth blocks of at most 512 (each one then summed
 /// whole) makes every output's rounding independent of how many columns are computed at once,
 /// so a span-restricted layer rounds exactly like the whole map (callers keep `n >= 2`).
+#[allow(clippy::too_many_arguments)]
 pub(crate) unsafe fn gemm_rowmajor(
     m: usize,
     n: usize,
@@ -250,6 +251,9 @@ pub fn conv2d_fused_spans(
         strips.par_iter().for_each_init(
             || vec![0f32; if direct { 0 } else { kk * rows_per * ow }],
             |col, &(bi, r0, r1, c0, c1)| {
+                // capture the whole `SendPtr`, not its raw-pointer field (closure captures are
+                // per field since edition 2021, and `*mut f32` is not `Sync`)
+                #[allow(clippy::redundant_locals)]
                 let op = op;
                 let n = (r1 - r0) * (c1 - c0);
                 let xb = &xv[bi * cin * h * wd..(bi + 1) * cin * h * wd];
@@ -467,7 +471,7 @@ impl Spans {
                     hi = hi.max(h);
                 }
             }
-            let s = if lo < hi { (lo & !1, (hi + 1 & !1).min(w)) } else { (0, 0) };
+            let s = if lo < hi { (lo & !1, ((hi + 1) & !1).min(w)) } else { (0, 0) };
             v[2 * ty] = s;
             if 2 * ty + 1 < v.len() {
                 v[2 * ty + 1] = s;
@@ -764,7 +768,7 @@ fn epilogue(seg: &mut [f32], bn: Option<(f32, f32)>, res: Option<&[f32]>, act: A
         seg.iter_mut().for_each(|v| *v = *v * a + c);
     }
     if let Some(r) = res {
-        seg.iter_mut().zip(r).for_each(|(v, q)| *v = q + *v);
+        seg.iter_mut().zip(r).for_each(|(v, q)| *v += q);
     }
     match act {
         Act::None => {}

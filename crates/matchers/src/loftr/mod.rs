@@ -75,7 +75,7 @@ use candle_nn::VarBuilder;
 
 pub use config::LoftrConfig;
 
-use crate::{Correspondence, GrayImage, Mask, MatchError, Matcher};
+use crate::{filter_for_boxes, BoxesAB, Correspondence, GrayImage, Mask, MatchError, Matcher};
 use backbone::{CoarseOut, ResNetFpn82};
 use coarse_matching::CoarseMatch;
 use fine_preprocess::{FineMap, FinePreprocess};
@@ -373,15 +373,15 @@ impl Loftr {
     }
 
     /// The whole pipeline as `LoFTR.forward` for one pair. `pix_masks` as kornia's
-    /// `mask0`/`mask1`; `boxes0` (OpenCV pixels `[x0, y0, x1, y1]` of image 0), when given,
-    /// keeps only the coarse matches whose keypoint lies in a box and computes the fine FPN
-    /// branch only where those matches need it (same values as the full computation).
+    /// `mask0`/`mask1`; `boxes`, when given, keeps only the matches that [`BoxFilter`] names
+    /// and computes the fine FPN branch only where those matches need it (same values as the
+    /// full computation).
     pub fn run(
         &self,
         img0: &Tensor,
         img1: &Tensor,
         pix_masks: Option<(&Mask, &Mask)>,
-        boxes0: Option<&[[f32; 4]]>,
+        boxes: Option<BoxFilter>,
         mut trace: Option<&mut Trace>,
     ) -> Result<LoftrOutput, MatchError> {
         let p = &self.parts;
@@ -404,12 +404,12 @@ impl Loftr {
         // With masks, the ResNet runs only on the receptive field of the unmasked cells grown by
         // FINE_MARGIN cells (what the fine branch reads around a matched cell): kornia computes
         // everything and then ignores the masked cells, so the values used are the same.
-        let side = |img: &Tensor, cm: Option<&Vec<bool>>, boxes: Option<&[[f32; 4]]>| -> Result<(Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>), MatchError> {
+        let side = |img: &Tensor, cm: Option<&Vec<bool>>, margin_boxes: Option<&[[f32; 4]]>| -> Result<(Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>), MatchError> {
             let c = match cm {
                 Some(cm) => {
                     let (_, _, h, w) = img.dims4()?;
                     let (hc, wc) = (coarse_len(h), coarse_len(w));
-                    let inb = boxes.map(|b| cells_in_boxes(b, hc, wc));
+                    let inb = margin_boxes.map(|b| cells_in_boxes(b, hc, wc));
                     let need = coarse_need(cm, inb.as_deref(), hc, wc);
                     let (c, frac) = bb.forward_coarse_spans(img, &need)?;
                     if prof {
@@ -419,7 +419,7 @@ impl Loftr {
                 }
                 None => bb.forward_coarse(img)?,
             };
-            if boxes0.is_some() {
+            if boxes.is_some() {
                 return Ok((c.x3_out.clone(), Some(c), None, None));
             }
             let x3 = c.x3_out.clone();
@@ -428,7 +428,12 @@ impl Loftr {
             let fm = FineMap::whole(&f)?;
             Ok((x3, None, Some(fm), if want_trace { Some(f) } else { None }))
         };
-        let (x3_0, c0, fm0, tf0) = side(img0, cm0.as_ref(), boxes0)?;
+        // the fine margin of image a only around cells in boxes when only those can match
+        let margin_a = match boxes {
+            Some(BoxFilter::A(a)) => Some(a),
+            _ => None,
+        };
+        let (x3_0, c0, fm0, tf0) = side(img0, cm0.as_ref(), margin_a)?;
         let (x3_1, c1, fm1, tf1) = side(img1, cm1.as_ref(), None)?;
         lap("backbone");
         if let Some(t) = trace.as_deref_mut() {
@@ -476,9 +481,20 @@ impl Loftr {
         let mut matches: Vec<CoarseMatch> =
             coarse_matching::coarse_match(&f0, &f1, &ids0, &ids1, &border0, &border1, mc.dsmax_temperature, mc.thr)?;
         lap("coarse matching");
-        if let Some(boxes) = boxes0 {
-            let inb = cells_in_boxes(boxes, h0c, w0c);
-            matches.retain(|m| inb[m.i]);
+        match boxes {
+            Some(BoxFilter::A(a)) => {
+                let inb = cells_in_boxes(a, h0c, w0c);
+                matches.retain(|m| inb[m.i]);
+            }
+            Some(BoxFilter::Either(bx)) => {
+                // image b's keypoint moves by at most `half` px in the fine stage: keep the
+                // cells within that of a box, then filter exactly after refinement
+                let half = self.fine_half_px();
+                let grown: Vec<[f32; 4]> = bx.b.iter().map(|q| [q[0] - half, q[1] - half, q[2] + half, q[3] + half]).collect();
+                let (ina, inb) = (cells_in_boxes(bx.a, h0c, w0c), cells_in_boxes(&grown, h1c, w1c));
+                matches.retain(|m| ina[m.i] || inb[m.j]);
+            }
+            None => {}
         }
         let mut out = LoftrOutput::default();
         if matches.is_empty() {
@@ -516,7 +532,7 @@ impl Loftr {
         }
         let (offs, stds) = fine_matching::fine_offsets(&fw0, &fw1)?;
         lap("fine stage");
-        let half = (win / 2) as f32 * self.cfg.resolution[1] as f32;
+        let half = self.fine_half_px();
         let sc = self.cfg.resolution[0] as f32;
         for (k, m) in matches.iter().enumerate() {
             let k0 = [(m.i % w0c) as f32 * sc, (m.i / w0c) as f32 * sc];
@@ -529,6 +545,12 @@ impl Loftr {
             out.std.push(stds[k]);
         }
         Ok(out)
+    }
+
+    /// How far (pixels) the fine stage can move image b's keypoint from its coarse cell:
+    /// kornia's `(W // 2) * resolution[1]` times an expectation in [-1, 1].
+    fn fine_half_px(&self) -> f32 {
+        (self.cfg.fine_window_size / 2) as f32 * self.cfg.resolution[1] as f32
     }
 
     fn check_inputs(a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<(), MatchError> {
@@ -575,9 +597,20 @@ impl Loftr {
         boxes_a: &[[f32; 4]],
     ) -> Result<Vec<Correspondence>, MatchError> {
         Self::check_inputs(a, b, masks)?;
-        let o = self.run(&self.image_tensor(a)?, &self.image_tensor(b)?, masks, Some(boxes_a), None)?;
+        let o = self.run(&self.image_tensor(a)?, &self.image_tensor(b)?, masks, Some(BoxFilter::A(boxes_a)), None)?;
         Ok(Self::to_correspondences(&o))
     }
+}
+
+/// Which matches a box-restricted [`Loftr::run`] keeps (boxes in OpenCV pixels, inclusive).
+#[derive(Clone, Copy, Debug)]
+pub enum BoxFilter<'a> {
+    /// Matches whose image-a point lies in a box of image a (the association setting,
+    /// [`Loftr::match_pair_in_boxes`]).
+    A(&'a [[f32; 4]]),
+    /// Matches whose image-a point lies in a box of image a or whose image-b point lies in a
+    /// box of image b: what the box affinities count ([`Matcher::match_pair_for_boxes`]).
+    Either(BoxesAB<'a>),
 }
 
 impl Matcher for Loftr {
@@ -591,5 +624,18 @@ impl Matcher for Loftr {
         Self::check_inputs(a, b, masks)?;
         let o = self.run(&self.image_tensor(a)?, &self.image_tensor(b)?, masks, None, None)?;
         Ok(Self::to_correspondences(&o))
+    }
+    /// The fine stage only for coarse matches that can end in a box (see [`BoxFilter::Either`]);
+    /// equal to filtering [`Matcher::match_pair`]'s output (tests/loftr_parity.rs).
+    fn match_pair_for_boxes(
+        &self,
+        a: &GrayImage,
+        b: &GrayImage,
+        masks: Option<(&Mask, &Mask)>,
+        boxes: BoxesAB,
+    ) -> Result<Vec<Correspondence>, MatchError> {
+        Self::check_inputs(a, b, masks)?;
+        let o = self.run(&self.image_tensor(a)?, &self.image_tensor(b)?, masks, Some(BoxFilter::Either(boxes)), None)?;
+        Ok(filter_for_boxes(Self::to_correspondences(&o), boxes))
     }
 }

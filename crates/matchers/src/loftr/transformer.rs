@@ -166,11 +166,13 @@ const ROWS: usize = 256;
 impl EncoderLayer {
     /// The layer on the CPU in three parallel passes over row blocks, with every token-wise
     /// step (projections, elu+1, merge, LayerNorms, the MLP, the residual) fused per block:
-    /// 1. `K = elu(src Wk^T) + 1`, `V = src Wv^T / S`; 2. per batch item and head
-    /// `KV = K^T V` and `ksum = sum K` (partial sums over fixed row blocks, added in order);
+    /// 1. `K = elu(src Wk^T) + 1`, `V = src Wv^T / S`;
+    /// 2. per batch item and head `KV = K^T V` and `ksum = sum K` (partial sums over fixed
+    ///    row blocks, added in order);
     /// 3. per query block `Q = elu(x Wq^T) + 1`, `msg = (Q KV) / (Q ksum + 1e-6) * S`, then
-    /// `x + norm2(mlp([x, norm1(msg Wm^T)]))`. Same arithmetic as kornia's
-    /// `LinearAttention` / `LoFTREncoderLayer` up to summation order.
+    ///    `x + norm2(mlp([x, norm1(msg Wm^T)]))`.
+    ///
+    /// Same arithmetic as kornia's `LinearAttention` / `LoFTREncoderLayer` up to summation order.
     fn forward_cpu(&self, w: &CpuLayer, x: &Tensor, source: &Tensor) -> Result<Tensor> {
         use rayon::prelude::*;
         let (n, l, c) = x.dims3()?;
