@@ -1,15 +1,17 @@
 //! The matching stage: correspondences for every (pair, frame), from the
 //! cache when a valid entry exists, else computed at working resolution
-//! inside the pair's overlap masks (SPEC §1.3-§1.4) and stored.
+//! inside the pair's overlap masks (SPEC §1.3-§1.4) and stored. Given the
+//! frames' annotations, only the correspondences that can carry box mass are
+//! kept (and a matcher may skip the work for the others: LoFTR's fine stage).
 
 use crate::cache::{file_stamp, hex, CacheKey, CorrespondenceCache, Lookup};
 use crate::pair::PairGeometry;
-use crate::views::{load_view, View};
+use crate::views::{boxes_at, load_view, View};
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
-use mvassoc_datasets::{CameraIndex, Dataset, FrameId};
-use mvassoc_geometry::ImageSize;
-use mvassoc_matchers::{Correspondence, Matcher};
+use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations, FrameId};
+use mvassoc_geometry::{ImageSize, Resize};
+use mvassoc_matchers::{BoxesAB, Correspondence, Matcher};
 use rayon::prelude::*;
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -42,29 +44,61 @@ fn geometry_stamp(g: &PairGeometry, size: ImageSize) -> String {
     format!("{size}|h={}|masks=overlap|calib={}", g.plane_height, &hex(&calib)[..16])
 }
 
+/// The boxes of both views of a pair at working resolution, grown by half a pixel: a
+/// superset of where SPEC §1.5 counts a correspondence in a box (f32 here, f64 there).
+fn pair_boxes(ds: &Dataset, g: &PairGeometry, ann: &FrameAnnotations) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
+    let resize = Resize::new(ds.description.native_size, g.cam_a.size);
+    let grow = |c: CameraIndex| -> Vec<[f32; 4]> {
+        boxes_at(ann, c, &resize)
+            .0
+            .iter()
+            .map(|b| [(b.xmin - 0.5) as f32, (b.ymin - 0.5) as f32, (b.xmax + 0.5) as f32, (b.ymax + 0.5) as f32])
+            .collect()
+    };
+    (grow(g.a), grow(g.b))
+}
+
 /// Matches every pair on every frame. Frames run in parallel; within a
 /// frame each needed view is loaded once and shared by its pairs.
+/// `annotations` (one per frame, in `frames` order): keep only the
+/// correspondences with `pa` in a box of view a or `pb` in a box of view b
+/// ([`Matcher::match_pair_for_boxes`]), the only ones M4/M5 count; the boxes
+/// are then part of the cache key. `None`: every correspondence.
 pub fn match_all(
     ds: &Dataset,
     pairs: &[PairGeometry],
     frames: &[FrameId],
+    annotations: Option<&[FrameAnnotations]>,
     matcher: &dyn Matcher,
     opts: &MatchingOptions,
     progress: &ProgressBar,
 ) -> Result<(PairCorrespondences, MatchStats)> {
+    if let Some(a) = annotations {
+        anyhow::ensure!(a.len() == frames.len(), "{} annotation frames for {} frames", a.len(), frames.len());
+    }
     let fingerprint = matcher.fingerprint();
     let stamps: Vec<String> = pairs.iter().map(|g| geometry_stamp(g, opts.size)).collect();
     let (computed, reused, invalid) = (AtomicUsize::new(0), AtomicUsize::new(0), AtomicUsize::new(0));
     let per_frame: Vec<Vec<Vec<Correspondence>>> = frames
         .par_iter()
-        .map(|&f| -> Result<Vec<Vec<Correspondence>>> {
+        .enumerate()
+        .map(|(fi, &f)| -> Result<Vec<Vec<Correspondence>>> {
+            let boxes: Vec<Option<(Vec<[f32; 4]>, Vec<[f32; 4]>)>> =
+                pairs.iter().map(|g| annotations.map(|a| pair_boxes(ds, g, &a[fi]))).collect();
             let keys: Vec<CacheKey> = pairs
                 .iter()
                 .zip(&stamps)
-                .map(|(g, stamp)| {
+                .zip(&boxes)
+                .map(|((g, stamp), bx)| {
                     let ia = file_stamp(&ds.image_path(g.a, f));
                     let ib = file_stamp(&ds.image_path(g.b, f));
-                    CacheKey::new([&ia, &ib], &fingerprint, stamp)
+                    match bx {
+                        Some((a, b)) => {
+                            let h = Sha256::digest(format!("{a:?}|{b:?}").as_bytes());
+                            CacheKey::new([&ia, &ib], &fingerprint, &format!("{stamp}|boxes={}", &hex(&h)[..16]))
+                        }
+                        None => CacheKey::new([&ia, &ib], &fingerprint, stamp),
+                    }
                 })
                 .collect();
             let mut out: Vec<Option<Vec<Correspondence>>> = vec![None; pairs.len()];
@@ -95,9 +129,12 @@ pub fn match_all(
                     }
                 }
                 let (va, vb) = (&views[&g.a], &views[&g.b]);
-                let corrs = matcher
-                    .match_pair(&va.gray, &vb.gray, Some((&g.mask_a, &g.mask_b)))
-                    .with_context(|| format!("matching pair ({}) on frame {f}", g.label()))?;
+                let masks = Some((&g.mask_a, &g.mask_b));
+                let corrs = match &boxes[k] {
+                    Some((a, b)) => matcher.match_pair_for_boxes(&va.gray, &vb.gray, masks, BoxesAB { a, b }),
+                    None => matcher.match_pair(&va.gray, &vb.gray, masks),
+                }
+                .with_context(|| format!("matching pair ({}) on frame {f}", g.label()))?;
                 if let Some(cache) = &opts.cache {
                     cache.put(&keys[k], &corrs)?;
                 }

@@ -49,7 +49,7 @@ pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
     let (corrs, stats) = match spec.matcher {
         Some(m) => {
             progress.set_length((geometries.len() * spec.frames.len()) as u64);
-            let (c, s) = match_all(ds, &geometries, &spec.frames, m, &spec.matching, progress)?;
+            let (c, s) = match_all(ds, &geometries, &spec.frames, Some(&annotations), m, &spec.matching, progress)?;
             (Some(c), s)
         }
         None => (None, MatchStats::default()),

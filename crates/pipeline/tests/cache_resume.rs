@@ -51,16 +51,16 @@ fn interrupted_run_resumes_without_recomputing() {
     // Rayon may run frames in any order; with a budget of 2 exactly two entries land.
     rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| {
         let first = Flaky { calls: AtomicUsize::new(0), budget: 2 };
-        let err = match_all(&ds, &pairs, &frames, &first, &opts, &ProgressBar::hidden()).unwrap_err();
+        let err = match_all(&ds, &pairs, &frames, None, &first, &opts, &ProgressBar::hidden()).unwrap_err();
         assert!(format!("{err:#}").contains("interrupted"), "{err:#}");
     });
     let second = Flaky { calls: AtomicUsize::new(0), budget: usize::MAX };
-    let (corrs, stats) = match_all(&ds, &pairs, &frames, &second, &opts, &ProgressBar::hidden()).unwrap();
+    let (corrs, stats) = match_all(&ds, &pairs, &frames, None, &second, &opts, &ProgressBar::hidden()).unwrap();
     assert_eq!((stats.reused, stats.computed, stats.invalid), (2, 2, 0), "{stats:?}");
     assert_eq!(second.calls.load(Ordering::SeqCst), 2);
     assert!(corrs[0].iter().all(|c| c.len() == 1));
     // A third run computes nothing.
     let third = Flaky { calls: AtomicUsize::new(0), budget: 0 };
-    let (_, stats) = match_all(&ds, &pairs, &frames, &third, &opts, &ProgressBar::hidden()).unwrap();
+    let (_, stats) = match_all(&ds, &pairs, &frames, None, &third, &opts, &ProgressBar::hidden()).unwrap();
     assert_eq!((stats.reused, stats.computed), (4, 0));
 }
