@@ -4,7 +4,9 @@
 //!
 //!   cargo bench -p mvassoc-matchers --bench loftr -- --size 1280x720 --mode full --runs 2
 //!   modes: full (match_pair, no masks), masked (match_pair with the overlap masks),
-//!          assoc (match_pair_in_boxes: masks and the 20 person boxes of view a)
+//!          assoc (match_pair_in_boxes: masks and the 20 person boxes of view a),
+//!          pipeline (match_pair_for_boxes, what `mvassoc eval` calls: masks, and the same 20
+//!          boxes standing for the boxes of view a and of view b)
 
 use std::path::Path;
 use std::time::Instant;
@@ -51,6 +53,9 @@ fn main() {
             "full" => model.match_pair(&a, &b, None).unwrap(),
             "masked" => model.match_pair(&a, &b, Some((&ma, &mb))).unwrap(),
             "assoc" => model.match_pair_in_boxes(&a, &b, Some((&ma, &mb)), &boxes).unwrap(),
+            "pipeline" => {
+                model.match_pair_for_boxes(&a, &b, Some((&ma, &mb)), mvassoc_matchers::BoxesAB { a: &boxes, b: &boxes }).unwrap()
+            }
             m => panic!("unknown mode {m}"),
         };
         times.push(t.elapsed().as_secs_f64());
