@@ -185,24 +185,7 @@ macro_rules! dispatch {
     };
 }
 
-/// 2: AVX-512F, 1: AVX2+FMA, 0: neither.
-fn simd_level() -> u8 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        static F: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
-        *F.get_or_init(|| {
-            if is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-                2
-            } else if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-                1
-            } else {
-                0
-            }
-        })
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    0
-}
+use super::conv::simd_level;
 
 dispatch!(vmax, max_body, (v: &[f32]) -> f32);
 dispatch!(col_max, col_max_body, (cm: &mut [f32], row: &[f32]) -> ());
@@ -644,4 +627,70 @@ pub fn scaled_features(f0: &Tensor, f1: &Tensor) -> Result<(Tensor, Tensor)> {
     let f0s = (f0 / s)?.contiguous()?;
     let f1t = (f1 / s)?.t()?.contiguous()?;
     Ok((f0s, f1t))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Tensor};
+
+    /// kornia's dual softmax computed densely in f64: (i, j) pairs of the mutual maxima above
+    /// `thr` (all cells unmasked, no border).
+    fn dense_reference(f0: &[f32], f1: &[f32], l: usize, s: usize, c: usize, t: f64, thr: f64) -> Vec<(usize, usize)> {
+        let sc = 1.0 / (c as f64).sqrt();
+        let sim: Vec<f64> = (0..l * s)
+            .map(|k| {
+                let (i, j) = (k / s, k % s);
+                (0..c).map(|q| f0[i * c + q] as f64 * sc * f1[j * c + q] as f64 * sc).sum::<f64>() / t
+            })
+            .collect();
+        let lse = |it: &mut dyn Iterator<Item = f64>| {
+            let v: Vec<f64> = it.collect();
+            let m = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln()
+        };
+        let rl: Vec<f64> = (0..l).map(|i| lse(&mut (0..s).map(|j| sim[i * s + j]))).collect();
+        let cl: Vec<f64> = (0..s).map(|j| lse(&mut (0..l).map(|i| sim[i * s + j]))).collect();
+        let conf = |i: usize, j: usize| (2.0 * sim[i * s + j] - rl[i] - cl[j]).exp();
+        let mut out = vec![];
+        for i in 0..l {
+            let j = (0..s).max_by(|&a, &b| conf(i, a).total_cmp(&conf(i, b))).unwrap();
+            let v = conf(i, j);
+            if v > thr && (0..l).all(|q| conf(q, j) <= v) {
+                out.push((i, j));
+            }
+        }
+        out
+    }
+
+    /// Random features where most rows of f1 are noisy copies of rows of f0, so that both
+    /// confident matches and flat rows occur; `scale` sets how peaked the softmax is.
+    fn features(l: usize, s: usize, c: usize, scale: f32) -> (Vec<f32>, Vec<f32>) {
+        let dev = Device::Cpu;
+        let f0 = (Tensor::randn(0f32, 1.0, (l, c), &dev).unwrap() * scale as f64).unwrap();
+        let noise = Tensor::randn(0f32, 0.3, (s, c), &dev).unwrap();
+        let idx = Tensor::from_vec((0..s as u32).map(|j| (j * 7) % l as u32).collect::<Vec<_>>(), s, &dev).unwrap();
+        let f1 = (f0.index_select(&idx, 0).unwrap() + (noise * scale as f64).unwrap()).unwrap();
+        (f0.flatten_all().unwrap().to_vec1().unwrap(), f1.flatten_all().unwrap().to_vec1().unwrap())
+    }
+
+    /// The streamed two-pass matching (candidate cells, and the recomputed flat rows of more
+    /// than MAX_CAND candidates) finds exactly the dense computation's matches.
+    #[test]
+    fn streamed_matching_equals_the_dense_dual_softmax() {
+        let (l, s, c) = (700usize, 900usize, 32usize);
+        for (scale, thr) in [(1.0f32, 0.2f64), (0.6, 1e-7), (1.0, 1e-9)] {
+            let (a, b) = features(l, s, c, scale);
+            let dev = Device::Cpu;
+            let f0 = Tensor::from_vec(a.clone(), (l, c), &dev).unwrap();
+            let f1 = Tensor::from_vec(b.clone(), (s, c), &dev).unwrap();
+            let ids0: Vec<usize> = (0..l).collect();
+            let ids1: Vec<usize> = (0..s).collect();
+            let got: Vec<(usize, usize)> =
+                coarse_match(&f0, &f1, &ids0, &ids1, &vec![true; l], &vec![true; s], 0.1, thr).unwrap().iter().map(|m| (m.i, m.j)).collect();
+            let want = dense_reference(&a, &b, l, s, c, 0.1, thr);
+            assert!(!want.is_empty());
+            assert_eq!(got, want, "scale {scale} thr {thr}");
+        }
+    }
 }

@@ -55,10 +55,11 @@ pub(crate) fn simd_level() -> u8 {
     *LEVEL.get_or_init(|| {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::is_x86_feature_detected!("avx512f") {
+            let (avx2, fma) = (std::is_x86_feature_detected!("avx2"), std::is_x86_feature_detected!("fma"));
+            if std::is_x86_feature_detected!("avx512f") && avx2 && fma {
                 return 2;
             }
-            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            if avx2 && fma {
                 return 1;
             }
         }
