@@ -38,7 +38,7 @@ fn bench(c: &mut Criterion) {
     group.sample_size(20);
     group.bench_function("400_frames_x_8_pairs", |bench| {
         bench.iter(|| {
-            pairs.iter().map(|&p| evaluate_pair(&desc, &cams, &frames, p, GeometricParams::default()).f1).sum::<f64>()
+            pairs.iter().map(|&p| evaluate_pair(&desc, &cams, &frames, p, GeometricParams::default()).scores.f1).sum::<f64>()
         })
     });
     group.finish();

@@ -84,11 +84,10 @@ pub struct FrameCounts {
     pub counts: Counts,
 }
 
-/// The result of one method on one camera pair: what `results.json` lists.
-#[derive(Clone, Debug, Serialize)]
-pub struct PairResult {
-    /// 1-based camera numbers, as in the paper.
-    pub pair: [usize; 2],
+/// Counts pooled over a pair's frames and the scores from them: what both `results.json`
+/// (per method) and `grid.csv` (per sweep configuration) list.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Scores {
     pub frames: usize,
     pub tp: u64,
     pub fp: u64,
@@ -97,6 +96,33 @@ pub struct PairResult {
     pub precision: f64,
     pub recall: f64,
     pub f1: f64,
+}
+
+impl Scores {
+    pub fn pooled(per_frame: &[FrameCounts]) -> Self {
+        let mut total = Counts::default();
+        for f in per_frame {
+            total.add(f.counts);
+        }
+        Self {
+            frames: per_frame.len(),
+            tp: total.tp,
+            fp: total.fp,
+            fn_: total.fn_,
+            precision: total.precision(),
+            recall: total.recall(),
+            f1: total.f1(),
+        }
+    }
+}
+
+/// The result of one method on one camera pair: what `results.json` lists.
+#[derive(Clone, Debug, Serialize)]
+pub struct PairResult {
+    /// 1-based camera numbers, as in the paper.
+    pub pair: [usize; 2],
+    #[serde(flatten)]
+    pub scores: Scores,
     pub method: String,
     pub parameters: serde_json::Value,
     pub per_frame: Vec<FrameCounts>,
@@ -109,19 +135,9 @@ impl PairResult {
         parameters: serde_json::Value,
         per_frame: Vec<FrameCounts>,
     ) -> Self {
-        let mut total = Counts::default();
-        for f in &per_frame {
-            total.add(f.counts);
-        }
         Self {
             pair: [pair.0.one_based(), pair.1.one_based()],
-            frames: per_frame.len(),
-            tp: total.tp,
-            fp: total.fp,
-            fn_: total.fn_,
-            precision: total.precision(),
-            recall: total.recall(),
-            f1: total.f1(),
+            scores: Scores::pooled(&per_frame),
             method: method.to_string(),
             parameters,
             per_frame,
@@ -154,8 +170,8 @@ mod tests {
         ];
         let r = PairResult::new((CameraIndex(0), CameraIndex(3)), "geometric", serde_json::json!({}), per_frame);
         assert_eq!(r.pair, [1, 4]);
-        assert!((r.precision - 0.9).abs() < 1e-12);
-        assert!((r.recall - 9.0 / 19.0).abs() < 1e-12);
+        assert!((r.scores.precision - 0.9).abs() < 1e-12);
+        assert!((r.scores.recall - 9.0 / 19.0).abs() < 1e-12);
         assert_eq!(Counts::default().f1(), 0.0);
         let json = serde_json::to_value(&r).unwrap();
         assert_eq!(json["fn"], 10);

@@ -56,13 +56,13 @@ pub fn table2_markdown(results: &[PairResult]) -> String {
             "| {},{} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} | {} |\n",
             r.pair[0],
             r.pair[1],
-            100.0 * r.precision,
-            100.0 * r.recall,
-            100.0 * r.f1,
+            100.0 * r.scores.precision,
+            100.0 * r.scores.recall,
+            100.0 * r.scores.f1,
             param(r, "theta"),
             param(r, "sigma"),
             r.method,
-            r.frames,
+            r.scores.frames,
             paper
         ));
     }

@@ -115,10 +115,10 @@ fn geometric_association_on_known_cylinders() {
     for (a, b) in PAPER_PAIRS {
         let pair = (CameraIndex::from_one_based(a).unwrap(), CameraIndex::from_one_based(b).unwrap());
         let r = evaluate_pair(&desc, &cams, &frames, pair, GeometricParams::default());
-        assert!(r.tp > 0, "pair ({a},{b}) has people in common");
+        assert!(r.scores.tp > 0, "pair ({a},{b}) has people in common");
         if (a, b) == (1, 4) {
-            assert_eq!(r.f1, 1.0, "pair (1,4): {r:?}");
+            assert_eq!(r.scores.f1, 1.0, "pair (1,4): {r:?}");
         }
-        assert!(r.f1 >= 0.97, "pair ({a},{b}): F1 {} (tp {} fp {} fn {})", r.f1, r.tp, r.fp, r.fn_);
+        assert!(r.scores.f1 >= 0.97, "pair ({a},{b}): F1 {} (tp {} fp {} fn {})", r.scores.f1, r.scores.tp, r.scores.fp, r.scores.fn_);
     }
 }

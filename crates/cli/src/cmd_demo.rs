@@ -122,7 +122,7 @@ fn comparison_markdown(results: &[PairResult], cfg: &Config) -> String {
     for p in pairs {
         let _ = write!(s, "| {},{} | {} |", p[0], p[1], paper_row(p).map_or("-".into(), |r| format!("{:.2}", r.f1)));
         for m in Method::ALL {
-            let f1 = results.iter().find(|r| r.pair == p && r.method == m.to_string()).map(|r| r.f1);
+            let f1 = results.iter().find(|r| r.pair == p && r.method == m.to_string()).map(|r| r.scores.f1);
             let _ = write!(s, " {} |", f1.map_or("-".into(), |v| format!("{:.2}", 100.0 * v)));
         }
         s.push('\n');

@@ -66,23 +66,23 @@ pub fn f1_heatmap(path: &Path, title: &str, rows: &[&GridRow]) -> Result<()> {
             .label_style(("sans-serif", 15))
             .draw()
             .map_err(|e| anyhow!("{e}"))?;
-        let best = rows.iter().map(|r| r.f1).fold(f64::NEG_INFINITY, f64::max);
+        let best = rows.iter().map(|r| r.scores.f1).fold(f64::NEG_INFINITY, f64::max);
         for r in rows {
             let (Some(x), Some(y)) = (SIGMAS.iter().position(|&s| s == r.sigma), THETAS.iter().position(|&t| t == r.theta)) else {
                 continue;
             };
-            let colour = ViridisRGB::get_color(r.f1.clamp(0.0, 1.0));
+            let colour = ViridisRGB::get_color(r.scores.f1.clamp(0.0, 1.0));
             let (x, y) = (x as f64, y as f64);
             let cell = [(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)];
             chart.draw_series(std::iter::once(Rectangle::new(cell, colour.filled()))).map_err(|e| anyhow!("{e}"))?;
-            if r.f1 == best {
+            if r.scores.f1 == best {
                 chart.draw_series(std::iter::once(Rectangle::new(cell, RED.stroke_width(3)))).map_err(|e| anyhow!("{e}"))?;
             }
-            let text_colour = if r.f1 > 0.6 { BLACK } else { WHITE };
+            let text_colour = if r.scores.f1 > 0.6 { BLACK } else { WHITE };
             let (px, py) = chart.backend_coord(&(x - 0.5, y + 0.5));
             let (qx, qy) = chart.backend_coord(&(x + 0.5, y - 0.5));
             root.draw(&Text::new(
-                format!("{:.1}", 100.0 * r.f1),
+                format!("{:.1}", 100.0 * r.scores.f1),
                 ((px + qx) / 2 - 16, (py + qy) / 2 - 8),
                 ("sans-serif", 16).into_font().color(&text_colour),
             ))
@@ -227,7 +227,13 @@ mod tests {
     fn heatmap_is_written() {
         let rows: Vec<GridRow> = THETAS
             .iter()
-            .flat_map(|&t| SIGMAS.iter().map(move |&s| GridRow { pair: [1, 4], metric: "M4".into(), theta: t, sigma: s, frames: 3, tp: 1, fp: 0, fn_: 0, precision: 1.0, recall: 1.0, f1: (t + s / 40.0) / 2.0 }))
+            .flat_map(|&t| SIGMAS.iter().map(move |&s| GridRow {
+                pair: [1, 4],
+                metric: "M4".into(),
+                theta: t,
+                sigma: s,
+                scores: mvassoc_assoc::eval::Scores { frames: 3, tp: 1, fp: 0, fn_: 0, precision: 1.0, recall: 1.0, f1: (t + s / 40.0) / 2.0 },
+            }))
             .collect();
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("h.png");

@@ -3,6 +3,7 @@
 //! configuration per pair by micro F1 (the paper's Table 2).
 
 use crate::method::{Config, Method, PreparedPair};
+use mvassoc_assoc::eval::Scores;
 use mvassoc_assoc::report::paper_row;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -18,14 +19,8 @@ pub struct GridRow {
     pub metric: String,
     pub theta: f64,
     pub sigma: f64,
-    pub frames: usize,
-    pub tp: u64,
-    pub fp: u64,
-    #[serde(rename = "fn")]
-    pub fn_: u64,
-    pub precision: f64,
-    pub recall: f64,
-    pub f1: f64,
+    #[serde(flatten)]
+    pub scores: Scores,
 }
 
 /// Evaluates all 48 configurations on every prepared pair; `base` supplies
@@ -47,13 +42,7 @@ pub fn sweep(prepared: &[PreparedPair], base: &Config, progress: &indicatif::Pro
                 metric: metric.to_string(),
                 theta,
                 sigma,
-                frames: r.frames,
-                tp: r.tp,
-                fp: r.fp,
-                fn_: r.fn_,
-                precision: r.precision,
-                recall: r.recall,
-                f1: r.f1,
+                scores: r.scores,
             }
         })
         .collect();
@@ -67,7 +56,7 @@ pub fn best_per_pair(rows: &[GridRow]) -> Vec<GridRow> {
     let mut best: Vec<GridRow> = Vec::new();
     for r in rows {
         match best.iter_mut().find(|b| b.pair == r.pair) {
-            Some(b) if r.f1 > b.f1 => *b = r.clone(),
+            Some(b) if r.scores.f1 > b.scores.f1 => *b = r.clone(),
             Some(_) => {}
             None => best.push(r.clone()),
         }
@@ -87,13 +76,13 @@ pub fn table2_markdown(best: &[GridRow], title: &str) -> String {
             "| {},{} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.pair[0],
             r.pair[1],
-            100.0 * r.precision,
-            100.0 * r.recall,
-            100.0 * r.f1,
+            100.0 * r.scores.precision,
+            100.0 * r.scores.recall,
+            100.0 * r.scores.f1,
             r.theta,
             r.sigma,
             r.metric,
-            r.frames,
+            r.scores.frames,
             f(p.map(|p| p.precision)),
             f(p.map(|p| p.recall)),
             f(p.map(|p| p.f1)),
@@ -111,7 +100,7 @@ pub fn table2_csv(best: &[GridRow]) -> String {
         let opt = |v: Option<String>| v.unwrap_or_default();
         s.push_str(&format!(
             "{},{},{:.6},{:.6},{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            r.pair[0], r.pair[1], r.precision, r.recall, r.f1, r.theta, r.sigma, r.metric, r.frames, r.tp, r.fp, r.fn_,
+            r.pair[0], r.pair[1], r.scores.precision, r.scores.recall, r.scores.f1, r.theta, r.sigma, r.metric, r.scores.frames, r.scores.tp, r.scores.fp, r.scores.fn_,
             opt(p.map(|p| format!("{:.4}", p.precision / 100.0))),
             opt(p.map(|p| format!("{:.4}", p.recall / 100.0))),
             opt(p.map(|p| format!("{:.4}", p.f1 / 100.0))),
@@ -129,7 +118,7 @@ pub fn grid_csv(rows: &[GridRow]) -> String {
     for r in rows {
         s.push_str(&format!(
             "{},{},{},{},{},{},{},{},{},{:.6},{:.6},{:.6}\n",
-            r.pair[0], r.pair[1], r.metric, r.theta, r.sigma, r.frames, r.tp, r.fp, r.fn_, r.precision, r.recall, r.f1
+            r.pair[0], r.pair[1], r.metric, r.theta, r.sigma, r.scores.frames, r.scores.tp, r.scores.fp, r.scores.fn_, r.scores.precision, r.scores.recall, r.scores.f1
         ));
     }
     s
@@ -140,7 +129,8 @@ mod tests {
     use super::*;
 
     fn row(pair: [usize; 2], metric: &str, theta: f64, f1: f64) -> GridRow {
-        GridRow { pair, metric: metric.into(), theta, sigma: 0.0, frames: 1, tp: 0, fp: 0, fn_: 0, precision: f1, recall: f1, f1 }
+        let scores = Scores { frames: 1, tp: 0, fp: 0, fn_: 0, precision: f1, recall: f1, f1 };
+        GridRow { pair, metric: metric.into(), theta, sigma: 0.0, scores }
     }
 
     #[test]
