@@ -9,7 +9,8 @@
 use std::time::Instant;
 
 use candle_core::{Device, Tensor};
-use mvassoc_matchers::loftr::{conv, Loftr, LoftrConfig};
+use mvassoc_matchers::conv;
+use mvassoc_matchers::loftr::{Loftr, LoftrConfig};
 
 fn best_of(n: usize, mut f: impl FnMut()) -> f64 {
     (0..n)

@@ -6,6 +6,7 @@
 
 use std::fmt;
 
+pub mod conv;
 pub mod loftr;
 pub mod draw;
 pub mod weights;

@@ -5,7 +5,7 @@
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::conv;
+use crate::conv;
 
 /// `nn.BatchNorm2d` in eval mode.
 #[derive(Clone, Debug)]

@@ -185,7 +185,7 @@ macro_rules! dispatch {
     };
 }
 
-use super::conv::simd_level;
+use crate::conv::simd_level;
 
 dispatch!(vmax, max_body, (v: &[f32]) -> f32);
 dispatch!(col_max, col_max_body, (cm: &mut [f32], row: &[f32]) -> ());

@@ -60,7 +60,6 @@
 pub mod backbone;
 pub mod coarse_matching;
 pub mod config;
-pub mod conv;
 pub mod fine_matching;
 pub mod fine_preprocess;
 pub mod position_encoding;
@@ -76,6 +75,7 @@ use candle_nn::VarBuilder;
 pub use config::LoftrConfig;
 
 use crate::{filter_for_boxes, BoxesAB, Correspondence, GrayImage, Mask, MatchError, Matcher};
+use crate::conv;
 use backbone::{CoarseOut, ResNetFpn82};
 use coarse_matching::CoarseMatch;
 use fine_preprocess::{FineMap, FinePreprocess};

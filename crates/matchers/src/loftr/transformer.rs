@@ -9,7 +9,7 @@
 use candle_core::{Result, Tensor, D};
 use candle_nn::VarBuilder;
 
-use super::conv::{gemm_rowmajor, gemm_strided, simd_dispatch, with_slice};
+use crate::conv::{gemm_rowmajor, gemm_strided, simd_dispatch, with_slice};
 
 fn linear_nobias(x: &Tensor, w: &Tensor) -> Result<Tensor> {
     // x: (N, L, Cin), w: (Cout, Cin)

@@ -12,6 +12,7 @@ use candle_core::{DType, Device, Tensor, D};
 use candle_nn::VarBuilder;
 
 use super::ops::{linear_resize_matrix, Planes};
+use crate::conv;
 
 const BN_EPS: f64 = 1e-5;
 
@@ -22,13 +23,12 @@ struct Conv {
     stride: usize,
     padding: usize,
     relu: bool,
-    /// CPU path: `(c_out, c_in * k * k + 1)`, the flattened kernel with the bias
-    /// as its last column (multiplied by a row of ones in the im2col matrix).
-    wmat: Option<Tensor>,
+    /// CPU path for the other layers: the crate's im2col + GEMM convolution with the
+    /// bias (and ReLU) fused into its output pass, as `(scale 1, shift bias)`.
+    fused: Option<(Vec<f32>, Vec<f32>)>,
     /// CPU path for few-channel 3x3 layers: flattened kernel and bias for the
     /// direct convolution.
     direct: Option<(Vec<f32>, Vec<f32>)>,
-    k: usize,
 }
 
 /// 3x3 layers with at most this many `c_in * c_out` use the direct convolution
@@ -315,43 +315,6 @@ fn with_cpu_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Option<R> {
     }
 }
 
-/// im2col for a `k x k` convolution (padding `pad`, stride `s`) of a
-/// `(c, h, w)` input, plus a trailing row of ones for the bias:
-/// `(c * k * k + 1, ho * wo)`, row `ci * k * k + ky * k + kx`.
-fn im2col(x: &[f32], c: usize, h: usize, w: usize, k: usize, s: usize, pad: usize, ho: usize, wo: usize) -> Vec<f32> {
-    use rayon::prelude::*;
-    let n = ho * wo;
-    let rows = c * k * k;
-    let mut col = vec![0f32; (rows + 1) * n];
-    col[rows * n..].iter_mut().for_each(|v| *v = 1.0);
-    col[..rows * n].par_chunks_mut(n).enumerate().for_each(|(r, dst)| {
-        let ci = r / (k * k);
-        let ky = (r / k) % k;
-        let kx = r % k;
-        let plane = &x[ci * h * w..(ci + 1) * h * w];
-        for oy in 0..ho {
-            let iy = (oy * s + ky) as isize - pad as isize;
-            if iy < 0 || iy >= h as isize {
-                continue;
-            }
-            let src = &plane[iy as usize * w..(iy as usize + 1) * w];
-            let d = &mut dst[oy * wo..(oy + 1) * wo];
-            // valid ox: 0 <= ox * s + kx - pad < w
-            let lo = pad.saturating_sub(kx).div_ceil(s);
-            let hi = (w + pad - kx).div_ceil(s).min(wo);
-            if s == 1 {
-                let a = lo + kx - pad;
-                d[lo..hi].copy_from_slice(&src[a..a + (hi - lo)]);
-            } else {
-                for (ox, dv) in d.iter_mut().enumerate().take(hi).skip(lo) {
-                    *dv = src[ox * s + kx - pad];
-                }
-            }
-        }
-    });
-    col
-}
-
 impl Conv {
     /// `BasicLayer` (`model.py`): conv without bias, BatchNorm2d(affine=False), ReLU.
     fn basic(vb: &VarBuilder, prefix: &str, cin: usize, cout: usize, k: usize, stride: usize, padding: usize) -> candle_core::Result<Self> {
@@ -372,9 +335,9 @@ impl Conv {
     }
 
     fn finish(w: Tensor, b: Tensor, k: usize, stride: usize, padding: usize, relu: bool) -> candle_core::Result<Self> {
-        let wmat = if w.device().is_cpu() {
-            let cout = w.dim(0)?;
-            Some(Tensor::cat(&[w.reshape((cout, ()))?, b.reshape((cout, 1))?], 1)?.contiguous()?)
+        let fused = if w.device().is_cpu() {
+            let bias = b.flatten_all()?.to_vec1::<f32>()?;
+            Some((vec![1.0; bias.len()], bias))
         } else {
             None
         };
@@ -384,7 +347,7 @@ impl Conv {
         } else {
             None
         };
-        Ok(Self { w, b, stride, padding, relu, wmat, direct, k })
+        Ok(Self { w, b, stride, padding, relu, fused, direct })
     }
 
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
@@ -395,18 +358,12 @@ impl Conv {
                 return Tensor::from_vec(y, (1, bias.len(), ho, wo), x.device());
             }
         }
-        if let Some(wmat) = &self.wmat {
-            // CPU: im2col + one GEMM (bias folded in), measurably faster than
-            // candle's generic conv2d for these small-channel layers.
-            let (_, c, h, w) = x.dims4()?;
-            let (k, s, p) = (self.k, self.stride, self.padding);
-            let (ho, wo) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
-            if let Some(col) = with_cpu_slice(x, |xs| im2col(xs, c, h, w, k, s, p, ho, wo)) {
-                let col = Tensor::from_vec(col, (c * k * k + 1, ho * wo), x.device())?;
-                let y = wmat.matmul(&col)?;
-                let y = if self.relu { y.relu()? } else { y };
-                return y.reshape((1, (), ho, wo));
-            }
+        if let Some((ones, bias)) = &self.fused {
+            // CPU: im2col + GEMM with bias and ReLU in the output pass (crate::conv),
+            // measurably faster than candle's generic conv2d for these layers.
+            let act = if self.relu { conv::Act::Relu } else { conv::Act::None };
+            let ep = conv::Epilogue { bn: Some((ones, bias)), residual: None, act };
+            return conv::conv2d_fused(x, &self.w, self.padding, self.stride, &ep);
         }
         let y = x.conv2d(&self.w, self.padding, self.stride, 1, 1)?.broadcast_add(&self.b)?;
         if self.relu {
@@ -638,12 +595,10 @@ mod tests {
         let (got, _, _) = conv3x3_direct(&xs, cin, h, w, &wr, &bs, s, false);
         let d = want.iter().zip(&got).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
         assert!(d < 1e-3, "cin {cin} cout {cout} {h}x{w} stride {s}: {d}");
-        // im2col + GEMM path
-        let col = im2col(&xs, cin, h, w, 3, s, 1, (h - 1) / s + 1, (w - 1) / s + 1);
-        let n = ((h - 1) / s + 1) * ((w - 1) / s + 1);
-        let col = Tensor::from_vec(col, (cin * 9 + 1, n), &dev).unwrap();
-        let wm = Tensor::cat(&[k.reshape((cout, ())).unwrap(), b.reshape((cout, 1)).unwrap()], 1).unwrap();
-        let got2 = wm.matmul(&col).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        // im2col + GEMM path (crate::conv, bias in the epilogue)
+        let ones = vec![1f32; cout];
+        let ep = conv::Epilogue { bn: Some((&ones, &bs)), residual: None, act: conv::Act::None };
+        let got2 = conv::conv2d_fused(&x, &k, 1, s, &ep).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
         let d2 = want.iter().zip(&got2).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
         assert!(d2 < 1e-3, "im2col: {d2}");
     }

@@ -1,7 +1,9 @@
-//! Low-level kernels shared by the LoFTR parts: 2-D convolution and the FPN's
-//! `F.interpolate(scale_factor=2, mode="bilinear", align_corners=True)` followed by a crop to the
-//! skip connection's size (kornia's `ResNetFPN_8_2.forward`).
-
+//! CPU convolution kernels shared by the matchers: im2col + GEMM with BatchNorm (or bias),
+//! residual and activation fused into the output pass, Winograd F(2x2, 3x3) for 3x3
+//! stride-1 layers, span-restricted variants that compute only some outputs ([`Spans`]),
+//! and the FPN's `F.interpolate(scale_factor=2, mode="bilinear", align_corners=True)`
+//! followed by a crop (kornia's `ResNetFPN_8_2.forward`). Hand-written because candle 0.11's
+//! CPU conv2d reached ~50 GFLOP/s here against ~220 for these (BENCHMARKS.md, "LoFTR").
 use candle_core::{Result, Tensor};
 
 /// What follows the convolution, fused into its output pass (same arithmetic order as
@@ -83,7 +85,7 @@ macro_rules! simd_dispatch {
             unsafe fn mid<F: FnOnce()>(g: F) {
                 g()
             }
-            match $crate::loftr::conv::simd_level() {
+            match $crate::conv::simd_level() {
                 2 => unsafe { wide(|| $f($($a),*)) },
                 1 => unsafe { mid(|| $f($($a),*)) },
                 _ => $f($($a),*),

@@ -1,7 +1,8 @@
-//! The LoFTR convolution kernel against candle's conv2d.
+//! The crate's CPU convolution kernels (im2col GEMM, Winograd, span-restricted) against
+//! candle's conv2d and against each other.
 
 use candle_core::{Device, Tensor};
-use mvassoc_matchers::loftr::conv;
+use mvassoc_matchers::conv;
 
 #[test]
 fn im2col_conv_matches_candle() {
