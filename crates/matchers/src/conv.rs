@@ -4,6 +4,10 @@
 //! and the FPN's `F.interpolate(scale_factor=2, mode="bilinear", align_corners=True)`
 //! followed by a crop (kornia's `ResNetFPN_8_2.forward`). Hand-written because candle 0.11's
 //! CPU conv2d reached ~50 GFLOP/s here against ~220 for these (BENCHMARKS.md, "LoFTR").
+//!
+//! Tuning knobs for measurements (environment): `MVASSOC_CONV_COLBUF` (bytes of im2col
+//! columns per strip, default 2 MiB) and `MVASSOC_WINOGRAD_TILES` (tiles per Winograd job,
+//! default 192); `cargo bench -p mvassoc-matchers --bench loftr_layers` shows their effect.
 use candle_core::{Result, Tensor};
 
 /// What follows the convolution, fused into its output pass (same arithmetic order as
@@ -228,8 +232,8 @@ pub fn conv2d_fused_spans(
     }
     let kk = cin * k * k;
     let direct = k == 1 && stride == 1 && padding == 0;
-    // ~2 MB of columns per strip
-    let budget: usize = std::env::var("LOFTR_COLBUF").ok().and_then(|v| v.parse().ok()).unwrap_or(512usize << 10);
+    // ~2 MiB of columns per strip (512 Ki floats)
+    let budget: usize = std::env::var("MVASSOC_CONV_COLBUF").ok().and_then(|v| v.parse().ok()).unwrap_or(512usize << 10);
     let rows_per = if spans.is_some() { 1 } else { (budget / (kk * ow).max(1)).clamp(1, oh) };
     // strips: (batch, first row, last row + 1, first column, last column + 1)
     let strips: Vec<(usize, usize, usize, usize, usize)> = (0..b)
@@ -650,7 +654,7 @@ pub fn conv3x3_winograd_spans(
         })
         .collect();
     // tiles per job (a tile row is split into chunks)
-    let chunk: usize = std::env::var("LOFTR_WG_CHUNK").ok().and_then(|v| v.parse().ok()).unwrap_or(192);
+    let chunk: usize = std::env::var("MVASSOC_WINOGRAD_TILES").ok().and_then(|v| v.parse().ok()).unwrap_or(192);
     let jobs: Vec<(usize, usize, usize, usize)> = (0..b)
         .flat_map(|bi| {
             let tiles = &tiles;
