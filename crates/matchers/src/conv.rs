@@ -5,8 +5,8 @@
 //! followed by a crop (kornia's `ResNetFPN_8_2.forward`). Hand-written because candle 0.11's
 //! CPU conv2d reached ~50 GFLOP/s here against ~220 for these (BENCHMARKS.md, "LoFTR").
 //!
-//! Tuning knobs for measurements (environment): `MVASSOC_CONV_COLBUF` (bytes of im2col
-//! columns per strip, default 2 MiB) and `MVASSOC_WINOGRAD_TILES` (tiles per Winograd job,
+//! Tuning knobs for measurements (environment): `MVASSOC_CONV_COLBUF` (f32 values of im2col
+//! columns per strip, default 524288 = 2 MiB) and `MVASSOC_WINOGRAD_TILES` (tiles per Winograd job,
 //! default 192); `cargo bench -p mvassoc-matchers --bench loftr_layers` shows their effect.
 use candle_core::{Result, Tensor};
 
