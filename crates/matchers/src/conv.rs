@@ -8,6 +8,7 @@
 //! Tuning knobs for measurements (environment): `MVASSOC_CONV_COLBUF` (f32 values of im2col
 //! columns per strip, default 524288 = 2 MiB) and `MVASSOC_WINOGRAD_TILES` (tiles per Winograd job,
 //! default 192); `cargo bench -p mvassoc-matchers --bench loftr_layers` shows their effect.
+
 use candle_core::{Result, Tensor};
 
 /// What follows the convolution, fused into its output pass (same arithmetic order as
