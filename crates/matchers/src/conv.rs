@@ -540,7 +540,6 @@ fn wg_input(
     ix0: isize,
     nt: usize,
     eo: &mut [f32],
-    hs: &mut [f32],
     vbuf: &mut [f32],
     ci: usize,
     cin: usize,
@@ -574,7 +573,6 @@ fn wg_input(
         }
     }
     // vertical transform (B^T over the 4 rows) on the even and the odd columns, in place
-    let _ = hs;
     for par in 0..2 {
         let at = |r: usize| (2 * r + par) * n1;
         let (r0, rest) = eo[at(0)..].split_at_mut(2 * n1);
@@ -669,10 +667,10 @@ pub fn conv3x3_winograd_spans(
     with_slice(x, |xv| with_opt_slice(ep.residual, b * cout * oh * ow, |res| {
         let op = SendPtr(out.as_mut_ptr());
         jobs.par_iter().for_each_init(
-            || (vec![0f32; 16 * cin * chunk], vec![0f32; 16 * cout * chunk], vec![0f32; 8 * (chunk + 1)], vec![0f32; 4 * chunk]),
-            |(vbuf, mbuf, eo, hs), &job| {
+            || (vec![0f32; 16 * cin * chunk], vec![0f32; 16 * cout * chunk], vec![0f32; 8 * (chunk + 1)], vec![0f32; 2 * chunk]),
+            |(vbuf, mbuf, eo, ybuf), &job| {
                 let ctx = WgCtx { xv, u, res, ep, op, cin, cout, h, wd, oh, ow, padding };
-                simd_dispatch!(wg_job(&ctx, vbuf, mbuf, eo, hs, job));
+                simd_dispatch!(wg_job(&ctx, vbuf, mbuf, eo, ybuf, job));
             },
         );
         Ok(())
@@ -696,77 +694,58 @@ struct WgCtx<'a> {
     padding: usize,
 }
 
-/// One Winograd job: tiles `t0..t0 + nt` of tile row `ty` of image `bi`.
+/// One Winograd job: tiles `t0..t0 + nt` of tile row `ty` of image `bi`. Scratch: `vbuf`
+/// (16 x Cin x nt transformed inputs), `mbuf` (16 x Cout x nt products), `eo` (even/odd
+/// input columns), `ybuf` (2 x nt outputs of one row).
 #[inline(always)]
-fn wg_job(c: &WgCtx, vbuf: &mut [f32], mbuf: &mut [f32], eo: &mut [f32], hs: &mut [f32], (bi, ty, t0, nt): (usize, usize, usize, usize)) {
+fn wg_job(c: &WgCtx, vbuf: &mut [f32], mbuf: &mut [f32], eo: &mut [f32], ybuf: &mut [f32], (bi, ty, t0, nt): (usize, usize, usize, usize)) {
     let WgCtx { xv, u, res, ep, op, cin, cout, h, wd, oh, ow, padding } = *c;
     let xb = &xv[bi * cin * h * wd..(bi + 1) * cin * h * wd];
-                    let iy0 = (2 * ty) as isize - padding as isize;
-                    let ix0 = (2 * t0) as isize - padding as isize;
-                    for ci in 0..cin {
-                        let plane = &xb[ci * h * wd..(ci + 1) * h * wd];
-                        wg_input(plane, h, wd, iy0, ix0, nt, eo, hs, vbuf, ci, cin);
-                    }
-                    // 16 GEMMs: M[p] (Cout, nt) = U[p] (Cout, Cin) @ V[p] (Cin, nt)
-                    for p in 0..16 {
-                        unsafe {
-                            gemm_rowmajor(
-                                cout,
-                                nt,
-                                cin,
-                                mbuf.as_mut_ptr().add(p * cout * nt),
-                                nt,
-                                u.as_ptr().add(p * cout * cin),
-                                cin,
-                                vbuf.as_ptr().add(p * cin * nt),
-                                nt,
-                            )
-                        };
-                    }
-                    // output transform Y = A^T M A (vectorised across tiles), epilogue, store
-                    let plane_sz = oh * ow;
-                    let (y, rest) = hs.split_at_mut(2 * nt);
-                    let _ = rest;
-                    let x0 = 2 * t0;
-                    let x1 = (2 * (t0 + nt)).min(ow);
-                    for co in 0..cout {
-                        let base = (bi * cout + co) * plane_sz;
-                        for r in 0..2 {
-                            let oy = 2 * ty + r;
-                            if oy >= oh {
-                                continue;
-                            }
-                            // A^T over rows (r = 0: m0 + m1 + m2; r = 1: m1 - m2 - m3, per column q),
-                            // then over columns
-                            let (ye, yo) = y.split_at_mut(nt);
-                            let (ye, yo) = (&mut ye[..nt], &mut yo[..nt]);
-                            let ms: [&[f32]; 16] = std::array::from_fn(|p| &mbuf[(p * cout + co) * nt..(p * cout + co + 1) * nt]);
-                            let (p0, p1, p2) = if r == 0 { (0, 4, 8) } else { (4, 8, 12) };
-                            let s2 = if r == 0 { 1.0 } else { -1.0 };
-                            let [a0, a1, a2] = [&ms[p0..p0 + 4], &ms[p1..p1 + 4], &ms[p2..p2 + 4]];
-                            for t in 0..nt {
-                                // r = 0: a0 + a1 + a2; r = 1: a0 - a1 - a2 (a0 = m1, a1 = m2, a2 = m3)
-                                let c = |q: usize| {
-                                    let (x0, x1, x2) = (a0[q][t], a1[q][t], a2[q][t]);
-                                    if s2 > 0.0 { x0 + x1 + x2 } else { x0 - x1 - x2 }
-                                };
-                                let (c0, c1, c2, c3) = (c(0), c(1), c(2), c(3));
-                                ye[t] = c0 + c1 + c2;
-                                yo[t] = c1 - c2 - c3;
-                            }
-                            let seg = unsafe { std::slice::from_raw_parts_mut(op.0.add(base + oy * ow + x0), x1 - x0) };
-                            let mut pairs = seg.chunks_exact_mut(2);
-                            for (t, pr) in (&mut pairs).enumerate() {
-                                pr[0] = ye[t];
-                                pr[1] = yo[t];
-                            }
-                            if let [last] = pairs.into_remainder() {
-                                *last = ye[(x1 - x0) / 2];
-                            }
-                            let rr = res.map(|rr| &rr[base + oy * ow + x0..base + oy * ow + x1]);
-                            epilogue(seg, ep.bn.map(|(a, c)| (a[co], c[co])), rr, ep.act);
-                        }
-                    }
+    let iy0 = (2 * ty) as isize - padding as isize;
+    let ix0 = (2 * t0) as isize - padding as isize;
+    for ci in 0..cin {
+        wg_input(&xb[ci * h * wd..(ci + 1) * h * wd], h, wd, iy0, ix0, nt, eo, vbuf, ci, cin);
+    }
+    // 16 GEMMs: M[p] (Cout, nt) = U[p] (Cout, Cin) @ V[p] (Cin, nt)
+    for p in 0..16 {
+        unsafe {
+            gemm_rowmajor(cout, nt, cin, mbuf.as_mut_ptr().add(p * cout * nt), nt, u.as_ptr().add(p * cout * cin), cin, vbuf.as_ptr().add(p * cin * nt), nt)
+        };
+    }
+    // output transform Y = A^T M A (vectorised across tiles), epilogue, store
+    let (ye, yo) = ybuf[..2 * nt].split_at_mut(nt);
+    let (x0, x1) = (2 * t0, (2 * (t0 + nt)).min(ow));
+    for co in 0..cout {
+        let base = (bi * cout + co) * oh * ow;
+        let ms: [&[f32]; 16] = std::array::from_fn(|p| &mbuf[(p * cout + co) * nt..(p * cout + co + 1) * nt]);
+        for r in 0..2 {
+            let oy = 2 * ty + r;
+            if oy >= oh {
+                continue;
+            }
+            // A^T over the rows a of M: output row 0 = m0 + m1 + m2, row 1 = m1 - m2 - m3 (per
+            // column q); then the same over the columns
+            let [a0, a1, a2] = if r == 0 { [&ms[0..4], &ms[4..8], &ms[8..12]] } else { [&ms[4..8], &ms[8..12], &ms[12..16]] };
+            let plus = r == 0;
+            for t in 0..nt {
+                let col = |q: usize| if plus { a0[q][t] + a1[q][t] + a2[q][t] } else { a0[q][t] - a1[q][t] - a2[q][t] };
+                let (c0, c1, c2, c3) = (col(0), col(1), col(2), col(3));
+                ye[t] = c0 + c1 + c2;
+                yo[t] = c1 - c2 - c3;
+            }
+            let off = base + oy * ow + x0;
+            let seg = unsafe { std::slice::from_raw_parts_mut(op.0.add(off), x1 - x0) };
+            let mut pairs = seg.chunks_exact_mut(2);
+            for (t, pr) in (&mut pairs).enumerate() {
+                pr[0] = ye[t];
+                pr[1] = yo[t];
+            }
+            if let [last] = pairs.into_remainder() {
+                *last = ye[(x1 - x0) / 2];
+            }
+            epilogue(seg, ep.bn.map(|(a, c)| (a[co], c[co])), res.map(|rr| &rr[off..off + (x1 - x0)]), ep.act);
+        }
+    }
 }
 
 /// `y * scale + shift`, `+ residual`, activation, in PyTorch's order, over one output segment.

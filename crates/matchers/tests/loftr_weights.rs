@@ -59,7 +59,7 @@ fn plain_and_lightning_checkpoints_load() {
     // a Lightning file that also pickles a custom object: a clear error naming the converter
     let o = dir().join("loftr_random_lightning_objects.ckpt");
     {
-        let MatchError::Weights(msg) = read_checkpoint(&o).err().expect("must fail") else { panic!() };
+        let MatchError::Weights(msg) = read_checkpoint(&o).expect_err("must fail") else { panic!() };
         eprintln!("{msg}");
         assert!(msg.contains("tools/loftr_convert_ckpt.py") && !msg.contains('\n'), "{msg}");
     }

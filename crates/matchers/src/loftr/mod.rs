@@ -316,6 +316,10 @@ pub fn cells_in_boxes(boxes: &[[f32; 4]], hc: usize, wc: usize) -> Vec<bool> {
         .collect()
 }
 
+/// One image's backbone outputs in [`Loftr::run`]: the coarse map, the ResNet maps (kept when
+/// the fine branch runs on regions later), the whole fine map, and the fine map for a trace.
+type Side = (Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>);
+
 pub fn coarse_len(n: usize) -> usize {
     n.div_ceil(8)
 }
@@ -404,7 +408,7 @@ impl Loftr {
         // With masks, the ResNet runs only on the receptive field of the unmasked cells grown by
         // FINE_MARGIN cells (what the fine branch reads around a matched cell): kornia computes
         // everything and then ignores the masked cells, so the values used are the same.
-        let side = |img: &Tensor, cm: Option<&Vec<bool>>, margin_boxes: Option<&[[f32; 4]]>| -> Result<(Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>), MatchError> {
+        let side = |img: &Tensor, cm: Option<&Vec<bool>>, margin_boxes: Option<&[[f32; 4]]>| -> Result<Side, MatchError> {
             let c = match cm {
                 Some(cm) => {
                     let (_, _, h, w) = img.dims4()?;
@@ -527,7 +531,7 @@ impl Loftr {
         let ix1 = Tensor::from_vec(matches.iter().map(|m| rm1[m.j]).collect::<Vec<_>>(), matches.len(), &self.device)?;
         let (fw0, fw1) = p.fine_preprocess.forward(&w0, &w1, &f0.index_select(&ix0, 0)?, &f1.index_select(&ix1, 0)?)?;
         let (fw0, fw1) = p.loftr_fine.forward(&fw0, &fw1)?;
-        if let Some(t) = trace.as_deref_mut() {
+        if let Some(t) = trace {
             t.fine_tr = Some((fw0.clone(), fw1.clone()));
         }
         let (offs, stds) = fine_matching::fine_offsets(&fw0, &fw1)?;

@@ -240,7 +240,9 @@ fn mutual_nn(dev: &Device, f0: &[f32], n0: usize, f1: &[f32], n1: usize, min_sim
 fn row_col_argmax(sim: &[f32], n0: usize, n1: usize) -> (Vec<usize>, Vec<f32>, Vec<usize>) {
     use rayon::prelude::*;
     let chunk = n0.div_ceil(rayon::current_num_threads().max(1) * 4).max(1);
-    let parts: Vec<(Vec<usize>, Vec<f32>, Vec<f32>, Vec<usize>)> = sim
+    // per chunk of rows: row arg-max, row max, column max, column arg-max
+    type Part = (Vec<usize>, Vec<f32>, Vec<f32>, Vec<usize>);
+    let parts: Vec<Part> = sim
         .par_chunks(chunk * n1)
         .enumerate()
         .map(|(ci, rows)| {
@@ -408,10 +410,10 @@ impl XFeat {
             let inv = (1.0 / s) as f32;
             let xs = ops::resize_bilinear(&x, oh, ow, inv, inv);
             let sf = s as f32;
-            let keep = |px: f32, py: f32| mask.map_or(true, |m| m.contains(px / sf, py / sf));
+            let keep = |px: f32, py: f32| mask.is_none_or(|m| m.contains(px / sf, py / sf));
             let (kps, desc) = self.extract_dense(&xs, (top_k as f64 * frac) as usize, &keep)?;
             out.keypoints.extend(kps.iter().map(|p| [p[0] / sf, p[1] / sf]));
-            out.scales.extend(std::iter::repeat(inv).take(kps.len()));
+            out.scales.extend(std::iter::repeat_n(inv, kps.len()));
             out.descriptors.extend_from_slice(&desc);
         }
         Ok(out)

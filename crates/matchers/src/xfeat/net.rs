@@ -489,7 +489,7 @@ impl XFeatNet {
     /// `XFeatModel.forward` for one grayscale image given as a plane of values
     /// in [0, 1] whose sides are multiples of 32 (the caller pre-processes).
     pub fn forward(&self, img: &Planes) -> candle_core::Result<NetOutput> {
-        assert!(img.c == 1 && img.h % 32 == 0 && img.w % 32 == 0);
+        assert!(img.c == 1 && img.h.is_multiple_of(32) && img.w.is_multiple_of(32));
         // InstanceNorm2d(1) (no affine, biased variance, eps 1e-5), on the host.
         let n = img.data.len() as f64;
         let mean = img.data.iter().map(|&v| v as f64).sum::<f64>() / n;
