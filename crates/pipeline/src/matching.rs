@@ -44,9 +44,12 @@ fn geometry_stamp(g: &PairGeometry, size: ImageSize) -> String {
     format!("{size}|h={}|masks=overlap|calib={}", g.plane_height, &hex(&calib)[..16])
 }
 
+/// Boxes `[x0, y0, x1, y1]` of view a and of view b of a pair.
+type PairBoxes = (Vec<[f32; 4]>, Vec<[f32; 4]>);
+
 /// The boxes of both views of a pair at working resolution, grown by half a pixel: a
 /// superset of where SPEC §1.5 counts a correspondence in a box (f32 here, f64 there).
-fn pair_boxes(ds: &Dataset, g: &PairGeometry, ann: &FrameAnnotations) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
+fn pair_boxes(ds: &Dataset, g: &PairGeometry, ann: &FrameAnnotations) -> PairBoxes {
     let resize = Resize::new(ds.description.native_size, g.cam_a.size);
     let grow = |c: CameraIndex| -> Vec<[f32; 4]> {
         boxes_at(ann, c, &resize)
@@ -83,7 +86,7 @@ pub fn match_all(
         .par_iter()
         .enumerate()
         .map(|(fi, &f)| -> Result<Vec<Vec<Correspondence>>> {
-            let boxes: Vec<Option<(Vec<[f32; 4]>, Vec<[f32; 4]>)>> =
+            let boxes: Vec<Option<PairBoxes>> =
                 pairs.iter().map(|g| annotations.map(|a| pair_boxes(ds, g, &a[fi]))).collect();
             let keys: Vec<CacheKey> = pairs
                 .iter()
