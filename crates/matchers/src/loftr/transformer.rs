@@ -186,9 +186,8 @@ impl EncoderLayer {
                 // pass 1: K, V over all source rows
                 let mut kf = vec![0f32; n * s * c];
                 let mut vv = vec![0f32; n * s * c];
-                let inv_s = 1.0 / s as f32;
                 kf.par_chunks_mut(ROWS * c).zip(vv.par_chunks_mut(ROWS * c)).enumerate().for_each(|(bi, (kb, vb))| {
-                    simd_dispatch!(kv_block(w, &sv[bi * ROWS * c..], kb, vb, c, inv_s))
+                    simd_dispatch!(kv_block(w, &sv[bi * ROWS * c..], kb, vb, c, s as f32))
                 });
                 // pass 2: KV (n, h, d, d) and ksum (n, h, d), partial sums over blocks of rows
                 let blk = 512usize;
@@ -267,14 +266,15 @@ struct QueryCtx<'a> {
 
 /// Pass 1 of [`EncoderLayer::forward_cpu`] on one block of source rows.
 #[inline(always)]
-fn kv_block(w: &CpuLayer, src: &[f32], kb: &mut [f32], vb: &mut [f32], c: usize, inv_s: f32) {
+fn kv_block(w: &CpuLayer, src: &[f32], kb: &mut [f32], vb: &mut [f32], c: usize, s_len: f32) {
+    // kornia: `values / v_length` (a division, as there)
     let rows = kb.len() / c;
     unsafe {
         gemm_rowmajor(rows, c, c, kb.as_mut_ptr(), c, src.as_ptr(), c, w.wk.as_ptr(), c);
         gemm_rowmajor(rows, c, c, vb.as_mut_ptr(), c, src.as_ptr(), c, w.wv.as_ptr(), c);
     }
     elu1(kb);
-    vb.iter_mut().for_each(|v| *v *= inv_s);
+    vb.iter_mut().for_each(|v| *v /= s_len);
 }
 
 /// Pass 3 of [`EncoderLayer::forward_cpu`] on query rows `r0..r1` of batch item `item`.
@@ -282,52 +282,51 @@ fn kv_block(w: &CpuLayer, src: &[f32], kb: &mut [f32], vb: &mut [f32], c: usize,
 #[inline(always)]
 fn query_block(ctx: &QueryCtx, q: &mut [f32], msg: &mut [f32], cat: &mut [f32], hid: &mut [f32], item: usize, r0: usize, r1: usize) {
     let QueryCtx { w, xv, kv, ks, out, h, d, c, l, s } = *ctx;
-    let op = out;
-let rows = r1 - r0;
-let xb = &xv[(item * l + r0) * c..(item * l + r1) * c];
-let (q, msg) = (&mut q[..rows * c], &mut msg[..rows * c]);
-unsafe { gemm_rowmajor(rows, c, c, q.as_mut_ptr(), c, xb.as_ptr(), c, w.wq.as_ptr(), c) };
-elu1(q);
-let kvi = &kv[item * h * d * d..(item + 1) * h * d * d];
-let ksi = &ks[item * h * d..(item + 1) * h * d];
-for hh in 0..h {
-    unsafe {
-        gemm_strided(
-            rows,
-            d,
-            d,
-            msg.as_mut_ptr().add(hh * d),
-            c,
-            (q.as_ptr().add(hh * d), c, 1),
-            (kvi.as_ptr().add(hh * d * d), d, 1),
-            false,
-        );
-    }
-}
-let sf = s as f32;
-for (qr, mr) in q.chunks_exact(c).zip(msg.chunks_exact_mut(c)) {
+    let rows = r1 - r0;
+    let xb = &xv[(item * l + r0) * c..(item * l + r1) * c];
+    let (q, msg) = (&mut q[..rows * c], &mut msg[..rows * c]);
+    unsafe { gemm_rowmajor(rows, c, c, q.as_mut_ptr(), c, xb.as_ptr(), c, w.wq.as_ptr(), c) };
+    elu1(q);
+    let kvi = &kv[item * h * d * d..(item + 1) * h * d * d];
+    let ksi = &ks[item * h * d..(item + 1) * h * d];
     for hh in 0..h {
-        let qs = &qr[hh * d..(hh + 1) * d];
-        let z = 1.0 / (qs.iter().zip(&ksi[hh * d..(hh + 1) * d]).map(|(a, b)| a * b).sum::<f32>() + 1e-6);
-        mr[hh * d..(hh + 1) * d].iter_mut().for_each(|v| *v = *v * z * sf);
+        unsafe {
+            gemm_strided(
+                rows,
+                d,
+                d,
+                msg.as_mut_ptr().add(hh * d),
+                c,
+                (q.as_ptr().add(hh * d), c, 1),
+                (kvi.as_ptr().add(hh * d * d), d, 1),
+                false,
+            );
+        }
     }
-}
-// merge, norm1 -> second half of [x, msg]
-let cat = &mut cat[..rows * 2 * c];
-for (cr, xr) in cat.chunks_exact_mut(2 * c).zip(xb.chunks_exact(c)) {
-    cr[..c].copy_from_slice(xr);
-}
-unsafe { gemm_rowmajor(rows, c, c, cat.as_mut_ptr().add(c), 2 * c, msg.as_ptr(), c, w.wm.as_ptr(), c) };
-for cr in cat.chunks_exact_mut(2 * c) {
-    layer_norm_rows(&mut cr[c..], c, &w.n1.0, &w.n1.1);
-}
-let hid = &mut hid[..rows * 2 * c];
-unsafe { gemm_rowmajor(rows, 2 * c, 2 * c, hid.as_mut_ptr(), 2 * c, cat.as_ptr(), 2 * c, w.w0.as_ptr(), 2 * c) };
-hid.iter_mut().for_each(|v| *v = v.max(0.0));
-let dst = unsafe { std::slice::from_raw_parts_mut(op.0.add((item * l + r0) * c), rows * c) };
-unsafe { gemm_rowmajor(rows, c, 2 * c, dst.as_mut_ptr(), c, hid.as_ptr(), 2 * c, w.w2.as_ptr(), c) };
-layer_norm_rows(dst, c, &w.n2.0, &w.n2.1);
-dst.iter_mut().zip(xb).for_each(|(v, &xx)| *v += xx);
+    let sf = s as f32;
+    for (qr, mr) in q.chunks_exact(c).zip(msg.chunks_exact_mut(c)) {
+        for hh in 0..h {
+            let qs = &qr[hh * d..(hh + 1) * d];
+            let z = 1.0 / (qs.iter().zip(&ksi[hh * d..(hh + 1) * d]).map(|(a, b)| a * b).sum::<f32>() + 1e-6);
+            mr[hh * d..(hh + 1) * d].iter_mut().for_each(|v| *v = *v * z * sf);
+        }
+    }
+    // merge, norm1 -> second half of [x, msg]
+    let cat = &mut cat[..rows * 2 * c];
+    for (cr, xr) in cat.chunks_exact_mut(2 * c).zip(xb.chunks_exact(c)) {
+        cr[..c].copy_from_slice(xr);
+    }
+    unsafe { gemm_rowmajor(rows, c, c, cat.as_mut_ptr().add(c), 2 * c, msg.as_ptr(), c, w.wm.as_ptr(), c) };
+    for cr in cat.chunks_exact_mut(2 * c) {
+        layer_norm_rows(&mut cr[c..], c, &w.n1.0, &w.n1.1);
+    }
+    let hid = &mut hid[..rows * 2 * c];
+    unsafe { gemm_rowmajor(rows, 2 * c, 2 * c, hid.as_mut_ptr(), 2 * c, cat.as_ptr(), 2 * c, w.w0.as_ptr(), 2 * c) };
+    hid.iter_mut().for_each(|v| *v = v.max(0.0));
+    let dst = unsafe { std::slice::from_raw_parts_mut(out.0.add((item * l + r0) * c), rows * c) };
+    unsafe { gemm_rowmajor(rows, c, 2 * c, dst.as_mut_ptr(), c, hid.as_ptr(), 2 * c, w.w2.as_ptr(), c) };
+    layer_norm_rows(dst, c, &w.n2.0, &w.n2.1);
+    dst.iter_mut().zip(xb).for_each(|(v, &xx)| *v += xx);
 }
 
 struct SendOut(*mut f32);
