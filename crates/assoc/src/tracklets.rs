@@ -70,9 +70,9 @@ pub fn window_masses(
     let mut m = Masses::zeros(matches[t].n_a, matches[t].n_b);
     let lo = t.saturating_sub(window);
     let hi = (t + window).min(matches.len() - 1);
-    for s in lo..=hi {
+    for (s, frame) in matches.iter().enumerate().take(hi + 1).skip(lo) {
         let (ma, mb) = (tracks_a.map(s, t), tracks_b.map(s, t));
-        matches[s].add_masses(theta, sigma, &mut m, Some(&ma), Some(&mb));
+        frame.add_masses(theta, sigma, &mut m, Some(&ma), Some(&mb));
     }
     m
 }

@@ -71,9 +71,9 @@ fn ransac_homography_survives_thirty_percent_outliers() {
         }
         let n = src.len();
         assert!(n > 50, "pair ({a},{b}): {n} points");
-        for k in 0..n {
+        for d in dst.iter_mut() {
             if rng.random::<f64>() < 0.3 {
-                dst[k] = Pixel::new(rng.random_range(0.0..1280.0), rng.random_range(0.0..720.0));
+                *d = Pixel::new(rng.random_range(0.0..1280.0), rng.random_range(0.0..720.0));
             }
         }
         let fit = find_homography(&src, &dst, 10.0).unwrap();
