@@ -38,15 +38,7 @@ def prepare():
         src = np.float32([[0, 0], [w, 0], [w, h], [0, h]])
         dst = np.float32([[0.55 * w, 0.25 * h], [1.6 * w, 0.0 * h], [1.2 * w, 1.5 * h], [-0.05 * w, 1.0 * h]])
         hm = cv2.getPerspectiveTransform(src, dst).astype(np.float64)
-        ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
-        pts = np.stack([xs.ravel(), ys.ravel(), np.ones(w * h)])
-
-        def inside(hh):
-            q = hh @ pts
-            u, v = q[0] / q[2], q[1] / q[2]
-            return ((u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)).reshape(h, w)
-
-        m0, m1 = inside(hm), inside(np.linalg.inv(hm))
+        m0, m1 = lf.homography_overlap(w, h, hm)
         cv2.imwrite(f"{OUT}/mask_a_{w}x{h}.png", m0.astype(np.uint8) * 255)
         cv2.imwrite(f"{OUT}/mask_b_{w}x{h}.png", m1.astype(np.uint8) * 255)
         boxes = []

@@ -53,8 +53,9 @@ def make_pair(w, h):
     return img, warped, hm
 
 
-def overlap_masks(w, h, hm):
-    """Pixels of a whose homography image lies in b, and vice versa (like SPEC 1.3)."""
+def homography_overlap(w, h, hm):
+    """Pixels of a (w x h) whose image under `hm` lies in b, and pixels of b whose image under
+    the inverse lies in a (like SPEC 1.3)."""
     ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
     pts = np.stack([xs.ravel(), ys.ravel(), np.ones(w * h)])
 
@@ -63,8 +64,12 @@ def overlap_masks(w, h, hm):
         u, v = q[0] / q[2], q[1] / q[2]
         return ((u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)).reshape(h, w)
 
-    m0 = inside(hm)
-    m1 = inside(np.linalg.inv(hm))
+    return inside(hm), inside(np.linalg.inv(hm))
+
+
+def overlap_masks(w, h, hm):
+    """`homography_overlap` with a hole carved in as well."""
+    m0, m1 = homography_overlap(w, h, hm)
     # carve a hole as well, so that the mask is not a padding rectangle
     m0[h // 3 : h // 2, w // 4 : w // 3] = False
     return m0, m1

@@ -80,12 +80,23 @@ impl Conv {
         act: conv::Act,
         valid: bool,
     ) -> Result<Tensor> {
+        self.run(x, bn, residual, act, if valid { 0 } else { self.padding }, None)
+    }
+    /// The one place that picks the kernel (Winograd for 3x3 stride 1, else im2col GEMM).
+    fn run(
+        &self,
+        x: &Tensor,
+        bn: Option<&BatchNorm>,
+        residual: Option<&Tensor>,
+        act: conv::Act,
+        pad: usize,
+        spans: Option<&conv::Spans>,
+    ) -> Result<Tensor> {
         let ep = conv::Epilogue { bn: bn.map(|b| b.vecs()), residual, act };
-        let pad = if valid { 0 } else { self.padding };
         if let (Some(u), true) = (&self.winograd, use_winograd()) {
-            return conv::conv3x3_winograd(x, u, self.weight.dim(0)?, pad, &ep);
+            return conv::conv3x3_winograd_spans(x, u, self.weight.dim(0)?, pad, &ep, spans);
         }
-        conv::conv2d_fused(x, &self.weight, pad, self.stride, &ep)
+        conv::conv2d_fused_spans(x, &self.weight, pad, self.stride, &ep, spans)
     }
     fn k(&self) -> usize {
         self.weight.dims()[2]
@@ -113,11 +124,7 @@ impl Conv {
         act: conv::Act,
         spans: Option<&conv::Spans>,
     ) -> Result<Tensor> {
-        let ep = conv::Epilogue { bn: bn.map(|b| b.vecs()), residual, act };
-        if let (Some(u), true) = (&self.winograd, use_winograd()) {
-            return conv::conv3x3_winograd_spans(x, u, self.weight.dim(0)?, self.padding, &ep, spans);
-        }
-        conv::conv2d_fused_spans(x, &self.weight, self.padding, self.stride, &ep, spans)
+        self.run(x, bn, residual, act, self.padding, spans)
     }
 }
 
