@@ -47,6 +47,23 @@ impl Homography {
     pub fn inverse(&self) -> Option<Homography> {
         self.0.try_inverse().map(Homography::normalised)
     }
+    /// The 2x2 Jacobian of the mapping at `p` (how a small pixel step at `p`
+    /// moves its image); `None` where `p` maps to infinity. Used to carry a
+    /// pixel uncertainty of one view into the other.
+    pub fn jacobian(&self, p: &Pixel) -> Option<nalgebra::Matrix2<f64>> {
+        let m = &self.0;
+        let q = m * Vector3::new(p.x, p.y, 1.0);
+        if q.z.abs() < 1e-12 {
+            return None;
+        }
+        let (u, v, w) = (q.x / q.z, q.y / q.z, q.z);
+        Some(nalgebra::Matrix2::new(
+            (m[(0, 0)] - u * m[(2, 0)]) / w,
+            (m[(0, 1)] - u * m[(2, 1)]) / w,
+            (m[(1, 0)] - v * m[(2, 0)]) / w,
+            (m[(1, 1)] - v * m[(2, 1)]) / w,
+        ))
+    }
     /// The rows of the matrix, row-major.
     pub fn row_major(&self) -> [f64; 9] {
         let m = &self.0;
@@ -193,6 +210,59 @@ pub fn find_homography_with(
     Ok(HomographyFit { homography: h, inliers, inlier_count: count })
 }
 
+/// The least-squares homography `dst ~ H src` of weighted correspondences (a
+/// Hartley-normalised DLT whose rows are scaled by the square root of each
+/// weight): the refit step of iteratively re-weighted least squares. Entries
+/// with weight 0 are ignored; at least 4 must have a positive weight.
+pub fn fit_homography_weighted(src: &[Pixel], dst: &[Pixel], weights: &[f64]) -> Result<Homography, GeometryError> {
+    if src.len() != dst.len() || src.len() != weights.len() {
+        return Err(GeometryError::Degenerate(format!(
+            "{} source points, {} destination points and {} weights",
+            src.len(),
+            dst.len(),
+            weights.len()
+        )));
+    }
+    if weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
+        return Err(GeometryError::NonFinite("a weight is negative, NaN or infinite".into()));
+    }
+    let used: Vec<usize> = (0..src.len()).filter(|&k| weights[k] > 0.0).collect();
+    if used.len() < 4 {
+        return Err(GeometryError::Degenerate(format!("{} weighted correspondences; a homography needs at least 4", used.len())));
+    }
+    if used.iter().any(|&k| !(src[k].x.is_finite() && src[k].y.is_finite() && dst[k].x.is_finite() && dst[k].y.is_finite())) {
+        return Err(GeometryError::NonFinite("a correspondence has a NaN or infinite coordinate".into()));
+    }
+    let tn_src = Normaliser::of(used.iter().map(|&k| &src[k]))?;
+    let tn_dst = Normaliser::of(used.iter().map(|&k| &dst[k]))?;
+    if tn_src.is_collinear || tn_dst.is_collinear {
+        return Err(GeometryError::Degenerate("the points are collinear".into()));
+    }
+    let mut ata = M9::zeros();
+    for &k in &used {
+        let (x, y) = tn_src.apply(&src[k]);
+        let (u, v) = tn_dst.apply(&dst[k]);
+        accumulate_weighted(&mut ata, (x, y), (u, v), weights[k]);
+    }
+    let h = solve_normal(ata, &tn_src, &tn_dst).ok_or_else(|| GeometryError::Degenerate("the weighted fit has no solution".into()))?;
+    if h.0.iter().any(|v| !v.is_finite()) || h.0.determinant().abs() < 1e-15 * h.0.norm().powi(3) {
+        return Err(GeometryError::Degenerate("the fitted homography is singular".into()));
+    }
+    Ok(h)
+}
+
+/// The homography through exactly four correspondences, `None` when three
+/// points of either side are (nearly) collinear: the minimal sample of a
+/// RANSAC search.
+pub fn homography_from_4(src: &[Pixel; 4], dst: &[Pixel; 4]) -> Option<Homography> {
+    if sample_degenerate(src) || sample_degenerate(dst) {
+        return None;
+    }
+    let tn_src = Normaliser::of(src.iter()).ok()?;
+    let tn_dst = Normaliser::of(dst.iter()).ok()?;
+    dlt(src.iter().zip(dst.iter()), &tn_src, &tn_dst)
+}
+
 /// The paper's homography (SPEC §1.2): every ground-grid point lifted to the
 /// plane Z = h, projected into both cameras (kept only when in front of both
 /// and inside both images), then fitted robustly with `ransac_px` tolerance.
@@ -306,11 +376,16 @@ type M9 = SMatrix<f64, 9, 9>;
 
 /// Adds the two DLT rows of one correspondence to the normal matrix A^T A.
 fn accumulate(ata: &mut M9, (x, y): (f64, f64), (u, v): (f64, f64)) {
+    accumulate_weighted(ata, (x, y), (u, v), 1.0);
+}
+
+/// [`accumulate`] with both rows scaled by sqrt(w) (their products by w).
+fn accumulate_weighted(ata: &mut M9, (x, y): (f64, f64), (u, v): (f64, f64), w: f64) {
     let r1 = [x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y, -u];
     let r2 = [0.0, 0.0, 0.0, x, y, 1.0, -v * x, -v * y, -v];
     for i in 0..9 {
         for j in i..9 {
-            ata[(i, j)] += r1[i] * r1[j] + r2[i] * r2[j];
+            ata[(i, j)] += w * (r1[i] * r1[j] + r2[i] * r2[j]);
         }
     }
 }
@@ -422,6 +497,45 @@ mod tests {
 
     fn truth() -> Homography {
         Homography::normalised(Matrix3::new(1.2, 0.1, 30.0, -0.05, 0.9, 12.0, 1e-4, -2e-4, 1.0))
+    }
+
+    #[test]
+    fn weighted_fit_ignores_zero_weights_and_minimal_sample_is_exact() {
+        let h = truth();
+        let src: Vec<Pixel> = (0..30).map(|k| Pixel::new((k % 6) as f64 * 90.0, (k / 6) as f64 * 70.0 + (k % 3) as f64)).collect();
+        let mut dst: Vec<Pixel> = src.iter().map(|p| h.apply(p).unwrap()).collect();
+        let mut w = vec![1.0; src.len()];
+        // Gross outliers with weight 0 do not move the fit.
+        for k in [3, 11, 17] {
+            dst[k].x += 500.0;
+            w[k] = 0.0;
+        }
+        let fit = fit_homography_weighted(&src, &dst, &w).unwrap();
+        for p in &src {
+            assert!((fit.apply(p).unwrap() - h.apply(p).unwrap()).norm() < 1e-6);
+        }
+        w[3] = 1.0;
+        let off = fit_homography_weighted(&src, &dst, &w).unwrap();
+        assert!((off.apply(&src[3]).unwrap() - h.apply(&src[3]).unwrap()).norm() > 1.0, "weight 1 counts");
+        assert!(fit_homography_weighted(&src[..3], &dst[..3], &w[..3]).is_err());
+        assert!(fit_homography_weighted(&src, &dst, &vec![-1.0; 30]).is_err());
+        let s4 = [src[0], src[5], src[24], src[29]];
+        let d4 = s4.map(|p| h.apply(&p).unwrap());
+        let m = homography_from_4(&s4, &d4).unwrap();
+        assert!((m.apply(&src[13]).unwrap() - h.apply(&src[13]).unwrap()).norm() < 1e-6);
+        assert!(homography_from_4(&[src[0], src[1], src[2], src[29]], &d4).is_none(), "collinear sample");
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let h = truth();
+        let p = Pixel::new(300.0, 200.0);
+        let j = h.jacobian(&p).unwrap();
+        let e = 1e-4;
+        let dx = (h.apply(&Pixel::new(p.x + e, p.y)).unwrap() - h.apply(&Pixel::new(p.x - e, p.y)).unwrap()) / (2.0 * e);
+        let dy = (h.apply(&Pixel::new(p.x, p.y + e)).unwrap() - h.apply(&Pixel::new(p.x, p.y - e)).unwrap()) / (2.0 * e);
+        assert!((j[(0, 0)] - dx.x).abs() < 1e-6 && (j[(1, 0)] - dx.y).abs() < 1e-6);
+        assert!((j[(0, 1)] - dy.x).abs() < 1e-6 && (j[(1, 1)] - dy.y).abs() < 1e-6);
     }
 
     #[test]

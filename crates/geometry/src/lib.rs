@@ -8,13 +8,15 @@
 
 mod camera;
 mod homography;
+mod perturb;
 mod types;
 
 pub use camera::{rodrigues, rotation_to_rvec, Camera};
 pub use homography::{
-    find_homography, max_transfer_difference, paper_homography, plane_homography, Homography,
-    RansacOptions,
+    find_homography, find_homography_with, fit_homography_weighted, homography_from_4, max_transfer_difference,
+    paper_homography, plane_homography, Homography, HomographyFit, RansacOptions,
 };
+pub use perturb::{perturb_camera, perturb_rig, CalibrationError};
 pub use types::{ImageSize, Pixel, PixelBox, Resize, WorldPoint};
 
 /// Errors of this crate; each says what is wrong with the input.
