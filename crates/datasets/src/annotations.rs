@@ -24,7 +24,9 @@ pub struct Person {
 /// The annotations of one frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameAnnotations {
+    /// The frame these annotations belong to (the file's name).
     pub frame: FrameId,
+    /// Every annotated person, in file order; a person may be visible in no view.
     pub persons: Vec<Person>,
 }
 

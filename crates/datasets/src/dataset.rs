@@ -42,7 +42,9 @@ impl fmt::Display for FrameId {
 /// A dataset on disk in the WILDTRACK layout.
 #[derive(Clone, Debug)]
 pub struct Dataset {
+    /// The dataset folder (holding `calibrations/`, `annotations_positions/`, ...).
     pub root: PathBuf,
+    /// Camera names, native size, ground grid and unit of the dataset's kind.
     pub description: DatasetDescription,
     /// Cameras at native resolution, in camera order.
     pub cameras: Vec<Camera>,
@@ -56,6 +58,26 @@ pub struct Dataset {
 impl Dataset {
     /// Opens a dataset: reads every calibration and lists the frames. The
     /// kind is detected from the calibration file names unless given.
+    ///
+    /// The bundled fixture (WILDTRACK's real calibrations, 40 annotated frames,
+    /// no images):
+    ///
+    /// ```
+    /// use mvassoc_datasets::{CameraIndex, Dataset, DatasetKind};
+    /// use std::path::Path;
+    ///
+    /// let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/wildtrack-mini");
+    /// let ds = Dataset::open(&root, None)?;
+    /// assert_eq!(ds.description.kind, DatasetKind::Wildtrack);
+    /// assert_eq!(ds.num_cameras(), 7);
+    /// assert!(!ds.has_images);
+    ///
+    /// // Boxes of the first frame seen by C1 (native 1920x1080 pixels).
+    /// let first = ds.annotations(ds.frames[0])?;
+    /// let boxes = first.boxes_in(CameraIndex::from_one_based(1).unwrap());
+    /// assert!(boxes.iter().all(|(_, b)| b.xmin <= b.xmax && b.ymin <= b.ymax));
+    /// # Ok::<(), mvassoc_datasets::DatasetError>(())
+    /// ```
     pub fn open(root: &Path, kind: Option<DatasetKind>) -> Result<Self, DatasetError> {
         if !root.is_dir() {
             return Err(DatasetError::new(root, "dataset folder not found"));
@@ -104,6 +126,7 @@ impl Dataset {
         Ok(Self { root: root.to_path_buf(), description, cameras, frames: frames.into_iter().collect(), has_images })
     }
 
+    /// Number of cameras (7 for WILDTRACK).
     pub fn num_cameras(&self) -> usize {
         self.cameras.len()
     }
@@ -115,10 +138,12 @@ impl Dataset {
         })
     }
 
+    /// The annotation file of a frame, `annotations_positions/%08d.json`.
     pub fn annotation_path(&self, f: FrameId) -> PathBuf {
         self.root.join("annotations_positions").join(format!("{f}.json"))
     }
 
+    /// Reads and checks the annotations of a frame (boxes at native resolution).
     pub fn annotations(&self, f: FrameId) -> Result<FrameAnnotations, DatasetError> {
         parse_annotations(&self.annotation_path(f), f, self.num_cameras())
     }

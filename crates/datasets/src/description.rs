@@ -35,12 +35,16 @@ impl fmt::Display for DatasetKind {
 /// names, the native image size, the ground grid and the world unit.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DatasetDescription {
+    /// The family this description is for.
     pub kind: DatasetKind,
     /// Calibration file stems in camera order: `intr_{name}.xml`, `extr_{name}.xml`.
     pub camera_names: Vec<String>,
+    /// Size of the images the calibrations refer to (1920x1080 for both
+    /// families; a synthetic dataset's `mvassoc-synth.json` may change it).
     pub native_size: ImageSize,
-    /// Grid cells along X (positionID % cols) and Y (positionID / cols).
+    /// Grid cells along X (positionID % cols).
     pub grid_cols: u32,
+    /// Grid cells along Y (positionID / cols).
     pub grid_rows: u32,
     /// Cell size in world units.
     pub cell: f64,
@@ -51,6 +55,7 @@ pub struct DatasetDescription {
 }
 
 impl DatasetDescription {
+    /// The published layout of a dataset family.
     pub fn of(kind: DatasetKind) -> Self {
         match kind {
             DatasetKind::Wildtrack => Self {
@@ -78,6 +83,7 @@ impl DatasetDescription {
         }
     }
 
+    /// Number of cameras of the family.
     pub fn num_cameras(&self) -> usize {
         self.camera_names.len()
     }

@@ -5,11 +5,14 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {message}", path.display())]
 pub struct DatasetError {
+    /// The file or folder the error is about.
     pub path: PathBuf,
+    /// What is wrong with it, without the path.
     pub message: String,
 }
 
 impl DatasetError {
+    /// An error about `path`.
     pub fn new(path: impl AsRef<Path>, message: impl Into<String>) -> Self {
         Self { path: path.as_ref().to_path_buf(), message: message.into() }
     }

@@ -5,6 +5,8 @@
 //! Camera indices are 0-based here ([`CameraIndex`]); the CLI speaks the
 //! paper's 1-based numbers and converts with [`CameraIndex::from_one_based`].
 
+#![warn(missing_docs)]
+
 mod annotations;
 mod calibration;
 mod dataset;

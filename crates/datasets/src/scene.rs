@@ -10,11 +10,15 @@ use rand::{Rng, SeedableRng};
 /// An upright cylinder standing on the ground (Z = 0).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Cylinder {
+    /// The annotation's `personID`.
     pub person_id: i64,
-    /// Foot position on the ground, world units.
+    /// Foot position on the ground (X), world units.
     pub x: f64,
+    /// Foot position on the ground (Y), world units.
     pub y: f64,
+    /// Radius of the cylinder, world units.
     pub radius: f64,
+    /// Height of the cylinder (the person), world units.
     pub height: f64,
 }
 
