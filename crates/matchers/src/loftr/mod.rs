@@ -74,7 +74,7 @@ use candle_nn::VarBuilder;
 
 pub use config::LoftrConfig;
 
-use crate::{filter_for_boxes, BoxesAB, Correspondence, GrayImage, Mask, MatchError, Matcher};
+use crate::{filter_for_boxes, model_err, BoxesAB, Correspondence, GrayImage, Mask, MatchError, Matcher};
 use crate::conv;
 use backbone::{CoarseOut, ResNetFpn82};
 use coarse_matching::CoarseMatch;
@@ -201,6 +201,10 @@ pub struct Parts {
 impl Parts {
     pub fn load(vb: VarBuilder, cfg: &LoftrConfig) -> Result<Self, MatchError> {
         cfg.validate().map_err(MatchError::Weights)?;
+        Self::load_modules(vb, cfg).map_err(model_err)
+    }
+
+    fn load_modules(vb: VarBuilder, cfg: &LoftrConfig) -> candle_core::Result<Self> {
         let r = &cfg.resnetfpn;
         Ok(Self {
             backbone: ResNetFpn82::load(vb.pp("backbone"), r.initial_dim, &r.block_dims)?,
@@ -338,12 +342,12 @@ impl Loftr {
         let mut h = 0xcbf29ce484222325u64;
         let mut sd32 = HashMap::new();
         for n in names {
-            let t = sd[&n].to_dtype(DType::F32)?;
+            let t = sd[&n].to_dtype(DType::F32).map_err(model_err)?;
             fnv(&mut h, n.as_bytes());
-            for v in t.flatten_all()?.to_vec1::<f32>()? {
+            for v in t.flatten_all().and_then(|t| t.to_vec1::<f32>()).map_err(model_err)? {
                 fnv(&mut h, &v.to_le_bytes());
             }
-            sd32.insert(n, t.to_device(device)?);
+            sd32.insert(n, t.to_device(device).map_err(model_err)?);
         }
         let cfg_json = serde_json::to_string(&cfg).unwrap_or_default();
         let mut hc = 0xcbf29ce484222325u64;
@@ -361,7 +365,7 @@ impl Loftr {
     pub fn image_tensor(&self, img: &GrayImage) -> Result<Tensor, MatchError> {
         let (w, h) = img.dimensions();
         let v: Vec<f32> = img.as_raw().iter().map(|&p| p as f32 / 255.0).collect();
-        Ok(Tensor::from_vec(v, (1, 1, h as usize, w as usize), &self.device)?)
+        Tensor::from_vec(v, (1, 1, h as usize, w as usize), &self.device).map_err(model_err)
     }
 
     /// Coarse cells kept by a pixel mask: kornia's `mask[..., ::8, ::8]`.
@@ -386,8 +390,20 @@ impl Loftr {
         img1: &Tensor,
         pix_masks: Option<(&Mask, &Mask)>,
         boxes: Option<BoxFilter>,
-        mut trace: Option<&mut Trace>,
+        trace: Option<&mut Trace>,
     ) -> Result<LoftrOutput, MatchError> {
+        self.run_tensors(img0, img1, pix_masks, boxes, trace).map_err(model_err)
+    }
+
+    /// [`Self::run`] with candle's error.
+    fn run_tensors(
+        &self,
+        img0: &Tensor,
+        img1: &Tensor,
+        pix_masks: Option<(&Mask, &Mask)>,
+        boxes: Option<BoxFilter>,
+        mut trace: Option<&mut Trace>,
+    ) -> candle_core::Result<LoftrOutput> {
         let p = &self.parts;
         let bb = &p.backbone;
         let prof = std::env::var_os("LOFTR_PROFILE").is_some();
@@ -408,7 +424,7 @@ impl Loftr {
         // With masks, the ResNet runs only on the receptive field of the unmasked cells grown by
         // FINE_MARGIN cells (what the fine branch reads around a matched cell): kornia computes
         // everything and then ignores the masked cells, so the values used are the same.
-        let side = |img: &Tensor, cm: Option<&Vec<bool>>, margin_boxes: Option<&[[f32; 4]]>| -> Result<Side, MatchError> {
+        let side = |img: &Tensor, cm: Option<&Vec<bool>>, margin_boxes: Option<&[[f32; 4]]>| -> candle_core::Result<Side> {
             let c = match cm {
                 Some(cm) => {
                     let (_, _, h, w) = img.dims4()?;
@@ -448,9 +464,9 @@ impl Loftr {
         }
         let (_, cc, h0c, w0c) = x3_0.dims4()?;
         let (_, _, h1c, w1c) = x3_1.dims4()?;
-        let tokens = |x: &Tensor, h: usize, w: usize| -> Result<Tensor, MatchError> {
+        let tokens = |x: &Tensor, h: usize, w: usize| -> candle_core::Result<Tensor> {
             let pe = position_encoding::position_encoding(cc, h, w, self.cfg.coarse.temp_bug_fix, &self.device)?;
-            Ok(x.squeeze(0)?.add(&pe)?.reshape((cc, h * w))?.t()?.contiguous()?)
+            x.squeeze(0)?.add(&pe)?.reshape((cc, h * w))?.t()?.contiguous()
         };
         let t0 = tokens(&x3_0, h0c, w0c)?;
         let t1 = tokens(&x3_1, h1c, w1c)?;
@@ -462,12 +478,12 @@ impl Loftr {
         };
         let ids0 = ids(&cm0, h0c * w0c);
         let ids1 = ids(&cm1, h1c * w1c);
-        let sel = |t: &Tensor, ids: &[usize], n: usize| -> Result<Tensor, MatchError> {
+        let sel = |t: &Tensor, ids: &[usize], n: usize| -> candle_core::Result<Tensor> {
             if ids.len() == n {
-                return Ok(t.unsqueeze(0)?);
+                return t.unsqueeze(0);
             }
             let ix = Tensor::from_vec(ids.iter().map(|&i| i as u32).collect::<Vec<_>>(), ids.len(), &self.device)?;
-            Ok(t.index_select(&ix, 0)?.unsqueeze(0)?)
+            t.index_select(&ix, 0)?.unsqueeze(0)
         };
         if ids0.is_empty() || ids1.is_empty() {
             return Ok(LoftrOutput::default());

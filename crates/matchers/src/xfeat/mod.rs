@@ -35,7 +35,7 @@ use std::path::Path;
 
 use candle_core::{Device, Tensor};
 
-use crate::{Correspondence, GrayImage, Mask, MatchError, Matcher};
+use crate::{model_err, Correspondence, GrayImage, Mask, MatchError, Matcher};
 use net::XFeatNet;
 use ops::Planes;
 
@@ -139,10 +139,6 @@ pub struct XFeat {
     cfg: XFeatConfig,
     weights_sha256: String,
     name: String,
-}
-
-fn model_err(e: candle_core::Error) -> MatchError {
-    MatchError::Model(e.to_string())
 }
 
 /// Grayscale image to a plane of values in [0, 1] (`parse_input`: `/ 255`).
