@@ -21,9 +21,13 @@ pub fn rotation_to_rvec(r: &Matrix3<f64>) -> Vector3<f64> {
 /// camera at another (working) resolution.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Camera {
+    /// Intrinsics K, for images of `size`.
     pub k: Matrix3<f64>,
+    /// Rotation R, world to camera frame.
     pub r: Matrix3<f64>,
+    /// Translation t, world to camera frame (world units).
     pub t: Vector3<f64>,
+    /// The image size K refers to.
     pub size: ImageSize,
 }
 
@@ -96,6 +100,40 @@ impl Camera {
 
     /// Projects a world point; `None` when it is not in front of the camera.
     /// The pixel may lie outside the image.
+    ///
+    /// A camera 3 m up looking at a point of the ground, the projection of a
+    /// foot and its back-projection onto the ground plane Z = 0 (what the
+    /// geometric affinity does with a box's bottom-centre):
+    ///
+    /// ```
+    /// use mvassoc_geometry::{Camera, ImageSize, WorldPoint};
+    /// use nalgebra::Matrix3;
+    ///
+    /// let k = Matrix3::new(1000.0, 0.0, 959.5, 0.0, 1000.0, 539.5, 0.0, 0.0, 1.0);
+    /// let size = ImageSize::new(1920, 1080);
+    /// let cam = Camera::look_at(k, WorldPoint::new(0.0, -300.0, 300.0), WorldPoint::new(0.0, 200.0, 0.0), size)?;
+    ///
+    /// // The target lands on the principal point.
+    /// let p = cam.project(&WorldPoint::new(0.0, 200.0, 0.0)).unwrap();
+    /// assert!((p.x - 959.5).abs() < 1e-9 && (p.y - 539.5).abs() < 1e-9);
+    ///
+    /// // A foot on the ground, to the image and back onto Z = 0.
+    /// let foot = WorldPoint::new(40.0, 250.0, 0.0);
+    /// let q = cam.project(&foot).unwrap();
+    /// assert!(size.contains(&q));
+    /// let back = cam.back_project_to_plane(&q, 0.0).unwrap();
+    /// assert!((back - foot).norm() < 1e-6);
+    ///
+    /// // The same camera at half the resolution sees the same point at the
+    /// // pixel-area-mapped position, (x + 0.5) / 2 - 0.5.
+    /// let small = cam.scaled_to(ImageSize::new(960, 540));
+    /// let r = small.project(&foot).unwrap();
+    /// assert!((r.x - ((q.x + 0.5) / 2.0 - 0.5)).abs() < 1e-9);
+    ///
+    /// // Behind the camera: no pixel.
+    /// assert!(cam.project(&WorldPoint::new(0.0, -600.0, 300.0)).is_none());
+    /// # Ok::<(), mvassoc_geometry::GeometryError>(())
+    /// ```
     pub fn project(&self, x: &WorldPoint) -> Option<Pixel> {
         let c = self.to_camera_frame(x);
         if c.z <= 1e-9 {

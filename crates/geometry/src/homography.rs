@@ -13,9 +13,13 @@ use nalgebra::{Matrix3, SMatrix, SymmetricEigen, Vector3};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
-/// A planar homography between two images, `q ~ H p`.
+/// A planar homography between two images, `q ~ H p`. The matrix is public:
+/// its scale is arbitrary, but its sign matters to [`Homography::apply_in_front`].
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Homography(pub Matrix3<f64>);
+pub struct Homography(
+    /// The 3x3 matrix, acting on homogeneous pixels `(x, y, 1)`.
+    pub Matrix3<f64>,
+);
 
 impl Homography {
     /// Scales the matrix so that its bottom-right entry is 1 (when it can).
@@ -23,6 +27,7 @@ impl Homography {
         let s = if m[(2, 2)].abs() > 1e-12 { m[(2, 2)] } else { m.norm() };
         Homography(m / s)
     }
+    /// The 3x3 matrix.
     pub fn matrix(&self) -> &Matrix3<f64> {
         &self.0
     }
@@ -44,6 +49,7 @@ impl Homography {
         }
         Some(Pixel::new(q.x / q.z, q.y / q.z))
     }
+    /// The homography of the opposite direction (normalised), `None` when singular.
     pub fn inverse(&self) -> Option<Homography> {
         self.0.try_inverse().map(Homography::normalised)
     }
@@ -104,12 +110,15 @@ pub struct RansacOptions {
     pub threshold_px: f64,
     /// Desired probability of drawing at least one all-inlier sample.
     pub confidence: f64,
+    /// Upper bound on the number of 4-point samples drawn.
     pub max_iterations: usize,
     /// Seed of the sampler: the fit is deterministic.
     pub seed: u64,
 }
 
 impl RansacOptions {
+    /// The defaults (confidence 0.999, at most 5000 samples, fixed seed) with
+    /// an inlier tolerance in pixels.
     pub fn with_threshold(threshold_px: f64) -> Self {
         Self { threshold_px, confidence: 0.999, max_iterations: 5000, seed: 0x5EED }
     }
@@ -118,9 +127,11 @@ impl RansacOptions {
 /// The result of a robust fit.
 #[derive(Clone, Debug)]
 pub struct HomographyFit {
+    /// The final model, `dst ~ H src`.
     pub homography: Homography,
     /// Per correspondence: inlier of the final model.
     pub inliers: Vec<bool>,
+    /// Number of `true` entries of `inliers`.
     pub inlier_count: usize,
 }
 

@@ -6,6 +6,8 @@
 //! Conventions: world points are in the dataset's own unit (cm for WILDTRACK),
 //! Z up; pixels follow OpenCV (the centre of the top-left pixel is (0, 0)).
 
+#![warn(missing_docs)]
+
 mod camera;
 mod homography;
 mod perturb;
@@ -22,8 +24,11 @@ pub use types::{ImageSize, Pixel, PixelBox, Resize, WorldPoint};
 /// Errors of this crate; each says what is wrong with the input.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum GeometryError {
+    /// The configuration has no (unique) answer: a singular matrix, collinear
+    /// or too few points, views that do not overlap.
     #[error("degenerate geometry: {0}")]
     Degenerate(String),
+    /// An input holds NaN or infinity.
     #[error("non-finite value: {0}")]
     NonFinite(String),
 }

@@ -11,11 +11,14 @@ pub type WorldPoint = Point3<f64>;
 /// intrinsics refer to, so native and working resolutions cannot be mixed up.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct ImageSize {
+    /// Columns.
     pub width: u32,
+    /// Rows.
     pub height: u32,
 }
 
 impl ImageSize {
+    /// A size of `width` x `height` pixels.
     pub const fn new(width: u32, height: u32) -> Self {
         Self { width, height }
     }
@@ -56,14 +59,18 @@ impl FromStr for ImageSize {
 /// convention a pixel x goes to `s (x + 0.5) - 0.5`, not `s x`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Resize {
+    /// The size pixels are given in.
     pub from: ImageSize,
+    /// The size they are mapped to.
     pub to: ImageSize,
 }
 
 impl Resize {
+    /// The change of coordinates from images of size `from` to size `to`.
     pub fn new(from: ImageSize, to: ImageSize) -> Self {
         Self { from, to }
     }
+    /// The scale factors `(to.width / from.width, to.height / from.height)`.
     pub fn scale(&self) -> (f64, f64) {
         (
             self.to.width as f64 / self.from.width as f64,
@@ -75,13 +82,16 @@ impl Resize {
         let (sx, sy) = self.scale();
         Matrix3::new(sx, 0.0, 0.5 * sx - 0.5, 0.0, sy, 0.5 * sy - 0.5, 0.0, 0.0, 1.0)
     }
+    /// Maps a pixel: `s (x + 0.5) - 0.5` on each axis.
     pub fn apply(&self, p: &Pixel) -> Pixel {
         let (sx, sy) = self.scale();
         Pixel::new(sx * (p.x + 0.5) - 0.5, sy * (p.y + 0.5) - 0.5)
     }
+    /// The change of coordinates back from `to` to `from`.
     pub fn inverse(&self) -> Resize {
         Resize::new(self.to, self.from)
     }
+    /// Maps a box by its two corners (boxes are resized like images).
     pub fn apply_box(&self, b: &PixelBox) -> PixelBox {
         let lo = self.apply(&Pixel::new(b.xmin, b.ymin));
         let hi = self.apply(&Pixel::new(b.xmax, b.ymax));
@@ -93,13 +103,18 @@ impl Resize {
 /// writes them). It may extend past the image border.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PixelBox {
+    /// Left edge (smallest column).
     pub xmin: f64,
+    /// Top edge (smallest row).
     pub ymin: f64,
+    /// Right edge (largest column).
     pub xmax: f64,
+    /// Bottom edge (largest row: the feet, for a person).
     pub ymax: f64,
 }
 
 impl PixelBox {
+    /// Whether the point lies in the box, edges included.
     pub fn contains(&self, x: f64, y: f64) -> bool {
         x >= self.xmin && x <= self.xmax && y >= self.ymin && y <= self.ymax
     }
@@ -107,9 +122,11 @@ impl PixelBox {
     pub fn bottom_centre(&self) -> Pixel {
         Pixel::new(0.5 * (self.xmin + self.xmax), self.ymax)
     }
+    /// Width times height (0 for an empty box).
     pub fn area(&self) -> f64 {
         (self.xmax - self.xmin).max(0.0) * (self.ymax - self.ymin).max(0.0)
     }
+    /// Intersection over union with another box (0 when both are empty).
     pub fn iou(&self, o: &PixelBox) -> f64 {
         let w = (self.xmax.min(o.xmax) - self.xmin.max(o.xmin)).max(0.0);
         let h = (self.ymax.min(o.ymax) - self.ymin.max(o.ymin)).max(0.0);
