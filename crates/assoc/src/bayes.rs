@@ -5,7 +5,7 @@
 
 use crate::AffinityMatrix;
 use mvassoc_geometry::{Homography, Pixel, PixelBox};
-use mvassoc_matchers::Correspondence;
+use mvassoc_correspondence::Correspondence;
 
 /// Marks "in no box".
 pub const NONE: u16 = u16::MAX;

@@ -81,7 +81,7 @@ pub fn window_masses(
 mod tests {
     use super::*;
     use mvassoc_geometry::Homography;
-    use mvassoc_matchers::Correspondence;
+    use mvassoc_correspondence::Correspondence;
 
     fn bx(x: f64) -> PixelBox {
         PixelBox { xmin: x, ymin: 0.0, xmax: x + 10.0, ymax: 30.0 }

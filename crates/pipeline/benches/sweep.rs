@@ -9,7 +9,7 @@ use mvassoc_assoc::eval::PairFrame;
 use mvassoc_assoc::tracklets::{Tracklets, DEFAULT_MIN_IOU};
 use mvassoc_datasets::CameraIndex;
 use mvassoc_geometry::{Homography, PixelBox};
-use mvassoc_matchers::Correspondence;
+use mvassoc_correspondence::Correspondence;
 use mvassoc_pipeline::method::{Config, PreparedPair};
 use mvassoc_pipeline::sweep::sweep;
 use rand::{Rng, SeedableRng};

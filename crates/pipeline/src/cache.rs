@@ -16,7 +16,7 @@
 //! collision, a file copied from elsewhere) is never used; a bad checksum,
 //! truncation or wrong version means "recompute".
 
-use mvassoc_matchers::Correspondence;
+use mvassoc_correspondence::Correspondence;
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 

@@ -10,7 +10,7 @@ use imageproc::drawing::{draw_hollow_rect_mut, draw_line_segment_mut};
 use imageproc::rect::Rect;
 use mvassoc_assoc::eval::PairFrame;
 use mvassoc_geometry::{Homography, Pixel};
-use mvassoc_matchers::Mask;
+use mvassoc_correspondence::Mask;
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;

@@ -11,7 +11,7 @@ use anyhow::{Context, Result};
 use indicatif::ProgressBar;
 use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations, FrameId};
 use mvassoc_geometry::{ImageSize, Resize};
-use mvassoc_matchers::{BoxesAB, Correspondence, Matcher};
+use mvassoc_correspondence::{BoxesAB, Correspondence, Matcher};
 use rayon::prelude::*;
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;

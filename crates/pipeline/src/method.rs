@@ -11,7 +11,7 @@ use mvassoc_assoc::tracklets::{window_masses, Tracklets, DEFAULT_MIN_IOU};
 use mvassoc_assoc::{assign, AffinityMatrix};
 use mvassoc_datasets::{DatasetDescription, FrameAnnotations};
 use mvassoc_geometry::Resize;
-use mvassoc_matchers::Correspondence;
+use mvassoc_correspondence::Correspondence;
 use serde::Serialize;
 use std::fmt;
 use std::str::FromStr;

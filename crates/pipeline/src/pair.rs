@@ -5,7 +5,7 @@
 use anyhow::{Context, Result};
 use mvassoc_datasets::{CameraIndex, Dataset};
 use mvassoc_geometry::{paper_homography, Camera, Homography, ImageSize, Pixel};
-use mvassoc_matchers::Mask;
+use mvassoc_correspondence::Mask;
 use rayon::prelude::*;
 
 /// A camera pair (a, b) at working resolution.

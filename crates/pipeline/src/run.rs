@@ -9,7 +9,7 @@ use anyhow::{bail, Result};
 use indicatif::ProgressBar;
 use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations, FrameId};
 use mvassoc_geometry::ImageSize;
-use mvassoc_matchers::Matcher;
+use mvassoc_correspondence::Matcher;
 use rayon::prelude::*;
 
 /// What a run is over.

@@ -5,7 +5,7 @@
 use indicatif::ProgressBar;
 use mvassoc_datasets::{CameraIndex, Dataset};
 use mvassoc_geometry::{ImageSize, Resize};
-use mvassoc_matchers::{Correspondence, GrayImage, MatchError, Mask, Matcher};
+use mvassoc_correspondence::{Correspondence, GrayImage, MatchError, Mask, Matcher};
 use mvassoc_pipeline::cache::CorrespondenceCache;
 use mvassoc_pipeline::matching::{match_all, MatchingOptions};
 use mvassoc_pipeline::method::PreparedPair;
