@@ -47,6 +47,36 @@ pub fn assign(
         .collect())
 }
 
+/// Assignment in which "unmatched" is an explicit option for every box:
+/// the set of pairs, no box used twice, that maximises
+/// `sum of score(i, j) over the pairs + unmatched_a(i) over the rows left out +
+/// unmatched_b(j) over the columns left out`. No box is ever forced onto a
+/// partner: a pair is taken only when it beats leaving both boxes alone.
+///
+/// Taking (i, j) changes the total by `score(i, j) − unmatched_a(i) −
+/// unmatched_b(j)`, so the problem is a maximum-weight bipartite matching
+/// on those gains with the non-positive ones removed, which the Hungarian
+/// method on the gains clipped at 0 solves exactly (a pair of gain 0 adds
+/// nothing, so dropping it afterwards keeps the optimum).
+pub fn assign_with_unmatched(
+    score: &AffinityMatrix,
+    unmatched_a: &[f64],
+    unmatched_b: &[f64],
+) -> Result<Vec<Assignment>, AssignError> {
+    assert_eq!((unmatched_a.len(), unmatched_b.len()), (score.rows(), score.cols()), "unmatched costs per box");
+    let gain = AffinityMatrix::from_fn(score.rows(), score.cols(), |i, j| {
+        (score.get(i, j) - unmatched_a[i] - unmatched_b[j]).max(0.0)
+    });
+    if let Some(k) = score.as_slice().iter().position(|v| !v.is_finite()) {
+        return Err(AssignError::NonFinite(k / score.cols(), k % score.cols()));
+    }
+    Ok(hungarian_max(&gain)?
+        .into_iter()
+        .filter(|&(i, j)| gain.get(i, j) > 0.0)
+        .map(|(i, j)| Assignment { i, j, affinity: score.get(i, j) })
+        .collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -99,6 +129,70 @@ mod tests {
             let best = brute_force(&m);
             assert!((total - best).abs() < 1e-9, "trial {trial} {r}x{c}: {total} vs {best}");
         }
+    }
+
+    /// Best total over every partial matching, each box either paired once
+    /// or left unmatched at its own cost.
+    fn brute_force_unmatched(m: &AffinityMatrix, ua: &[f64], ub: &[f64]) -> f64 {
+        fn rec(m: &AffinityMatrix, ua: &[f64], ub: &[f64], i: usize, used: &mut Vec<bool>) -> f64 {
+            if i == m.rows() {
+                return (0..m.cols()).filter(|&j| !used[j]).map(|j| ub[j]).sum();
+            }
+            let mut best = ua[i] + rec(m, ua, ub, i + 1, used);
+            for j in 0..m.cols() {
+                if !used[j] {
+                    used[j] = true;
+                    best = best.max(m.get(i, j) + rec(m, ua, ub, i + 1, used));
+                    used[j] = false;
+                }
+            }
+            best
+        }
+        rec(m, ua, ub, 0, &mut vec![false; m.cols()])
+    }
+
+    #[test]
+    fn assignment_with_unmatched_equals_brute_force() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for trial in 0..1500 {
+            let (r, c) = (rng.random_range(0..=6), rng.random_range(0..=6));
+            let m = AffinityMatrix::from_fn(r, c, |_, _| match rng.random_range(0..5) {
+                0 => 0.0,
+                1 => -(rng.random::<f64>() * 5.0),
+                2 => (rng.random_range(0..4) as f64) * 0.5,
+                _ => rng.random::<f64>() * 4.0 - 1.0,
+            });
+            let ua: Vec<f64> = (0..r).map(|_| if rng.random_bool(0.5) { 0.0 } else { rng.random::<f64>() - 0.5 }).collect();
+            let ub: Vec<f64> = (0..c).map(|_| if rng.random_bool(0.5) { 0.0 } else { rng.random::<f64>() - 0.5 }).collect();
+            let got = assign_with_unmatched(&m, &ua, &ub).unwrap();
+            let mut rows: Vec<_> = got.iter().map(|a| a.i).collect();
+            let mut cols: Vec<_> = got.iter().map(|a| a.j).collect();
+            rows.sort();
+            rows.dedup();
+            cols.sort();
+            cols.dedup();
+            assert_eq!((rows.len(), cols.len()), (got.len(), got.len()), "one-to-one");
+            let total: f64 = got.iter().map(|a| m.get(a.i, a.j)).sum::<f64>()
+                + (0..r).filter(|i| !rows.contains(i)).map(|i| ua[i]).sum::<f64>()
+                + (0..c).filter(|j| !cols.contains(j)).map(|j| ub[j]).sum::<f64>();
+            let best = brute_force_unmatched(&m, &ua, &ub);
+            assert!((total - best).abs() < 1e-9, "trial {trial} {r}x{c}: {total} vs {best}");
+            // Never a pair that loses against leaving both boxes alone.
+            assert!(got.iter().all(|a| m.get(a.i, a.j) - ua[a.i] - ub[a.j] > 0.0));
+        }
+    }
+
+    #[test]
+    fn unmatched_option_refuses_a_forced_wrong_pair() {
+        // Box 0 of a is clearly box 0 of b; box 1 of a is seen in a only.
+        // Maximising the sum of affinities would pair (0,1) and (1,0)
+        // (0.5 + 0.5 > 0.9); with scores and an unmatched option only (0,0) is taken.
+        let aff = AffinityMatrix::from_row_major(2, 2, vec![0.9, 0.5, 0.5, 0.0]);
+        let forced = hungarian_max(&aff).unwrap();
+        assert_eq!(forced.len(), 2);
+        let score = AffinityMatrix::from_row_major(2, 2, vec![4.0, -1.0, -1.0, -6.0]);
+        let got = assign_with_unmatched(&score, &[0.0; 2], &[0.0; 2]).unwrap();
+        assert_eq!(got.iter().map(|a| (a.i, a.j)).collect::<Vec<_>>(), vec![(0, 0)]);
     }
 
     #[test]

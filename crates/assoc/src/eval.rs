@@ -125,6 +125,10 @@ pub struct PairResult {
     pub scores: Scores,
     pub method: String,
     pub parameters: serde_json::Value,
+    /// What self-refinement did to the pair's ground homography (methods
+    /// that use the robust ground model).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refinement: Option<crate::refine::Refinement>,
     pub per_frame: Vec<FrameCounts>,
 }
 
@@ -140,6 +144,7 @@ impl PairResult {
             scores: Scores::pooled(&per_frame),
             method: method.to_string(),
             parameters,
+            refinement: None,
             per_frame,
         }
     }

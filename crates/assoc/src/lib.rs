@@ -8,8 +8,10 @@ mod assignment;
 pub mod bayes;
 pub mod eval;
 pub mod geometric;
+pub mod ground;
+pub mod refine;
 pub mod report;
 pub mod tracklets;
 
 pub use affinity::AffinityMatrix;
-pub use assignment::{assign, hungarian_max, Assignment, AssignError};
+pub use assignment::{assign, assign_with_unmatched, hungarian_max, Assignment, AssignError};

@@ -4,7 +4,8 @@
 //! variants, the 48-configuration sweep, and writes a report folder with
 //! tables, heatmaps, association figures and an index.html.
 
-use crate::cmd_eval::{draw, RunArgs};
+use crate::args::{GroundArgs, PairsArg, RunArgs};
+use crate::cmd_eval::draw;
 use crate::cmd_sweep::sweep_and_write;
 use crate::common::{write_output, DatasetArgs};
 use crate::matcher_args::MatcherArgs;
@@ -56,6 +57,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                     seed: 0,
                     size: mvassoc_geometry::ImageSize::new(1920, 1080),
                     cameras: None,
+                    calib_error: mvassoc_geometry::CalibrationError::EXACT,
+                    calib_seed: 0,
                     quiet: false,
                 };
                 mvassoc_synth::cli::run(&synth)?;
@@ -65,11 +68,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     };
     let run = RunArgs {
         dataset: DatasetArgs { dataset, dataset_kind: None },
-        pairs: "paper".into(),
+        pairs: PairsArg::Paper,
         frames: Some(format!("first:{}", args.frames)),
         size: args.size,
         plane_height_cm: 100.0,
         matcher: args.matcher.clone(),
+        ground: GroundArgs::default(),
         cache_dir: args.cache_dir.clone(),
         no_cache: false,
     };

@@ -1,7 +1,7 @@
 //! `mvassoc sweep`: the paper's 48 configurations per pair (SPEC §2) from
 //! cached correspondences, Table 2 beside the paper's, and F1 heatmaps.
 
-use crate::cmd_eval::RunArgs;
+use crate::args::{BayesArgs, RunArgs};
 use crate::common::write_output;
 use anyhow::Result;
 use mvassoc_pipeline::figures::f1_heatmap;
@@ -13,15 +13,8 @@ use std::path::{Path, PathBuf};
 pub struct SweepArgs {
     #[command(flatten)]
     pub run: RunArgs,
-    /// Dirichlet prior mass alpha of M4/M5.
-    #[arg(long, default_value_t = 1.0)]
-    pub alpha: f64,
-    /// Assignment gate tau.
-    #[arg(long, default_value_t = 0.05)]
-    pub tau: f64,
-    /// M5 window K.
-    #[arg(long, default_value_t = 2)]
-    pub window: usize,
+    #[command(flatten)]
+    pub bayes: BayesArgs,
     /// Output folder: table2.md, table2.csv, grid.csv, heatmaps/.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -56,7 +49,7 @@ pub fn sweep_and_write(pairs: &[PreparedPair], base: &Config, out: &Path, title:
 }
 
 pub fn run(args: &SweepArgs) -> Result<()> {
-    let base = Config { alpha: args.alpha, tau: args.tau, window: args.window, ..Config::default() };
+    let base: Config = args.bayes.config(&args.run);
     base.validate().map_err(anyhow::Error::msg)?;
     let (ds, prepared) = args.run.prepare(true)?;
     let title = format!("# Table 2 on {} ({} frames)", ds.root.display(), prepared.annotations.len());

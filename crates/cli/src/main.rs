@@ -2,6 +2,7 @@
 //! same person. A thin binary over the workspace crates: argument parsing,
 //! progress and output files live here, the methods in the libraries.
 
+mod args;
 mod cmd_demo;
 mod cmd_eval;
 mod cmd_geometry;
@@ -9,6 +10,7 @@ mod cmd_sweep;
 mod cmd_synth;
 mod cmd_match;
 mod cmd_models;
+mod cmd_robustness;
 mod common;
 mod matcher_args;
 mod progress;
@@ -48,6 +50,10 @@ enum Command {
     /// The paper's sweep: 48 configurations per pair from cached
     /// correspondences, Table 2 beside the paper's figures, F1 heatmaps.
     Sweep(cmd_sweep::SweepArgs),
+    /// How association survives calibration error: perturb the dataset's
+    /// calibration at several levels and seeds, evaluate geometric (with and
+    /// without refinement), M5 and fused, write the worst and mean F1 and a plot.
+    Robustness(cmd_robustness::RobustnessArgs),
     /// Correspondences between two images with a learned matcher (XFeat or LoFTR), as JSON.
     Match(cmd_match::MatchArgs),
     /// Pretrained weights: `models fetch xfeat` downloads them and prints the path.
@@ -62,6 +68,7 @@ fn main() -> ExitCode {
         Command::Homography(a) => cmd_geometry::homography(a),
         Command::Eval(a) => cmd_eval::run(a),
         Command::Sweep(a) => cmd_sweep::run(a),
+        Command::Robustness(a) => cmd_robustness::run(a),
         Command::Synth(a) => cmd_synth::run(a),
         Command::Match(a) => cmd_match::run(a),
         Command::Models(a) => cmd_models::run(a),

@@ -75,6 +75,10 @@ impl Homography {
         let m = &self.0;
         [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]]
     }
+    /// The homography of a row-major matrix (the inverse of [`Self::row_major`]).
+    pub fn from_row_major(m: [f64; 9]) -> Self {
+        Homography(Matrix3::from_row_slice(&m))
+    }
 }
 
 /// The homography from view a to view b induced by the plane Z = h:

@@ -94,6 +94,74 @@ pub fn f1_heatmap(path: &Path, title: &str, rows: &[&GridRow]) -> Result<()> {
     save_png(path, &img)
 }
 
+/// One method's line of the robustness plot: F1 (0..1) per calibration
+/// error level, the mean over pairs and seeds and the worst pair.
+pub struct RobustnessSeries {
+    /// Method name for the legend.
+    pub name: String,
+    /// Mean F1 per level.
+    pub mean: Vec<f64>,
+    /// Worst F1 per level.
+    pub worst: Vec<f64>,
+}
+
+/// F1 against calibration error: one colour per method, the mean as a solid
+/// line with dots, the worst pair dashed.
+pub fn robustness_plot(path: &Path, title: &str, levels: &[String], series: &[RobustnessSeries]) -> Result<()> {
+    register_font();
+    let (w, h) = (860u32, 480u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let n = levels.len().max(1);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(14)
+            .x_label_area_size(44)
+            .y_label_area_size(52)
+            .build_cartesian_2d(-0.3..(n as f64 - 0.7), 0.0..100.0)
+            .map_err(|e| anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc("calibration error (rotation, camera centre)")
+            .y_desc("F1 %")
+            .x_labels(n)
+            .x_label_formatter(&|x| {
+                let k = x.round();
+                if (x - k).abs() < 1e-6 && k >= 0.0 { levels.get(k as usize).cloned().unwrap_or_default() } else { String::new() }
+            })
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+        for (k, s) in series.iter().enumerate() {
+            let colour = Palette99::pick(k).to_rgba();
+            let mean: Vec<(f64, f64)> = s.mean.iter().enumerate().map(|(x, v)| (x as f64, 100.0 * v)).collect();
+            let worst: Vec<(f64, f64)> = s.worst.iter().enumerate().map(|(x, v)| (x as f64, 100.0 * v)).collect();
+            chart
+                .draw_series(LineSeries::new(mean.clone(), colour.stroke_width(3)))
+                .map_err(|e| anyhow!("{e}"))?
+                .label(format!("{} (mean; dashed: worst pair)", s.name))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3)));
+            chart.draw_series(mean.iter().map(|&p| Circle::new(p, 4, colour.filled()))).map_err(|e| anyhow!("{e}"))?;
+            chart
+                .draw_series(DashedLineSeries::new(worst, 6, 4, colour.stroke_width(2)))
+                .map_err(|e| anyhow!("{e}"))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+        root.present().map_err(|e| anyhow!("{e}"))?;
+    }
+    let img = RgbImage::from_raw(w, h, buf).ok_or_else(|| anyhow!("plot buffer"))?;
+    save_png(path, &img)
+}
+
 /// The grid value at an integer axis position, blank between cells.
 fn label(pos: f64, values: &[f64]) -> String {
     let k = pos.round();

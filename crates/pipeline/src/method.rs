@@ -1,16 +1,20 @@
 //! From correspondences to scores: box masses, the affinities of SPEC §1.7
 //! and §4 (M4, M5, G and the products M4 x G, M5 x G), the gated Hungarian
-//! assignment of §1.8, and the protocol of §2.
+//! assignment of §1.8, the protocol of §2, and the product's own methods:
+//! the uncertainty-aware, self-refining `geometric` and `fused`
+//! (docs/METHOD.md, "Robust geometry").
 
 use crate::pair::PairGeometry;
 use crate::views::boxes_at;
 use mvassoc_assoc::bayes::BoxedMatches;
 use mvassoc_assoc::eval::{FrameCounts, PairFrame, PairResult};
 use mvassoc_assoc::geometric::foot_points;
+use mvassoc_assoc::ground::{self, Feet, GroundModel, GroundTransfer};
+use mvassoc_assoc::refine::{self, FrameFeet, RefineOptions, Refinement};
 use mvassoc_assoc::tracklets::{window_masses, Tracklets, DEFAULT_MIN_IOU};
-use mvassoc_assoc::{assign, AffinityMatrix};
+use mvassoc_assoc::{assign, assign_with_unmatched, AffinityMatrix};
 use mvassoc_datasets::{DatasetDescription, FrameAnnotations};
-use mvassoc_geometry::Resize;
+use mvassoc_geometry::{plane_homography, Resize};
 use mvassoc_correspondence::Correspondence;
 use serde::Serialize;
 use std::fmt;
@@ -23,21 +27,37 @@ pub enum Method {
     M4,
     /// Bayesian metric over a window of frames along tracklets.
     M5,
-    /// Calibrated ground-plane affinity G (SPEC §4).
+    /// The ground-plane method: with [`GroundKind::Robust`] (default) the
+    /// uncertainty-aware foot transfer, self-refined homography and unmatched
+    /// option; with [`GroundKind::Fixed`] the fixed-scale G of SPEC §4.
     Geometric,
-    /// M4 x G.
+    /// M4 x G (fixed-scale G, the paper-style product).
     M4Geometric,
-    /// M5 x G.
+    /// M5 x G (fixed-scale G, the paper-style product).
     M5Geometric,
+    /// The recommended method: robust geometry plus M5's correspondence
+    /// evidence, weighted by how well that evidence agrees with geometry.
+    Fused,
+}
+
+/// Which ground model `geometric` uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GroundKind {
+    /// Uncertainty-aware transfer with refinement and the unmatched option.
+    Robust,
+    /// The fixed-scale G = exp(-d²/2s²) on ground distances, with tau.
+    Fixed,
 }
 
 impl Method {
-    pub const ALL: [Method; 5] = [Method::M4, Method::M5, Method::Geometric, Method::M4Geometric, Method::M5Geometric];
+    pub const ALL: [Method; 6] =
+        [Method::M4, Method::M5, Method::Geometric, Method::M4Geometric, Method::M5Geometric, Method::Fused];
     pub fn needs_matches(self) -> bool {
         self != Method::Geometric
     }
     fn uses_window(self) -> bool {
-        matches!(self, Method::M5 | Method::M5Geometric)
+        matches!(self, Method::M5 | Method::M5Geometric | Method::Fused)
     }
     fn uses_ground(self) -> bool {
         matches!(self, Method::Geometric | Method::M4Geometric | Method::M5Geometric)
@@ -52,6 +72,7 @@ impl fmt::Display for Method {
             Method::Geometric => "geometric",
             Method::M4Geometric => "M4+geometric",
             Method::M5Geometric => "M5+geometric",
+            Method::Fused => "fused",
         })
     }
 }
@@ -62,7 +83,7 @@ impl FromStr for Method {
         Method::ALL
             .into_iter()
             .find(|m| m.to_string().eq_ignore_ascii_case(s))
-            .ok_or_else(|| format!("unknown method '{s}' (m4, m5, geometric, m4+geometric, m5+geometric)"))
+            .ok_or_else(|| format!("unknown method '{s}' (m4, m5, geometric, m4+geometric, m5+geometric, fused)"))
     }
 }
 
@@ -79,13 +100,33 @@ pub struct Config {
     pub tau: f64,
     /// M5 window K (annotated frames either side).
     pub window: usize,
-    /// Scale s of G, centimetres.
+    /// Scale s of the fixed-scale G, centimetres.
     pub ground_sigma_cm: f64,
+    /// Which ground model `geometric` uses.
+    pub ground_kind: GroundKind,
 }
 
 impl Default for Config {
     fn default() -> Self {
-        Self { theta: 0.0, sigma: 10.0, alpha: 1.0, tau: 0.05, window: 2, ground_sigma_cm: 50.0 }
+        Self { theta: 0.0, sigma: 10.0, alpha: 1.0, tau: 0.05, window: 2, ground_sigma_cm: 50.0, ground_kind: GroundKind::Robust }
+    }
+}
+
+/// How the robust ground model is set up for a run (fixed before the
+/// evaluation: refinement runs once per pair).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct GroundSettings {
+    /// The uncertainty model and gate.
+    pub model: GroundModel,
+    /// Re-estimate each pair's ground homography from the frames.
+    pub refine: bool,
+    /// Options of the refinement.
+    pub options: RefineOptions,
+}
+
+impl Default for GroundSettings {
+    fn default() -> Self {
+        Self { model: GroundModel::default(), refine: true, options: RefineOptions::default() }
     }
 }
 
@@ -126,6 +167,13 @@ pub struct PreparedPair {
     pub ground_d2: Vec<Vec<f64>>,
     /// World units per centimetre.
     pub units_per_cm: f64,
+    /// Per frame: the feet of both views (robust ground model).
+    pub feet: Vec<FrameFeet>,
+    /// The robust ground model as set up for this run.
+    pub ground: GroundSettings,
+    /// The pair's ground homography from the calibration, and what
+    /// refinement made of it (equal when refinement is off).
+    pub refinement: Refinement,
 }
 
 impl PreparedPair {
@@ -135,7 +183,8 @@ impl PreparedPair {
         geom: &PairGeometry,
         annotations: &[FrameAnnotations],
         correspondences: Option<&[Vec<Correspondence>]>,
-    ) -> Self {
+        ground: &GroundSettings,
+    ) -> anyhow::Result<Self> {
         let resize = Resize::new(desc.native_size, geom.cam_a.size);
         let frames: Vec<PairFrame> = annotations
             .iter()
@@ -172,7 +221,22 @@ impl PreparedPair {
                 d
             })
             .collect();
-        Self {
+        let focal = |c: &mvassoc_geometry::Camera| 0.5 * (c.k[(0, 0)] + c.k[(1, 1)]);
+        let feet: Vec<FrameFeet> = frames
+            .iter()
+            .map(|pf| FrameFeet {
+                a: Feet::of(&pf.boxes_a, focal(&geom.cam_a)),
+                b: Feet::of(&pf.boxes_b, focal(&geom.cam_b)),
+            })
+            .collect();
+        let h0 = plane_homography(&geom.cam_a, &geom.cam_b, 0.0)
+            .map_err(|e| anyhow::anyhow!("pair ({}): the ground plane homography: {e}", geom.label()))?;
+        let refinement = if ground.refine {
+            refine::refine(&h0, &feet, &ground.model, &ground.options)
+        } else {
+            refine::unrefined(&h0, &feet, &ground.model)
+        };
+        Ok(Self {
             a: geom.a,
             b: geom.b,
             frame_ids: annotations.iter().map(|a| a.frame.0).collect(),
@@ -182,13 +246,94 @@ impl PreparedPair {
             tracks_b,
             ground_d2,
             units_per_cm: desc.units_per_cm,
-        }
+            feet,
+            ground: *ground,
+            refinement,
+        })
     }
 
-    /// The affinity matrix of frame `t` and the w_ij > 0 gate.
+    /// The same pair with refinement switched on or off (the matching and
+    /// everything else reused).
+    pub fn with_refinement(&self, refine: bool) -> Self {
+        let h0 = mvassoc_geometry::Homography::from_row_major(self.refinement.initial);
+        let ground = GroundSettings { refine, ..self.ground };
+        let refinement = if refine {
+            refine::refine(&h0, &self.feet, &ground.model, &ground.options)
+        } else {
+            refine::unrefined(&h0, &self.feet, &ground.model)
+        };
+        Self { ground, refinement, ..self.clone() }
+    }
+
+    /// The robust model for the final association: the configured one,
+    /// widened or narrowed to the spread refinement measured.
+    pub fn final_model(&self) -> GroundModel {
+        self.ground.model.scaled(self.refinement.uncertainty_scale)
+    }
+
+    /// The ground transfer used for the final association.
+    pub fn transfer(&self) -> &GroundTransfer {
+        &self.refinement.transfer
+    }
+
+    /// Robust `d²` of every box pair of frame `t`, row-major.
+    pub fn robust_d2(&self, t: usize) -> Vec<f64> {
+        self.transfer().d2_matrix(&self.feet[t].a, &self.feet[t].b, &self.final_model())
+    }
+
+    /// M5's evidence for `fused` at frame `t`: `ln(A_ij (n_a + 1)(n_b + 1))`,
+    /// the log-ratio of the M5 affinity to its value without any
+    /// correspondence, bounded to ±[`EVIDENCE_BOUND`] (row-major).
+    pub fn evidence(&self, t: usize, cfg: &Config) -> Vec<f64> {
+        let masses = window_masses(&self.matches, &self.tracks_a, &self.tracks_b, t, cfg.window, cfg.theta, cfg.sigma);
+        let a = masses.bayes_affinity(cfg.alpha);
+        let k = ((masses.n_a + 1) * (masses.n_b + 1)) as f64;
+        a.as_slice().iter().map(|v| (v * k).ln().clamp(-EVIDENCE_BOUND, EVIDENCE_BOUND)).collect()
+    }
+
+    /// How much `fused` trusts the correspondence evidence on this pair:
+    /// the weight of a logistic regression that tells, from the evidence
+    /// alone, the geometric association's confident pairs (d² < 1) from their
+    /// rivals in the same row or column inside the wide gate. Bounded to
+    /// [0, 1]; 0 when the evidence does not separate them.
+    pub fn evidence_weight(&self, cfg: &Config) -> f64 {
+        let m = self.final_model();
+        let wide = m.scaled(2.0);
+        let mut xs = Vec::new();
+        let mut ys = Vec::new();
+        for t in 0..self.frames.len() {
+            let f = &self.feet[t];
+            let nb = f.b.len();
+            let d2 = self.transfer().d2_matrix(&f.a, &f.b, &m);
+            let dw = self.transfer().d2_matrix(&f.a, &f.b, &wide);
+            let ev = self.evidence(t, cfg);
+            for (i, j) in refine::associate(self.transfer(), f, &m, None) {
+                if d2[i * nb + j] >= 1.0 {
+                    continue;
+                }
+                xs.push(ev[i * nb + j]);
+                ys.push(1.0);
+                for jj in (0..nb).filter(|&jj| jj != j && dw[i * nb + jj] < wide.gate * wide.gate) {
+                    xs.push(ev[i * nb + jj]);
+                    ys.push(0.0);
+                }
+                for ii in (0..f.a.len()).filter(|&ii| ii != i && dw[ii * nb + j] < wide.gate * wide.gate) {
+                    xs.push(ev[ii * nb + j]);
+                    ys.push(0.0);
+                }
+            }
+        }
+        logistic_slope(&xs, &ys).clamp(0.0, 1.0)
+    }
+
+    /// The affinity matrix of frame `t` and the w_ij > 0 gate (the paper's
+    /// methods and the fixed-scale G; the robust methods use [`Self::scores`]).
     pub fn affinity(&self, t: usize, method: Method, cfg: &Config) -> (AffinityMatrix, Option<Vec<f64>>) {
         let pf = &self.frames[t];
         let (na, nb) = (pf.boxes_a.len(), pf.boxes_b.len());
+        if self.is_robust(method, cfg) {
+            return (ground::affinity(na, nb, &self.robust_d2(t)), None);
+        }
         let ground = || {
             let s = cfg.ground_sigma_cm * self.units_per_cm;
             let k = 1.0 / (2.0 * s * s);
@@ -209,8 +354,40 @@ impl PreparedPair {
         (a, Some(masses.w))
     }
 
+    fn is_robust(&self, method: Method, cfg: &Config) -> bool {
+        method == Method::Fused || (method == Method::Geometric && cfg.ground_kind == GroundKind::Robust)
+    }
+
+    /// The assignment scores of the robust methods at frame `t` (log-likelihood
+    /// ratios; `evidence_weight` is the fused method's weight of M5 evidence).
+    pub fn scores(&self, t: usize, evidence: Option<(f64, &Config)>) -> AffinityMatrix {
+        let f = &self.feet[t];
+        let (na, nb) = (f.a.len(), f.b.len());
+        let mut s = ground::scores(na, nb, &self.robust_d2(t), self.final_model().gate);
+        if let Some((lambda, cfg)) = evidence.filter(|(l, _)| *l > 0.0) {
+            let ev = self.evidence(t, cfg);
+            s = AffinityMatrix::from_fn(na, nb, |i, j| s.get(i, j) + lambda * ev[i * nb + j]);
+        }
+        s
+    }
+
     /// Associates frame `t`: pairs of box indices.
     pub fn associate(&self, t: usize, method: Method, cfg: &Config) -> Vec<(usize, usize)> {
+        let lambda = (method == Method::Fused).then(|| self.evidence_weight(cfg));
+        self.associate_with(t, method, cfg, lambda)
+    }
+
+    /// [`Self::associate`] with the fused method's evidence weight given.
+    fn associate_with(&self, t: usize, method: Method, cfg: &Config, lambda: Option<f64>) -> Vec<(usize, usize)> {
+        if self.is_robust(method, cfg) {
+            let s = self.scores(t, lambda.map(|l| (l, cfg)));
+            let (na, nb) = (s.rows(), s.cols());
+            return assign_with_unmatched(&s, &vec![0.0; na], &vec![0.0; nb])
+                .expect("scores are finite")
+                .into_iter()
+                .map(|x| (x.i, x.j))
+                .collect();
+        }
         let (a, w) = self.affinity(t, method, cfg);
         let nb = a.cols();
         assign(&a, cfg.tau, |i, j| w.as_ref().is_none_or(|w| w[i * nb + j] > 0.0))
@@ -222,10 +399,69 @@ impl PreparedPair {
 
     /// Scores a method and configuration over all frames of the pair.
     pub fn evaluate(&self, method: Method, cfg: &Config) -> PairResult {
+        let lambda = (method == Method::Fused).then(|| self.evidence_weight(cfg));
         let per_frame = (0..self.frames.len())
-            .map(|t| FrameCounts { frame: self.frame_ids[t], counts: self.frames[t].score(&self.associate(t, method, cfg)) })
+            .map(|t| FrameCounts {
+                frame: self.frame_ids[t],
+                counts: self.frames[t].score(&self.associate_with(t, method, cfg, lambda)),
+            })
             .collect();
-        PairResult::new((self.a, self.b), &method.to_string(), parameters(method, cfg), per_frame)
+        let mut params = parameters(method, cfg);
+        if self.is_robust(method, cfg) {
+            params["ground_model"] = serde_json::to_value(self.ground.model).expect("serialisable");
+            params["refine"] = self.ground.refine.into();
+        }
+        if let Some(l) = lambda {
+            params["evidence_weight"] = l.into();
+        }
+        let mut r = PairResult::new((self.a, self.b), &method.to_string(), params, per_frame);
+        if self.is_robust(method, cfg) {
+            r.refinement = Some(self.refinement.clone());
+        }
+        r
+    }
+}
+
+/// Bound of the fused method's evidence term (a factor of e^4 ≈ 55 either way).
+pub const EVIDENCE_BOUND: f64 = 4.0;
+
+/// The slope of a one-feature logistic regression `P(y = 1) = σ(b + w x)`
+/// fitted by Newton's method (with a small ridge on `w` so a perfectly
+/// separating feature gives a finite slope); 0 without both classes.
+pub fn logistic_slope(xs: &[f64], ys: &[f64]) -> f64 {
+    let pos = ys.iter().filter(|&&y| y > 0.5).count();
+    if pos == 0 || pos == ys.len() {
+        return 0.0;
+    }
+    let (mut b, mut w) = (0.0f64, 0.0f64);
+    let ridge = 1e-2 * xs.len() as f64;
+    for _ in 0..50 {
+        let (mut gb, mut gw, mut hbb, mut hbw, mut hww) = (0.0, -ridge * w, 0.0, 0.0, ridge);
+        for (&x, &y) in xs.iter().zip(ys) {
+            let p = 1.0 / (1.0 + (-(b + w * x)).exp());
+            let r = y - p;
+            let v = p * (1.0 - p);
+            gb += r;
+            gw += r * x;
+            hbb += v;
+            hbw += v * x;
+            hww += v * x * x;
+        }
+        let det = hbb * hww - hbw * hbw;
+        if det.abs() < 1e-12 {
+            break;
+        }
+        let (db, dw) = ((hww * gb - hbw * gw) / det, (hbb * gw - hbw * gb) / det);
+        b += db;
+        w += dw;
+        if db.abs() + dw.abs() < 1e-9 {
+            break;
+        }
+    }
+    if w.is_finite() {
+        w
+    } else {
+        0.0
     }
 }
 
@@ -240,8 +476,14 @@ pub fn parameters(method: Method, cfg: &Config) -> serde_json::Value {
     if method.uses_window() {
         v["window"] = cfg.window.into();
     }
-    if method.uses_ground() {
+    if method.uses_ground() && !(method == Method::Geometric && cfg.ground_kind == GroundKind::Robust) {
         v["ground_sigma_cm"] = cfg.ground_sigma_cm.into();
+    }
+    if method == Method::Geometric {
+        v["ground_kind"] = serde_json::to_value(cfg.ground_kind).expect("serialisable");
+    }
+    if method == Method::Geometric && cfg.ground_kind == GroundKind::Robust || method == Method::Fused {
+        v.as_object_mut().expect("object").remove("tau");
     }
     v
 }

@@ -3,7 +3,7 @@
 //! (when a matcher is given), box masses, tracklets and ground distances.
 
 use crate::matching::{match_all, MatchStats, MatchingOptions};
-use crate::method::PreparedPair;
+use crate::method::{GroundSettings, PreparedPair};
 use crate::pair::PairGeometry;
 use anyhow::{bail, Result};
 use indicatif::ProgressBar;
@@ -22,6 +22,8 @@ pub struct RunSpec<'a> {
     /// `None`: only the geometric method can be evaluated.
     pub matcher: Option<&'a dyn Matcher>,
     pub matching: MatchingOptions,
+    /// The robust ground model and whether each pair's geometry is refined.
+    pub ground: GroundSettings,
 }
 
 /// Everything the evaluation of any configuration needs.
@@ -58,7 +60,7 @@ pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
     let pairs = geometries
         .par_iter()
         .enumerate()
-        .map(|(k, g)| PreparedPair::new(&ds.description, g, &annotations, corrs.as_ref().map(|c| c[k].as_slice())))
-        .collect();
+        .map(|(k, g)| PreparedPair::new(&ds.description, g, &annotations, corrs.as_ref().map(|c| c[k].as_slice()), &spec.ground))
+        .collect::<Result<Vec<_>>>()?;
     Ok(Prepared { geometries, pairs, annotations, stats })
 }

@@ -78,8 +78,8 @@ fn box_restricted_matching_keeps_every_correspondence_with_mass() {
             kept += part.len();
             total += full.len();
         }
-        let p_all = PreparedPair::new(&ds.description, g, &ann, Some(&all[k]));
-        let p_box = PreparedPair::new(&ds.description, g, &ann, Some(&boxed[k]));
+        let p_all = PreparedPair::new(&ds.description, g, &ann, Some(&all[k]), &Default::default()).unwrap();
+        let p_box = PreparedPair::new(&ds.description, g, &ann, Some(&boxed[k]), &Default::default()).unwrap();
         assert_eq!(p_all.matches, p_box.matches, "pair {k}: the box masses differ");
         assert!(p_all.matches.iter().any(|m| !m.box_a.is_empty()), "the test needs matches in boxes");
     }

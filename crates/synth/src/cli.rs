@@ -4,7 +4,7 @@
 use crate::calib::NUM_CAMERAS;
 use crate::dataset::{render_dataset, SynthConfig};
 use anyhow::Context;
-use mvassoc_geometry::ImageSize;
+use mvassoc_geometry::{CalibrationError, ImageSize};
 use std::path::PathBuf;
 
 /// Render a synthetic WILDTRACK-layout dataset (images, annotations,
@@ -30,6 +30,17 @@ pub struct SynthArgs {
     /// Cameras to render, 1-based, e.g. `1,4,6` (default: all seven).
     #[arg(long, value_delimiter = ',')]
     pub cameras: Option<Vec<String>>,
+    /// Write calibrations that are off the way real ones are: each camera's
+    /// rotation turned by DEG degrees about a random axis and its centre moved
+    /// by CM centimetres in a random direction (WILDTRACK's own calibration is
+    /// off by about 0.25,5; 1,20 is a stress level). The images are rendered
+    /// with the exact cameras — byte-identical to a run without this flag —
+    /// and the exact calibrations are written to `calibrations_exact/`.
+    #[arg(long, value_name = "DEG,CM", default_value = "0,0", allow_hyphen_values = true)]
+    pub calib_error: CalibrationError,
+    /// Seed of the calibration error's random axes and directions.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub calib_seed: u64,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -59,7 +70,16 @@ impl SynthArgs {
             Some(list) => parse_cameras(list)?,
             None => (0..NUM_CAMERAS).collect(),
         };
-        let cfg = SynthConfig { out: self.out.clone(), frames: self.frames, people: self.people, seed: self.seed, size: self.size, cameras };
+        let cfg = SynthConfig {
+            out: self.out.clone(),
+            frames: self.frames,
+            people: self.people,
+            seed: self.seed,
+            size: self.size,
+            cameras,
+            calib_error: self.calib_error,
+            calib_seed: self.calib_seed,
+        };
         cfg.validate()?;
         Ok(cfg)
     }

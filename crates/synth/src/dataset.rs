@@ -5,7 +5,8 @@ use crate::render::{actors_at, render_view, Actor, Photometry, ViewRender};
 use crate::scene::{build_scene, Scene, FRAME_ID_STEP};
 use mvassoc_datasets::io::{create_dir_all, write_atomic};
 use mvassoc_datasets::{write_annotations, write_extrinsics, write_intrinsics, DatasetDescription, DatasetKind, Person};
-use mvassoc_geometry::{rotation_to_rvec, Camera, ImageSize, PixelBox};
+use mvassoc_geometry::{perturb_rig, rotation_to_rvec, CalibrationError, Camera, ImageSize, PixelBox};
+use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -30,12 +31,26 @@ pub struct SynthConfig {
     /// Cameras to render, 0-based (C1 is 0). Calibrations and annotation
     /// entries are written for all seven; views not rendered get no boxes.
     pub cameras: Vec<usize>,
+    /// Error of the written calibrations (images are always rendered with
+    /// the exact cameras, which go to `calibrations_exact/`).
+    pub calib_error: CalibrationError,
+    /// Seed of the calibration error's random axes and directions.
+    pub calib_seed: u64,
 }
 
 impl SynthConfig {
     /// The defaults: 25 people, seed 0, 1920x1080, all seven cameras.
     pub fn new(out: impl Into<PathBuf>, frames: usize) -> Self {
-        Self { out: out.into(), frames, people: 25, seed: 0, size: NATIVE_SIZE, cameras: (0..NUM_CAMERAS).collect() }
+        Self {
+            out: out.into(),
+            frames,
+            people: 25,
+            seed: 0,
+            size: NATIVE_SIZE,
+            cameras: (0..NUM_CAMERAS).collect(),
+            calib_error: CalibrationError::EXACT,
+            calib_seed: 0,
+        }
     }
 
     /// Checks the configuration; errors are one line.
@@ -239,20 +254,37 @@ fn prepare_out(out: &Path) -> Result<(), SynthError> {
     Ok(())
 }
 
-/// Writes the calibrations (all seven cameras, at the configured size).
+/// Writes the calibrations (all seven cameras, at the configured size):
+/// `calibrations/` as the dataset's users get them (off by `calib_error`),
+/// `calibrations_exact/` the cameras the images were rendered with.
 fn write_calibrations(cfg: &SynthConfig, cameras: &[Camera]) -> Result<(), SynthError> {
     let desc = DatasetDescription::of(DatasetKind::Wildtrack);
-    let intr = cfg.out.join("calibrations/intrinsic_zero");
-    let extr = cfg.out.join("calibrations/extrinsic");
-    create_dir_all(&intr)?;
-    create_dir_all(&extr)?;
-    for (c, (name, cam)) in desc.camera_names.iter().zip(cameras).enumerate() {
-        write_intrinsics(&intr.join(format!("intr_{name}.xml")), &cam.k)?;
-        // The published rvec itself (not a round trip through R), so the
-        // written extrinsics are exactly WILDTRACK's.
-        let (_, rvec, tvec) = wildtrack_calibration(c);
-        debug_assert!((rotation_to_rvec(&cam.r) - rvec).norm() < 1e-9);
-        write_extrinsics(&extr.join(format!("extr_{name}.xml")), &rvec, &tvec)?;
+    let exact: Vec<(Vector3<f64>, Vector3<f64>)> = (0..cameras.len())
+        .map(|c| {
+            // The published rvec itself (not a round trip through R), so the
+            // exact extrinsics are byte for byte WILDTRACK's.
+            let (_, rvec, tvec) = wildtrack_calibration(c);
+            debug_assert!((rotation_to_rvec(&cameras[c].r) - rvec).norm() < 1e-9);
+            (rvec, tvec)
+        })
+        .collect();
+    let written: Vec<(Vector3<f64>, Vector3<f64>)> = if cfg.calib_error.is_exact() {
+        exact.clone()
+    } else {
+        perturb_rig(cameras, cfg.calib_error, desc.units_per_cm, cfg.calib_seed)
+            .iter()
+            .map(|cam| (rotation_to_rvec(&cam.r), cam.t))
+            .collect()
+    };
+    for (folder, poses) in [("calibrations", &written), ("calibrations_exact", &exact)] {
+        let intr = cfg.out.join(folder).join("intrinsic_zero");
+        let extr = cfg.out.join(folder).join("extrinsic");
+        create_dir_all(&intr)?;
+        create_dir_all(&extr)?;
+        for ((name, cam), (rvec, tvec)) in desc.camera_names.iter().zip(cameras).zip(poses.iter()) {
+            write_intrinsics(&intr.join(format!("intr_{name}.xml")), &cam.k)?;
+            write_extrinsics(&extr.join(format!("extr_{name}.xml")), rvec, tvec)?;
+        }
     }
     Ok(())
 }
@@ -265,6 +297,8 @@ fn write_metadata(cfg: &SynthConfig) -> Result<(), SynthError> {
         "frames": cfg.frames,
         "people": cfg.people,
         "seed": cfg.seed,
+        "calib_error": { "rotation_deg": cfg.calib_error.rotation_deg, "centre_cm": cfg.calib_error.centre_cm },
+        "calib_seed": cfg.calib_seed,
     });
     let text = serde_json::to_string_pretty(&meta).expect("metadata serialises") + "\n";
     write_atomic(&cfg.out.join(METADATA_FILE), text.as_bytes())?;

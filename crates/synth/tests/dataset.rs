@@ -10,7 +10,7 @@ use mvassoc_synth::{render_dataset, render_frame, SynthConfig};
 use std::path::Path;
 
 fn config(out: &Path, frames: usize, people: usize, size: ImageSize, cameras: &[usize]) -> SynthConfig {
-    SynthConfig { out: out.to_path_buf(), frames, people, seed: 7, size, cameras: cameras.to_vec() }
+    SynthConfig { people, seed: 7, size, cameras: cameras.to_vec(), ..SynthConfig::new(out, frames) }
 }
 
 #[test]
@@ -174,7 +174,7 @@ fn the_same_seed_gives_byte_identical_output_and_another_seed_differs() {
     other.seed = 8;
     render_dataset(&other, |_, _| {}).unwrap();
     let (fa, fb, fc) = (files(a.path()), files(b.path()), files(c.path()));
-    assert_eq!(fa.len(), 14 + 1 + 2 + 4, "7+7 calibrations, metadata, 2 annotations, 2x2 images");
+    assert_eq!(fa.len(), 2 * 14 + 1 + 2 + 4, "7+7 calibrations (as given and exact), metadata, 2 annotations, 2x2 images");
     assert!(fa.iter().all(|(n, _)| !n.contains(".tmp")), "no temporary file is left");
     assert_eq!(fa, fb, "same arguments, same bytes");
     for ((na, da), (nc, dc)) in fa.iter().zip(&fc) {
@@ -203,6 +203,8 @@ fn bad_arguments_give_a_one_line_error() {
         (vec!["--out", out_s, "--cameras", "0"], "camera 0 does not exist"),
         (vec!["--out", out_s, "--cameras", "x"], "'x' is not a camera number"),
         (vec!["--out", out_s, "--size", "640"], "WxH"),
+        (vec!["--out", out_s, "--calib-error", "-1,5"], "must be a finite number >= 0"),
+        (vec!["--out", out_s, "--calib-error", "0.25"], "not two numbers DEG,CM"),
         (vec!["--out", under_file.to_str().unwrap(), "--frames", "1"], "cannot create folder"),
         (vec!["--out", file.to_str().unwrap(), "--frames", "1"], "not a folder"),
         (vec!["--out", t.path().to_str().unwrap(), "--frames", "1"], "not empty and was not written by mvassoc synth"),
@@ -212,7 +214,7 @@ fn bad_arguments_give_a_one_line_error() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{args:?} succeeded");
         assert!(err.contains(want), "{args:?}: {err}");
-        if !want.contains("WxH") {
+        if !want.contains("WxH") && args[2] != "--calib-error" {
             // (Argument syntax errors are clap's, with a usage hint after them.)
             assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: not one line: {err}");
         }
@@ -294,3 +296,38 @@ fn a_rerun_into_an_earlier_output_replaces_it_whole() {
     }
 }
 
+
+#[test]
+fn a_calibration_error_changes_only_the_written_calibrations() {
+    use mvassoc_geometry::CalibrationError;
+    let size = ImageSize::new(240, 135);
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let exact = config(a.path(), 2, 10, size, &[0, 4]);
+    render_dataset(&exact, |_, _| {}).unwrap();
+    let off = SynthConfig { calib_error: CalibrationError { rotation_deg: 1.0, centre_cm: 20.0 }, calib_seed: 3, ..config(b.path(), 2, 10, size, &[0, 4]) };
+    render_dataset(&off, |_, _| {}).unwrap();
+    let (fa, fb) = (files(a.path()), files(b.path()));
+    assert_eq!(fa.len(), fb.len());
+    for ((na, da), (nb, db)) in fa.iter().zip(&fb) {
+        assert_eq!(na, nb);
+        let changed = na.starts_with("calibrations/extrinsic") || na.starts_with("mvassoc-synth.json");
+        if changed {
+            assert_ne!(da, db, "{na} carries the error");
+        } else {
+            assert_eq!(da, db, "{na} must not depend on the calibration error");
+        }
+    }
+    // The dataset reads the perturbed cameras; calibrations_exact holds the truth.
+    let ds = Dataset::open(b.path(), None).unwrap();
+    let desc = DatasetDescription::of(DatasetKind::Wildtrack);
+    let exact_cams = mvassoc_datasets::load_cameras(&b.path().join("calibrations_exact"), &desc).unwrap();
+    for (read, truth) in ds.cameras.iter().zip(&exact_cams) {
+        let angle = (((read.r * truth.r.transpose()).trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+        assert!((angle - 1.0).abs() < 1e-3, "rotation off by {angle} degrees");
+        assert!(((read.centre() - truth.centre()).norm() - 20.0).abs() < 1e-2, "centre moved by 20 cm");
+    }
+    // Deterministic per calibration seed.
+    let c = tempfile::tempdir().unwrap();
+    render_dataset(&SynthConfig { out: c.path().to_path_buf(), ..off.clone() }, |_, _| {}).unwrap();
+    assert_eq!(files(c.path()), fb);
+}
