@@ -1,6 +1,6 @@
 //! The vocabulary every mvassoc crate shares: pixel [`Correspondence`]s between two views,
-//! the overlap [`Mask`]s that restrict where a matcher looks, person boxes ([`BoxesAB`])
-//! and the [`Matcher`] trait with its [`MatchError`].
+//! the overlap [`Mask`]s that restrict where a matcher looks, person boxes ([`BoxesAB`],
+//! [`PixelBox`]) and the [`Matcher`] trait with its [`MatchError`].
 //!
 //! The neural matchers (`mvassoc-matchers`) implement [`Matcher`]; association, evaluation
 //! and the pipeline only need these types, so they depend on this crate and build without
@@ -10,10 +10,10 @@
 //! top-left pixel is (0, 0).
 //!
 //! ```
-//! use mvassoc_correspondence::{filter_for_boxes, BoxesAB, Correspondence};
+//! use mvassoc_correspondence::{filter_for_boxes, BoxesAB, Correspondence, PixelBox};
 //!
 //! let c = |x: f32| Correspondence { pa: [x, 5.0], pb: [x, 5.0], confidence: 0.9 };
-//! let person = [[0.0, 0.0, 10.0, 10.0]];
+//! let person = [PixelBox { xmin: 0.0, ymin: 0.0, xmax: 10.0, ymax: 10.0 }];
 //! let kept = filter_for_boxes(vec![c(3.0), c(20.0)], BoxesAB { a: &person, b: &[] });
 //! assert_eq!(kept, vec![c(3.0)]);
 //! ```
@@ -24,6 +24,8 @@ use std::fmt;
 
 /// A grayscale image at working resolution, row-major, one byte per pixel.
 pub use image::GrayImage;
+/// An axis-aligned person box in pixels, inclusive bounds (see [`in_any_box`]).
+pub use mvassoc_geometry::PixelBox;
 
 /// A boolean mask over an image: `true` where the matcher may look.
 #[derive(Clone, Debug, PartialEq)]
@@ -116,18 +118,21 @@ impl fmt::Debug for dyn Matcher {
     }
 }
 
-/// Boxes `[x0, y0, x1, y1]` (inclusive, OpenCV pixels) of view a and of view b.
+/// The person boxes of view a and of view b of a pair (inclusive, OpenCV pixels).
 #[derive(Clone, Copy, Debug)]
 pub struct BoxesAB<'a> {
     /// Boxes of view a.
-    pub a: &'a [[f32; 4]],
+    pub a: &'a [PixelBox],
     /// Boxes of view b.
-    pub b: &'a [[f32; 4]],
+    pub b: &'a [PixelBox],
 }
 
-/// Whether `p` lies in one of `boxes` (edges included).
-pub fn in_any_box(p: [f32; 2], boxes: &[[f32; 4]]) -> bool {
-    boxes.iter().any(|b| p[0] >= b[0] && p[0] <= b[2] && p[1] >= b[1] && p[1] <= b[3])
+/// Whether `p` lies in one of `boxes` (edges included; compared in f64, into which `p`
+/// converts exactly). Every box test of the matchers goes through here, so a matcher's
+/// shortcut and the filter of its output agree on the edges.
+pub fn in_any_box(p: [f32; 2], boxes: &[PixelBox]) -> bool {
+    let (x, y) = (f64::from(p[0]), f64::from(p[1]));
+    boxes.iter().any(|b| b.contains(x, y))
 }
 
 /// The correspondences whose `pa` lies in a box of view a or whose `pb` lies in a box of

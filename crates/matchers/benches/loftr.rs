@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use candle_core::Device;
 use mvassoc_matchers::loftr::{Loftr, LoftrConfig};
-use mvassoc_matchers::{Mask, Matcher};
+use mvassoc_matchers::{Mask, Matcher, PixelBox};
 
 fn mask(p: &Path) -> Mask {
     let g = image::open(p).unwrap().to_luma8();
@@ -43,8 +43,10 @@ fn main() {
     let b = image::open(dir.join(format!("b_{size}.png"))).unwrap().to_luma8();
     let ma = mask(&dir.join(format!("mask_a_{size}.png")));
     let mb = mask(&dir.join(format!("mask_b_{size}.png")));
-    let boxes: Vec<[f32; 4]> =
+    // `[x0, y0, x1, y1]` lists, as tools/loftr_bench.py writes them
+    let boxes: Vec<[f64; 4]> =
         serde_json::from_str(&std::fs::read_to_string(dir.join(format!("boxes_{size}.json"))).unwrap()).unwrap();
+    let boxes: Vec<PixelBox> = boxes.iter().map(|b| PixelBox { xmin: b[0], ymin: b[1], xmax: b[2], ymax: b[3] }).collect();
     let mut times = vec![];
     let mut n = 0;
     for _ in 0..runs {

@@ -12,6 +12,7 @@ pub mod xfeat;
 
 pub use mvassoc_correspondence::{
     filter_for_boxes, in_any_box, BoxesAB, Correspondence, GrayImage, Mask, MatchError, Matcher,
+    PixelBox,
 };
 
 /// A candle error as a [`MatchError`], at the edge of the functions that return one.

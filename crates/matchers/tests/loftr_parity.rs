@@ -20,10 +20,15 @@ use std::path::{Path, PathBuf};
 
 use candle_core::{Device, IndexOp, Tensor};
 use mvassoc_matchers::loftr::{coarse_matching, position_encoding, Loftr, LoftrConfig, LoftrOutput, Trace};
-use mvassoc_matchers::{Mask, Matcher};
+use mvassoc_matchers::{Mask, Matcher, PixelBox};
 
 fn red_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/loftr")
+}
+
+/// `[x0, y0, x1, y1]` as a box (f32 to f64 is exact: the same edges as the f32 filters here).
+fn pixel_box(b: &[f32; 4]) -> PixelBox {
+    PixelBox { xmin: b[0].into(), ymin: b[1].into(), xmax: b[2].into(), ymax: b[3].into() }
 }
 
 fn npy(dir: &Path, name: &str) -> Tensor {
@@ -296,12 +301,13 @@ fn check_all(fx: &Fx, crop: (usize, usize, usize), conf_tol: f32, f64_tol: Optio
         }
         // association setting: boxes over part of image a, fine stage only there
         let (w, h) = (fx.a.width() as f32, fx.a.height() as f32);
-        let boxes = [[0.1 * w, 0.2 * h, 0.45 * w, 0.9 * h], [0.5 * w, 0.1 * h, 0.8 * w, 0.5 * h]];
+        let corners = [[0.1 * w, 0.2 * h, 0.45 * w, 0.9 * h], [0.5 * w, 0.1 * h, 0.8 * w, 0.5 * h]];
         let inb: Vec<_> = c
             .iter()
-            .filter(|m| boxes.iter().any(|b| m.pa[0] >= b[0] && m.pa[0] <= b[2] && m.pa[1] >= b[1] && m.pa[1] <= b[3]))
+            .filter(|m| corners.iter().any(|b| m.pa[0] >= b[0] && m.pa[0] <= b[2] && m.pa[1] >= b[1] && m.pa[1] <= b[3]))
             .copied()
             .collect();
+        let boxes: Vec<PixelBox> = corners.iter().map(pixel_box).collect();
         let rb = fx.model.match_pair_in_boxes(&fx.a, &fx.b, masks, &boxes).unwrap();
         assert_eq!(rb.len(), inb.len());
         let dd = rb.iter().zip(&inb).map(|(x, y)| (x.pb[0] - y.pb[0]).abs().max((x.pb[1] - y.pb[1]).abs())).fold(0f32, f32::max);
@@ -312,7 +318,8 @@ fn check_all(fx: &Fx, crop: (usize, usize, usize), conf_tol: f32, f64_tol: Optio
         assert_eq!(dd, 0.0);
         // what the box affinities count: pa in a box of a or pb in a box of b
         let (wb, hb) = (fx.b.width() as f32, fx.b.height() as f32);
-        let boxes_b = [[0.05 * wb, 0.5 * hb, 0.5 * wb, 0.95 * hb], [0.6 * wb, 0.05 * hb, 0.95 * wb, 0.6 * hb]];
+        let boxes_b: Vec<PixelBox> =
+            [[0.05 * wb, 0.5 * hb, 0.5 * wb, 0.95 * hb], [0.6 * wb, 0.05 * hb, 0.95 * wb, 0.6 * hb]].iter().map(pixel_box).collect();
         let ab = mvassoc_matchers::BoxesAB { a: &boxes, b: &boxes_b };
         let want = mvassoc_matchers::filter_for_boxes(c.clone(), ab);
         let only_b = want.iter().filter(|m| !mvassoc_matchers::in_any_box(m.pa, &boxes)).count();
@@ -371,7 +378,7 @@ fn sizes_not_multiple_of_8_and_box_path() {
         assert!(c.pa[0] >= -0.5 && c.pa[0] < 251.0 && c.pa[1] >= -0.5 && c.pa[1] < 189.0);
         assert!(c.pb[0] > -5.0 && c.pb[0] < 251.0 && c.pb[1] > -5.0 && c.pb[1] < 202.0);
     }
-    let boxes = [[10.0f32, 10.0, 240.0, 180.0]];
+    let boxes = [PixelBox { xmin: 10.0, ymin: 10.0, xmax: 240.0, ymax: 180.0 }];
     let inb: Vec<_> = full.iter().filter(|m| m.pa[0] >= 10.0 && m.pa[0] <= 240.0 && m.pa[1] >= 10.0 && m.pa[1] <= 180.0).copied().collect();
     assert_eq!(fx.model.match_pair_in_boxes(&a, &b, None, &boxes).unwrap(), inb);
 }

@@ -10,7 +10,7 @@ use crate::views::{boxes_at, load_view, View};
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
 use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations, FrameId};
-use mvassoc_geometry::{ImageSize, Resize};
+use mvassoc_geometry::{ImageSize, PixelBox, Resize};
 use mvassoc_correspondence::{BoxesAB, Correspondence, Matcher};
 use rayon::prelude::*;
 use sha2::{Digest, Sha256};
@@ -44,18 +44,18 @@ fn geometry_stamp(g: &PairGeometry, size: ImageSize) -> String {
     format!("{size}|h={}|masks=overlap|calib={}", g.plane_height, &hex(&calib)[..16])
 }
 
-/// Boxes `[x0, y0, x1, y1]` of view a and of view b of a pair.
-type PairBoxes = (Vec<[f32; 4]>, Vec<[f32; 4]>);
+/// Boxes of view a and of view b of a pair.
+type PairBoxes = (Vec<PixelBox>, Vec<PixelBox>);
 
 /// The boxes of both views of a pair at working resolution, grown by half a pixel: a
-/// superset of where SPEC §1.5 counts a correspondence in a box (f32 here, f64 there).
+/// superset of where SPEC §1.5 counts a correspondence in a box.
 fn pair_boxes(ds: &Dataset, g: &PairGeometry, ann: &FrameAnnotations) -> PairBoxes {
     let resize = Resize::new(ds.description.native_size, g.cam_a.size);
-    let grow = |c: CameraIndex| -> Vec<[f32; 4]> {
+    let grow = |c: CameraIndex| -> Vec<PixelBox> {
         boxes_at(ann, c, &resize)
             .0
             .iter()
-            .map(|b| [(b.xmin - 0.5) as f32, (b.ymin - 0.5) as f32, (b.xmax + 0.5) as f32, (b.ymax + 0.5) as f32])
+            .map(|b| PixelBox { xmin: b.xmin - 0.5, ymin: b.ymin - 0.5, xmax: b.xmax + 0.5, ymax: b.ymax + 0.5 })
             .collect()
     };
     (grow(g.a), grow(g.b))

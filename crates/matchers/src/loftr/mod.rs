@@ -74,7 +74,7 @@ use candle_nn::VarBuilder;
 
 pub use config::LoftrConfig;
 
-use crate::{filter_for_boxes, model_err, BoxesAB, Correspondence, GrayImage, Mask, MatchError, Matcher};
+use crate::{filter_for_boxes, in_any_box, model_err, BoxesAB, Correspondence, GrayImage, Mask, MatchError, Matcher, PixelBox};
 use crate::conv;
 use backbone::{CoarseOut, ResNetFpn82};
 use coarse_matching::CoarseMatch;
@@ -310,14 +310,17 @@ pub fn coarse_need(cm: &[bool], fine: Option<&[bool]>, hc: usize, wc: usize) -> 
 }
 
 /// Coarse cells of an `hc x wc` grid whose keypoint (OpenCV pixels: `8 x` cell - 0.5) lies in
-/// one of `boxes` (`[x0, y0, x1, y1]`, inclusive).
-pub fn cells_in_boxes(boxes: &[[f32; 4]], hc: usize, wc: usize) -> Vec<bool> {
+/// one of `boxes` ([`in_any_box`], the test the output is filtered with).
+pub fn cells_in_boxes(boxes: &[PixelBox], hc: usize, wc: usize) -> Vec<bool> {
     (0..hc * wc)
-        .map(|i| {
-            let (x, y) = (((i % wc) * 8) as f32 - 0.5, ((i / wc) * 8) as f32 - 0.5);
-            boxes.iter().any(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
-        })
+        .map(|i| in_any_box([((i % wc) * 8) as f32 - 0.5, ((i / wc) * 8) as f32 - 0.5], boxes))
         .collect()
+}
+
+/// `b` grown by `by` pixels on every side.
+fn grown(b: &PixelBox, by: f32) -> PixelBox {
+    let by = f64::from(by);
+    PixelBox { xmin: b.xmin - by, ymin: b.ymin - by, xmax: b.xmax + by, ymax: b.ymax + by }
 }
 
 /// One image's backbone outputs in [`Loftr::run`]: the coarse map, the ResNet maps (kept when
@@ -424,7 +427,7 @@ impl Loftr {
         // With masks, the ResNet runs only on the receptive field of the unmasked cells grown by
         // FINE_MARGIN cells (what the fine branch reads around a matched cell): kornia computes
         // everything and then ignores the masked cells, so the values used are the same.
-        let side = |img: &Tensor, cm: Option<&Vec<bool>>, margin_boxes: Option<&[[f32; 4]]>| -> candle_core::Result<Side> {
+        let side = |img: &Tensor, cm: Option<&Vec<bool>>, margin_boxes: Option<&[PixelBox]>| -> candle_core::Result<Side> {
             let c = match cm {
                 Some(cm) => {
                     let (_, _, h, w) = img.dims4()?;
@@ -510,8 +513,8 @@ impl Loftr {
                 // image b's keypoint moves by at most `half` px in the fine stage: keep the
                 // cells within that of a box, then filter exactly after refinement
                 let half = self.fine_half_px();
-                let grown: Vec<[f32; 4]> = bx.b.iter().map(|q| [q[0] - half, q[1] - half, q[2] + half, q[3] + half]).collect();
-                let (ina, inb) = (cells_in_boxes(bx.a, h0c, w0c), cells_in_boxes(&grown, h1c, w1c));
+                let grown_b: Vec<PixelBox> = bx.b.iter().map(|q| grown(q, half)).collect();
+                let (ina, inb) = (cells_in_boxes(bx.a, h0c, w0c), cells_in_boxes(&grown_b, h1c, w1c));
                 matches.retain(|m| ina[m.i] || inb[m.j]);
             }
             None => {}
@@ -607,14 +610,14 @@ impl Loftr {
     }
 
     /// The association setting: the matches of [`Matcher::match_pair`] whose point in `a` lies
-    /// inside one of `boxes_a` (`[x0, y0, x1, y1]`, OpenCV pixels, inclusive), computing the
-    /// fine stage only for those. Identical to filtering the full call's output.
+    /// inside one of `boxes_a` (OpenCV pixels, inclusive: [`in_any_box`]), computing the fine
+    /// stage only for those. Identical to filtering the full call's output.
     pub fn match_pair_in_boxes(
         &self,
         a: &GrayImage,
         b: &GrayImage,
         masks: Option<(&Mask, &Mask)>,
-        boxes_a: &[[f32; 4]],
+        boxes_a: &[PixelBox],
     ) -> Result<Vec<Correspondence>, MatchError> {
         Self::check_inputs(a, b, masks)?;
         let o = self.run(&self.image_tensor(a)?, &self.image_tensor(b)?, masks, Some(BoxFilter::A(boxes_a)), None)?;
@@ -627,7 +630,7 @@ impl Loftr {
 pub enum BoxFilter<'a> {
     /// Matches whose image-a point lies in a box of image a (the association setting,
     /// [`Loftr::match_pair_in_boxes`]).
-    A(&'a [[f32; 4]]),
+    A(&'a [PixelBox]),
     /// Matches whose image-a point lies in a box of image a or whose image-b point lies in a
     /// box of image b: what the box affinities count ([`Matcher::match_pair_for_boxes`]).
     Either(BoxesAB<'a>),
