@@ -3,9 +3,13 @@
 in BENCHMARKS.md ("## LoFTR"); the Rust side is crates/matchers/benches/loftr.rs on the same
 inputs. Run each configuration in its own process under /usr/bin/time -v for peak memory.
 
-  python tools/loftr_bench.py --prepare            # writes the inputs under /work/loftr-bench/
-  python tools/loftr_bench.py --size 1280x720 --mode full --runs 2
-  python tools/loftr_bench.py --size 1280x720 --mode masked --runs 2
+  python3 tools/loftr_bench.py --prepare            # writes the inputs under target/loftr-bench/
+  python3 tools/loftr_bench.py --size 1280x720 --mode full --runs 2
+  python3 tools/loftr_bench.py --size 1280x720 --mode masked --runs 2
+
+python3 of a virtual environment with torch, kornia 0.9.x, opencv-python and scikit-image.
+--dir DIR (default $MVASSOC_LOFTR_BENCH_DIR, else target/loftr-bench) is the folder of the
+inputs and results; the Rust bench reads the same variable (or its own --dir).
 
 Inputs: the astronaut photo and a homography-warped copy (tools/loftr_fixtures.py), plus for
 the association setting a WILDTRACK-like synthetic frame description: overlap masks of a
@@ -24,7 +28,9 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import loftr_fixtures as lf  # noqa: E402
 
-OUT = "/work/loftr-bench"
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# The inputs' folder: --dir, else $MVASSOC_LOFTR_BENCH_DIR, else target/loftr-bench.
+OUT = os.environ.get("MVASSOC_LOFTR_BENCH_DIR") or os.path.join(REPO, "target", "loftr-bench")
 
 
 def prepare():
@@ -69,8 +75,9 @@ def run_all(rust_bin, runs):
     rows = []
     for size, kmode, rmode in plan:
         for impl, cmd in (
-            ("kornia", [sys.executable, os.path.abspath(__file__), "--size", size, "--mode", kmode, "--runs", str(runs)]),
-            ("candle", [rust_bin, "--size", size, "--mode", rmode, "--runs", str(runs)]),
+            ("kornia", [sys.executable, os.path.abspath(__file__), "--dir", OUT, "--size", size, "--mode", kmode,
+                        "--runs", str(runs)]),
+            ("candle", [rust_bin, "--dir", OUT, "--size", size, "--mode", rmode, "--runs", str(runs)]),
         ):
             if impl == "kornia" and rmode == "assoc":
                 continue
@@ -91,13 +98,17 @@ def run_all(rust_bin, runs):
 
 
 def main():
+    global OUT
     ap = argparse.ArgumentParser()
     ap.add_argument("--prepare", action="store_true")
     ap.add_argument("--all", metavar="RUST_BENCH_BINARY")
     ap.add_argument("--size", default="640x480")
     ap.add_argument("--mode", default="full", choices=["full", "masked"])
     ap.add_argument("--runs", type=int, default=2)
+    ap.add_argument("--dir", default=OUT,
+                    help="folder of the inputs and results (default $MVASSOC_LOFTR_BENCH_DIR, else target/loftr-bench)")
     a = ap.parse_args()
+    OUT = a.dir
     if a.prepare:
         prepare()
         return

@@ -6,8 +6,9 @@ fixed seed, runs it on a real image pair (a scikit-image sample photo and a
 homography-warped copy) with the coarse threshold lowered so that matches exist,
 and stores the intermediate tensors and the final matches as .npy files.
 
-  reduced config -> crates/matchers/tests/fixtures/loftr/   (committed; weights ~1.5 MB)
-  full outdoor   -> /work/fixtures-loftr-full/              (not committed)
+  reduced config -> fixtures/matchers/loftr/     (committed; weights ~1.5 MB)
+  full outdoor   -> target/fixtures-loftr-full/  (not committed; --full-out DIR or
+                    $MVASSOC_LOFTR_FULL_FIXTURES, which the ignored full-config parity test reads)
 
 With --f64 the same model (weights and inputs cast exactly) also runs in float64, and the
 float64 results are stored as references for the precision of the float32 paths (kornia's and
@@ -16,8 +17,9 @@ those files (the float32 fixtures and the weights are left untouched); --out DIR
 reduced fixtures to DIR instead (to check that a rerun reproduces the committed files), and
 --f64-dump DIR also writes the whole float64 and float32 confidence matrices there (analysis).
 
-Usage: /work/venv/bin/python tools/loftr_fixtures.py [--full] [--reduced] [--f64 | --f64-only]
-       [--out DIR] [--f64-dump DIR]
+Usage: python3 tools/loftr_fixtures.py [--full] [--reduced] [--f64 | --f64-only]
+       [--out DIR] [--full-out DIR] [--f64-dump DIR]
+(python3 of a virtual environment with torch, kornia 0.9.x, opencv-python and scikit-image.)
 """
 import argparse
 import copy
@@ -32,8 +34,8 @@ from kornia.feature.loftr.utils.position_encoding import PositionEncodingSine
 from skimage import data as skdata
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RED_DIR = os.path.join(REPO, "crates/matchers/tests/fixtures/loftr")
-FULL_DIR = "/work/fixtures-loftr-full"
+RED_DIR = os.path.join(REPO, "fixtures", "matchers", "loftr")
+FULL_DIR = os.environ.get("MVASSOC_LOFTR_FULL_FIXTURES") or os.path.join(REPO, "target", "fixtures-loftr-full")
 
 
 def reduced_cfg():
@@ -55,7 +57,7 @@ def make_pair(w, h):
 
 def homography_overlap(w, h, hm):
     """Pixels of a (w x h) whose image under `hm` lies in b, and pixels of b whose image under
-    the inverse lies in a (like SPEC 1.3)."""
+    the inverse lies in a (like docs/METHOD.md §1.3)."""
     ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
     pts = np.stack([xs.ravel(), ys.ravel(), np.ones(w * h)])
 
@@ -275,6 +277,9 @@ def main():
     ap.add_argument("--f64", action="store_true", help="also float64 references")
     ap.add_argument("--f64-only", action="store_true", help="write only the float64 references")
     ap.add_argument("--out", default=RED_DIR, help="directory of the reduced fixtures")
+    ap.add_argument("--full-out", default=FULL_DIR,
+                    help="directory of the full-config fixtures (default $MVASSOC_LOFTR_FULL_FIXTURES, "
+                         "else target/fixtures-loftr-full)")
     ap.add_argument("--f64-dump", default=None, help="also dump whole float64/float32 matrices here")
     a = ap.parse_args()
     global WRITE_F32
@@ -294,7 +299,7 @@ def main():
     if a.reduced:
         jobs.append(("reduced", a.out, 320, 240, 1e-7, (20, 30, 32), 4.0))
     if a.full:
-        jobs.append(("full", FULL_DIR, 640, 480, 1e-7, (40, 60, 32), 8.0))
+        jobs.append(("full", a.full_out, 640, 480, 1e-7, (40, 60, 32), 8.0))
     for kind, out, w, h, thr, crop, sharpen in jobs:
         os.makedirs(out, exist_ok=True)
         cfg = reduced_cfg() if kind == "reduced" else copy.deepcopy(default_cfg)

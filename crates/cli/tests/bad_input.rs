@@ -68,7 +68,10 @@ fn the_mini_dataset_evaluates() {
 
 #[test]
 fn missing_dataset_folder() {
-    assert_clean_failure(eval(Path::new("/nonexistent/ds"), Path::new("/tmp/x")), &["/nonexistent/ds", "not found"]);
+    let tmp = tempfile::tempdir().unwrap();
+    let missing = tmp.path().join("no-such-dataset");
+    let (out, name) = (tmp.path().join("out"), missing.to_str().unwrap());
+    assert_clean_failure(eval(&missing, &out), &[name, "not found"]);
 }
 
 #[test]

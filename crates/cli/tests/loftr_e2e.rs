@@ -13,7 +13,7 @@ fn mvassoc(args: &[&str]) -> (bool, String, String) {
 }
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../matchers/tests/fixtures/loftr").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/matchers/loftr").join(name)
 }
 
 #[test]

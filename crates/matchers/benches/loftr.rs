@@ -3,6 +3,8 @@
 //! 1280x720 takes seconds, so it runs a few timed calls per configuration and prints JSON.
 //!
 //!   cargo bench -p mvassoc-matchers --bench loftr -- --size 1280x720 --mode full --runs 2
+//!   inputs: --dir DIR, else $MVASSOC_LOFTR_BENCH_DIR, else target/loftr-bench (where
+//!           `tools/loftr_bench.py --prepare` writes them by default)
 //!   modes: full (match_pair, no masks), masked (match_pair with the overlap masks),
 //!          assoc (match_pair_in_boxes: masks and the 20 person boxes of view a),
 //!          pipeline (match_pair_for_boxes, what `mvassoc eval` calls: masks, and the same 20
@@ -20,12 +22,23 @@ fn mask(p: &Path) -> Mask {
     Mask { width: g.width(), height: g.height(), data: g.as_raw().iter().map(|&v| v > 127).collect() }
 }
 
+/// `$MVASSOC_LOFTR_BENCH_DIR`, else `target/loftr-bench` of the workspace.
+fn bench_dir() -> std::path::PathBuf {
+    match std::env::var_os("MVASSOC_LOFTR_BENCH_DIR").filter(|v| !v.is_empty()) {
+        Some(d) => d.into(),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/loftr-bench"),
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let arg = |k: &str, d: &str| -> String {
         args.iter().position(|a| a == k).and_then(|i| args.get(i + 1)).cloned().unwrap_or_else(|| d.to_string())
     };
-    let dir = std::path::PathBuf::from(arg("--dir", "/work/loftr-bench"));
+    let dir = match args.iter().position(|a| a == "--dir").and_then(|i| args.get(i + 1)) {
+        Some(d) => std::path::PathBuf::from(d),
+        None => bench_dir(),
+    };
     let size = arg("--size", "640x480");
     let mode = arg("--mode", "full");
     let runs: usize = arg("--runs", "2").parse().unwrap();

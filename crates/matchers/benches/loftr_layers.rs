@@ -57,7 +57,12 @@ fn main() {
         };
         println!("{name:32} {gf:7.1} {t:8.3} ({:6.0}) {wg:>18}", gf / t);
     }
-    let weights = std::path::Path::new("/work/loftr-bench/loftr_outdoor_random.pt");
+    // The inputs of `tools/loftr_bench.py --prepare`: $MVASSOC_LOFTR_BENCH_DIR, else target/loftr-bench.
+    let dir = match std::env::var_os("MVASSOC_LOFTR_BENCH_DIR").filter(|v| !v.is_empty()) {
+        Some(d) => std::path::PathBuf::from(d),
+        None => std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/loftr-bench"),
+    };
+    let weights = &dir.join("loftr_outdoor_random.pt");
     if !weights.exists() {
         println!("(no {}: transformer skipped; run tools/loftr_bench.py --prepare)", weights.display());
         return;

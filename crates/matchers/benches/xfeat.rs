@@ -10,7 +10,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use mvassoc_matchers::xfeat::{XFeat, XFeatConfig, XFeatMode};
 
 fn image(name: &str) -> image::GrayImage {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/xfeat").join(name);
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/matchers/xfeat").join(name);
     let g = image::open(p).expect("fixture").to_luma8();
     image::imageops::resize(&g, 1280, 720, image::imageops::FilterType::Triangle)
 }

@@ -1,6 +1,9 @@
 //! LoFTR parity against kornia 0.9.x (fixtures written by `tools/loftr_fixtures.py`, random
-//! weights from a fixed seed, real image pair). The reduced configuration runs in CI; the full
-//! outdoor configuration is `#[ignore]`d and runs where /work/fixtures-loftr-full exists.
+//! weights from a fixed seed, real image pair). The reduced configuration (`fixtures/matchers/loftr`,
+//! committed) runs in CI; the full outdoor configuration's fixtures are too large to commit, so
+//! its test is `#[ignore]`d: `python3 tools/loftr_fixtures.py --full` writes them to
+//! `$MVASSOC_LOFTR_FULL_FIXTURES` (default `target/fixtures-loftr-full`), then run it with
+//! `--include-ignored`.
 //!
 //! Tolerances (issue 5): maps within 1e-4 relative (max |a - b| / max |b|), identical coarse
 //! match sets, fine keypoints within 0.05 px, confidences within 1e-4 relative.
@@ -23,7 +26,16 @@ use mvassoc_matchers::loftr::{coarse_matching, position_encoding, Loftr, LoftrCo
 use mvassoc_matchers::{Mask, Matcher, PixelBox};
 
 fn red_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/loftr")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/matchers/loftr")
+}
+
+/// The full outdoor configuration's fixtures: `$MVASSOC_LOFTR_FULL_FIXTURES`, else
+/// `target/fixtures-loftr-full` of the workspace (where `tools/loftr_fixtures.py --full` writes).
+fn full_dir() -> PathBuf {
+    match std::env::var_os("MVASSOC_LOFTR_FULL_FIXTURES").filter(|v| !v.is_empty()) {
+        Some(d) => PathBuf::from(d),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/fixtures-loftr-full"),
+    }
 }
 
 /// `[x0, y0, x1, y1]` as a box (f32 to f64 is exact: the same edges as the f32 filters here).
@@ -349,13 +361,14 @@ fn reduced_config_parity() {
 }
 
 #[test]
-#[ignore = "needs /work/fixtures-loftr-full (tools/loftr_fixtures.py --full)"]
+#[ignore = "needs the full-config fixtures of tools/loftr_fixtures.py --full in $MVASSOC_LOFTR_FULL_FIXTURES (default target/fixtures-loftr-full); run with --include-ignored"]
 fn full_outdoor_config_parity() {
-    let d = PathBuf::from("/work/fixtures-loftr-full");
-    if !d.join("loftr_random.pt").exists() {
-        eprintln!("skipped: no full fixture");
-        return;
-    }
+    let d = full_dir();
+    assert!(
+        d.join("loftr_random.pt").exists(),
+        "no full-config fixture in {} (write it with `python3 tools/loftr_fixtures.py --full`, or point MVASSOC_LOFTR_FULL_FIXTURES at it)",
+        d.display()
+    );
     let fx = fixture(d, "loftr_random.pt");
     assert_eq!(fx.model.cfg, {
         let mut c = LoftrConfig::default();

@@ -9,7 +9,7 @@ use mvassoc_matchers::loftr::{self, Loftr, LoftrConfig};
 use mvassoc_matchers::Mask;
 
 fn dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/loftr")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/matchers/loftr")
 }
 
 fn mask(p: &Path) -> Mask {

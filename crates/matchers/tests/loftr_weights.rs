@@ -8,7 +8,7 @@ use mvassoc_matchers::loftr::{check_state_dict, expected_tensors, read_checkpoin
 use mvassoc_matchers::MatchError;
 
 fn dir() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/loftr")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/matchers/loftr")
 }
 
 #[test]

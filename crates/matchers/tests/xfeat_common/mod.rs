@@ -8,7 +8,7 @@ use mvassoc_matchers::weights;
 use serde_json::Value;
 
 pub fn fixtures_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/xfeat")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/matchers/xfeat")
 }
 
 pub fn load_image(name: &str) -> image::GrayImage {
