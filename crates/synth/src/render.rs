@@ -58,6 +58,30 @@ impl Photometry {
     }
 }
 
+/// An axis-aligned rectangle with inclusive bounds: the culling rectangles in pixels
+/// (`Rect<i32>`) and the shadows' boxes on the ground (`Rect<f64>`, world units).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Rect<T> {
+    x0: T,
+    y0: T,
+    x1: T,
+    y1: T,
+}
+
+impl<T: PartialOrd> Rect<T> {
+    /// Whether row `y` crosses the rectangle.
+    #[inline]
+    fn spans_row(&self, y: T) -> bool {
+        y >= self.y0 && y <= self.y1
+    }
+    /// Whether `(x, y)` lies outside. Written as the comparisons the renderer always made, so
+    /// that a NaN coordinate is not excluded and the images stay bit-identical.
+    #[inline]
+    fn excludes(&self, x: T, y: T) -> bool {
+        x < self.x0 || x > self.x1 || y < self.y0 || y > self.y1
+    }
+}
+
 /// A person at one frame, in world coordinates.
 #[derive(Clone, Debug)]
 pub struct Actor<'a> {
@@ -74,7 +98,7 @@ pub struct Actor<'a> {
     /// Shadow capsule on the ground: from the foot to `shadow_end`.
     shadow_end: (f64, f64),
     shadow_r: f64,
-    shadow_box: [f64; 4],
+    shadow_box: Rect<f64>,
 }
 
 impl<'a> Actor<'a> {
@@ -90,12 +114,12 @@ impl<'a> Actor<'a> {
         let h = look.height * 0.97;
         let shadow_end = (pose.x - sun[0] / sz * h, pose.y - sun[1] / sz * h);
         let shadow_r = look.torso_a * 0.95;
-        let shadow_box = [
-            pose.x.min(shadow_end.0) - shadow_r,
-            pose.x.max(shadow_end.0) + shadow_r,
-            pose.y.min(shadow_end.1) - shadow_r,
-            pose.y.max(shadow_end.1) + shadow_r,
-        ];
+        let shadow_box = Rect {
+            x0: pose.x.min(shadow_end.0) - shadow_r,
+            y0: pose.y.min(shadow_end.1) - shadow_r,
+            x1: pose.x.max(shadow_end.0) + shadow_r,
+            y1: pose.y.max(shadow_end.1) + shadow_r,
+        };
         Self {
             look,
             cx: pose.x,
@@ -268,8 +292,7 @@ impl<'a> Actor<'a> {
     /// Whether the ground point (x, y) lies in this person's shadow.
     #[inline]
     fn shadows(&self, x: f64, y: f64) -> bool {
-        let sb = &self.shadow_box;
-        if x < sb[0] || x > sb[1] || y < sb[2] || y > sb[3] {
+        if self.shadow_box.excludes(x, y) {
             return false;
         }
         let (ex, ey) = (self.shadow_end.0 - self.cx, self.shadow_end.1 - self.cy);
@@ -481,11 +504,11 @@ enum Hit {
 struct ViewSetup<'a> {
     set: &'a Set,
     actors: &'a [Actor<'a>],
-    /// Culling rectangles (x0, x1, y0, y1) in pixels, inclusive.
-    person_rects: Vec<Option<[i32; 4]>>,
-    block_rects: Vec<Option<[i32; 4]>>,
+    /// Culling rectangles in pixels: a pixel outside one needs no test of its object.
+    person_rects: Vec<Option<Rect<i32>>>,
+    block_rects: Vec<Option<Rect<i32>>>,
     /// Culling rectangles of the people's shadows on the ground.
-    shadow_rects: Vec<Option<[i32; 4]>>,
+    shadow_rects: Vec<Option<Rect<i32>>>,
     o: Vector3<f64>,
     m0: Vector3<f64>,
     m1: Vector3<f64>,
@@ -494,25 +517,26 @@ struct ViewSetup<'a> {
     sun: Vector3<f64>,
 }
 
-fn rect_of(cam: &Camera, pts: &[WorldPoint]) -> Option<[i32; 4]> {
+/// The pixels `pts` project into, grown by 2 and clipped to the image (`None`: off-image).
+fn rect_of(cam: &Camera, pts: &[WorldPoint]) -> Option<Rect<i32>> {
     let (w, h) = (cam.size.width as i32, cam.size.height as i32);
-    let mut r = [f64::MAX, f64::MIN, f64::MAX, f64::MIN];
+    let mut r = Rect { x0: f64::MAX, y0: f64::MAX, x1: f64::MIN, y1: f64::MIN };
     for p in pts {
         if cam.depth(p) < 1.0 {
             // Reaches behind the camera: test it everywhere.
-            return Some([0, w - 1, 0, h - 1]);
+            return Some(Rect { x0: 0, y0: 0, x1: w - 1, y1: h - 1 });
         }
         let q = cam.project(p)?;
-        r[0] = r[0].min(q.x);
-        r[1] = r[1].max(q.x);
-        r[2] = r[2].min(q.y);
-        r[3] = r[3].max(q.y);
+        r.x0 = r.x0.min(q.x);
+        r.x1 = r.x1.max(q.x);
+        r.y0 = r.y0.min(q.y);
+        r.y1 = r.y1.max(q.y);
     }
-    let x0 = (r[0].floor() as i64 - 2).max(0);
-    let x1 = (r[1].ceil() as i64 + 2).min(w as i64 - 1);
-    let y0 = (r[2].floor() as i64 - 2).max(0);
-    let y1 = (r[3].ceil() as i64 + 2).min(h as i64 - 1);
-    (x0 <= x1 && y0 <= y1).then_some([x0 as i32, x1 as i32, y0 as i32, y1 as i32])
+    let x0 = (r.x0.floor() as i64 - 2).max(0);
+    let x1 = (r.x1.ceil() as i64 + 2).min(w as i64 - 1);
+    let y0 = (r.y0.floor() as i64 - 2).max(0);
+    let y1 = (r.y1.ceil() as i64 + 2).min(h as i64 - 1);
+    (x0 <= x1 && y0 <= y1).then_some(Rect { x0: x0 as i32, y0: y0 as i32, x1: x1 as i32, y1: y1 as i32 })
 }
 
 /// The actors of one frame of a scene.
@@ -556,7 +580,7 @@ pub fn render_view(
             .iter()
             .map(|a| {
                 let b = &a.shadow_box;
-                let pts = [(b[0], b[2]), (b[1], b[2]), (b[0], b[3]), (b[1], b[3])].map(|(x, y)| WorldPoint::new(x, y, 0.0));
+                let pts = [(b.x0, b.y0), (b.x1, b.y0), (b.x0, b.y1), (b.x1, b.y1)].map(|(x, y)| WorldPoint::new(x, y, 0.0));
                 rect_of(cam, &pts)
             })
             .collect(),
@@ -631,19 +655,19 @@ fn render_row(
         .person_rects
         .iter()
         .enumerate()
-        .filter_map(|(i, r)| r.filter(|r| yi >= r[2] && yi <= r[3]).map(|r| (i, r[0], r[1])))
+        .filter_map(|(i, r)| r.filter(|r| r.spans_row(yi)).map(|r| (i, r.x0, r.x1)))
         .collect();
     let blocks: Vec<(usize, i32, i32)> = s
         .block_rects
         .iter()
         .enumerate()
-        .filter_map(|(i, r)| r.filter(|r| yi >= r[2] && yi <= r[3]).map(|r| (i, r[0], r[1])))
+        .filter_map(|(i, r)| r.filter(|r| r.spans_row(yi)).map(|r| (i, r.x0, r.x1)))
         .collect();
     let shadows: Vec<(usize, i32, i32)> = s
         .shadow_rects
         .iter()
         .enumerate()
-        .filter_map(|(i, r)| r.filter(|r| yi >= r[2] && yi <= r[3]).map(|r| (i, r[0], r[1])))
+        .filter_map(|(i, r)| r.filter(|r| r.spans_row(yi)).map(|r| (i, r.x0, r.x1)))
         .collect();
     let row_d = s.m1 * y as f64 + s.m2;
     let o = s.o;
