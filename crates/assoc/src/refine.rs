@@ -138,21 +138,43 @@ fn hint(frames: &[FrameFeet]) -> Vec<Pixel> {
     frames.iter().flat_map(|f| f.a.points.iter().copied()).collect()
 }
 
-/// The weighted least-squares refit to the associated feet.
+/// The refit to the associated feet: iteratively re-weighted least squares
+/// (a few rounds with the association fixed), each pair weighted by its
+/// inverse foot variance (the DLT residual is about a pixel error in b) times
+/// a Cauchy factor `1 / (1 + d²)` on its Mahalanobis distance under the
+/// current homography, so a wrong pair a few deviations off pulls little.
 fn refit(gt: &GroundTransfer, frames: &[FrameFeet], assoc: &[Vec<(usize, usize)>], m: &GroundModel) -> Option<Homography> {
-    let (mut src, mut dst, mut w) = (Vec::new(), Vec::new(), Vec::new());
-    for (f, pairs) in frames.iter().zip(assoc) {
+    let hints = hint(frames);
+    let (mut src, mut dst, mut var) = (Vec::new(), Vec::new(), Vec::new());
+    let mut idx = Vec::new();
+    for (t, (f, pairs)) in frames.iter().zip(assoc).enumerate() {
         for &(i, j) in pairs {
-            let d2 = gt.d2(&f.a, i, &f.b, j, m);
-            let var = f.b.variance(j, m) + f.a.variance(i, m);
             src.push(f.a.points[i]);
             dst.push(f.b.points[j]);
-            // Inverse variance (the DLT residual is about a pixel error in b),
-            // times a Cauchy factor so that a wrong pair pulls little.
-            w.push(1.0 / var.max(1e-9) / (1.0 + d2 / (m.gate * m.gate)));
+            var.push((f.b.variance(j, m) + f.a.variance(i, m)).max(1e-9));
+            idx.push((t, i, j));
         }
     }
-    fit_homography_weighted(&src, &dst, &w).ok()
+    let mut cur = *gt;
+    let mut h = None;
+    for _ in 0..3 {
+        let w: Vec<f64> = idx
+            .iter()
+            .zip(&var)
+            .map(|(&(t, i, j), v)| {
+                let d2 = cur.terms(&frames[t].a, i, &frames[t].b, j, m).0;
+                if d2.is_finite() {
+                    1.0 / v / (1.0 + d2)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let next = fit_homography_weighted(&src, &dst, &w).ok()?;
+        h = Some(next);
+        cur = GroundTransfer::new(next, &hints)?;
+    }
+    h
 }
 
 /// Polishes `start`: associate, refit, until the association is stable.
