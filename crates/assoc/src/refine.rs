@@ -395,8 +395,8 @@ fn finish(
     // bounded so a few frames cannot make the gate absurd either way.
     let uncertainty_scale = median(d2s).map_or(1.0, |md| (md / CHI2_2_MEDIAN).sqrt().clamp(0.7, 2.0));
     Refinement {
-        initial: h0.row_major(),
-        refined: gt.h_ab.row_major(),
+        initial: Homography::normalised(h0.0).row_major(),
+        refined: Homography::normalised(gt.h_ab.0).row_major(),
         residual_before_px: median(before),
         residual_after_px: median(after),
         pairs,

@@ -62,6 +62,31 @@ pub struct HomographyArgs {
     /// Print JSON instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Also refine the pair's ground homography (plane Z = 0) from the feet
+    /// of the annotated people over all frames (or --frames), and print it
+    /// with the median foot transfer residual before and after.
+    #[arg(long)]
+    pub refine: bool,
+    /// Frames the refinement uses: `A-B`, `0,5,10` or `first:N` (all when omitted).
+    #[arg(long, value_name = "RANGE", requires = "refine")]
+    pub frames: Option<String>,
+}
+
+/// The refinement of a pair's ground homography from the dataset's annotations.
+fn refine_pair(
+    ds: &mvassoc_datasets::Dataset,
+    a: mvassoc_datasets::CameraIndex,
+    b: mvassoc_datasets::CameraIndex,
+    args: &HomographyArgs,
+) -> Result<mvassoc_assoc::refine::Refinement> {
+    let frames = match &args.frames {
+        Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
+        None => ds.frames.clone(),
+    };
+    let annotations = frames.iter().map(|&f| ds.annotations(f)).collect::<Result<Vec<_>, _>>()?;
+    let geom = mvassoc_pipeline::pair::PairGeometry::new(ds, a, b, args.size, args.plane_height_cm)?;
+    let prepared = mvassoc_pipeline::method::PreparedPair::new(&ds.description, &geom, &annotations, None, &Default::default())?;
+    Ok(prepared.refinement)
 }
 
 pub fn homography(args: &HomographyArgs) -> Result<()> {
@@ -74,12 +99,16 @@ pub fn homography(args: &HomographyArgs) -> Result<()> {
     let exact = plane_homography(&ca, &cb, h)?;
     let diff = max_transfer_difference(&fit.homography, &exact, &exact, args.size, args.size, 2);
     let m = fit.homography.row_major();
+    let refined = if args.refine { Some(refine_pair(&ds, a, b, args)?) } else { None };
     if args.json {
-        let v = serde_json::json!({
+        let mut v = serde_json::json!({
             "pair": [args.pair.0, args.pair.1], "size": args.size.to_string(),
             "plane_height_cm": args.plane_height_cm, "h": m,
             "inliers": fit.inlier_count, "max_difference_px": diff,
         });
+        if let Some(r) = &refined {
+            v["ground_refinement"] = serde_json::to_value(r)?;
+        }
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         for r in 0..3 {
@@ -89,6 +118,22 @@ pub fn homography(args: &HomographyArgs) -> Result<()> {
             "inliers: {} grid points; largest difference to the closed form over the overlap: {:.6} px",
             fit.inlier_count, diff
         );
+        if let Some(r) = &refined {
+            let print = |name: &str, h: &[f64; 9]| {
+                println!("{name}:");
+                for row in h.chunks(3) {
+                    println!("{:.10e} {:.10e} {:.10e}", row[0], row[1], row[2]);
+                }
+            };
+            print("ground homography (Z = 0) from the calibration", &r.initial);
+            print(&format!("refined from the feet of {} associated pairs ({:?} start)", r.pairs, r.start), &r.refined);
+            let px = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3} px"));
+            println!(
+                "median foot transfer residual: before {}, after {}",
+                px(r.residual_before_px),
+                px(r.residual_after_px)
+            );
+        }
     }
     Ok(())
 }

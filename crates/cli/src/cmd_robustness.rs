@@ -22,7 +22,7 @@ pub struct RobustnessArgs {
     /// Calibration error levels, `DEG:CM` separated by commas (rotation in
     /// degrees about a random axis, camera-centre shift in cm in a random
     /// direction; WILDTRACK's own calibration is about 0.25:5).
-    #[arg(long, default_value = "0:0,0.25:5,0.5:10,1:20", value_name = "LEVELS", value_parser = parse_levels)]
+    #[arg(long, default_value = "0:0,0.25:5,0.5:10,1:20", value_name = "LEVELS", value_parser = parse_levels, allow_hyphen_values = true)]
     pub levels: Levels,
     /// Random perturbations per level (seeds 0..N; the exact level runs once).
     #[arg(long, default_value_t = 3, value_name = "N")]
