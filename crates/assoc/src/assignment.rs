@@ -32,7 +32,7 @@ pub fn hungarian_max(m: &AffinityMatrix) -> Result<Vec<(usize, usize)>, AssignEr
     Ok(rows.into_iter().zip(cols).collect())
 }
 
-/// Optimal assignment followed by the gate of SPEC §1.8: keeps assigned
+/// Optimal assignment followed by the gate of docs/METHOD.md §1.8: keeps assigned
 /// pairs with affinity >= `tau` for which `keep(i, j)` holds (M4/M5 pass
 /// `w_ij > 0` here).
 pub fn assign(

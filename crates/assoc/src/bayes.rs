@@ -1,4 +1,4 @@
-//! The paper's correspondence-based affinities (SPEC §1.5-§1.7): box
+//! The paper's correspondence-based affinities (docs/METHOD.md §1.5-§1.7): box
 //! membership with the front-most rule, confidence refactoring by the
 //! distance to the homography's prediction, and the Bayesian metric M4.
 //! The multi-frame M5 sums the same masses along tracklets (`tracklets`).
@@ -118,7 +118,7 @@ impl BoxedMatches {
     }
 }
 
-/// Correspondence masses between the boxes of two views (SPEC §1.7).
+/// Correspondence masses between the boxes of two views (docs/METHOD.md §1.7).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Masses {
     pub n_a: usize,

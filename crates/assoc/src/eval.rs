@@ -1,4 +1,4 @@
-//! The evaluation protocol of SPEC §2: for a pair (a, b) and a frame, the
+//! The evaluation protocol of docs/METHOD.md §2.1: for a pair (a, b) and a frame, the
 //! ground-truth positives are the persons with a box in both views; a
 //! predicted pair is a true positive when both boxes carry the same
 //! personID. Counts are summed over frames before dividing (micro average).

@@ -1,4 +1,4 @@
-//! The calibrated geometric affinity G of SPEC §4: the bottom-centre of each
+//! The calibrated geometric affinity G of docs/METHOD.md §4: the bottom-centre of each
 //! box (where the feet touch the ground) back-projected onto the ground plane
 //! Z = 0 of its camera; `G_ij = exp(-d_ij^2 / (2 s^2))` with `d_ij` the ground
 //! distance between the two feet.
@@ -58,7 +58,7 @@ pub struct GeometricParams {
     /// Ground distance scale s, in centimetres (converted to world units
     /// with the dataset description).
     pub ground_sigma_cm: f64,
-    /// Assignment gate tau (SPEC §1.8).
+    /// Assignment gate tau (docs/METHOD.md §1.8).
     pub tau: f64,
 }
 

@@ -1,7 +1,7 @@
 //! Association and evaluation: box-to-box affinity matrices between two
 //! views, their optimal assignment (Hungarian method with the tau gate of
-//! SPEC §1.8), the calibrated geometric affinity G (SPEC §4), and the
-//! evaluation protocol of SPEC §2 (per-frame TP/FP/FN, micro P/R/F1).
+//! docs/METHOD.md §1.8), the calibrated geometric affinity G (docs/METHOD.md §4), and the
+//! evaluation protocol of docs/METHOD.md §2.1 (per-frame TP/FP/FN, micro P/R/F1).
 
 mod affinity;
 mod assignment;

@@ -1,4 +1,4 @@
-//! Per-view tracklets for the multi-frame metric M5 (SPEC §1.7): each view's
+//! Per-view tracklets for the multi-frame metric M5 (docs/METHOD.md §1.7): each view's
 //! boxes are linked between consecutive annotated frames by optimal
 //! assignment on 1 - IoU, keeping links with IoU >= a gate (0.3). Ground-truth
 //! ids are never used.
@@ -7,7 +7,7 @@ use crate::bayes::{BoxedMatches, Masses};
 use crate::{assign, AffinityMatrix};
 use mvassoc_geometry::PixelBox;
 
-/// The IoU gate of SPEC §1.7.
+/// The IoU gate of docs/METHOD.md §1.7.
 pub const DEFAULT_MIN_IOU: f64 = 0.3;
 
 /// Tracklet ids of every box of one view over a sequence of frames.

@@ -1,5 +1,5 @@
 //! `mvassoc eval`: run an association method on camera pairs and score it
-//! with the protocol of SPEC §2.
+//! with the protocol of docs/METHOD.md §2.1.
 
 use crate::args::{BayesArgs, MethodArg, RunArgs};
 use crate::common::write_output;

@@ -1,4 +1,4 @@
-//! `mvassoc sweep`: the paper's 48 configurations per pair (SPEC §2) from
+//! `mvassoc sweep`: the paper's 48 configurations per pair (docs/METHOD.md §2.2) from
 //! cached correspondences, Table 2 beside the paper's, and F1 heatmaps.
 
 use crate::args::{BayesArgs, RunArgs};

@@ -90,14 +90,14 @@ pub trait Matcher: Send + Sync {
     /// configuration, mode). Used as part of correspondence cache keys.
     fn fingerprint(&self) -> String;
     /// Match two grayscale images. `masks`, when given, restrict where
-    /// correspondences may lie (SPEC §1.3); each mask has its image's size.
+    /// correspondences may lie (docs/METHOD.md §1.3); each mask has its image's size.
     fn match_pair(
         &self,
         a: &GrayImage,
         b: &GrayImage,
         masks: Option<(&Mask, &Mask)>,
     ) -> Result<Vec<Correspondence>, MatchError>;
-    /// Only the correspondences that can count for person boxes (SPEC §1.5-1.7: a
+    /// Only the correspondences that can count for person boxes (docs/METHOD.md §1.5-1.7: a
     /// correspondence carries mass when `pa` lies in a box of view a or `pb` in a box of view
     /// b): [`filter_for_boxes`] of [`Self::match_pair`]'s output. Matchers that can skip the
     /// work elsewhere (LoFTR's fine stage) override it; the result must stay the same.

@@ -278,7 +278,7 @@ pub fn homography_from_4(src: &[Pixel; 4], dst: &[Pixel; 4]) -> Option<Homograph
     dlt(src.iter().zip(dst.iter()), &tn_src, &tn_dst)
 }
 
-/// The paper's homography (SPEC §1.2): every ground-grid point lifted to the
+/// The paper's homography (docs/METHOD.md §1.2): every ground-grid point lifted to the
 /// plane Z = h, projected into both cameras (kept only when in front of both
 /// and inside both images), then fitted robustly with `ransac_px` tolerance.
 /// `grid` holds world points; their Z is replaced by `h`.

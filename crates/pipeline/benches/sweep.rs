@@ -1,5 +1,5 @@
 //! The sweep from cached correspondences: 48 configurations x 8 pairs =
-//! 384 evaluations over 400 frames (SPEC §2 goal: ≤ 10 s).
+//! 384 evaluations over 400 frames (the sweep of docs/METHOD.md §2.2; goal: ≤ 10 s).
 //! Each frame has 20 boxes per view and 3000 correspondences, 90% inside boxes.
 //! `cargo bench -p mvassoc-pipeline --bench sweep`
 

@@ -1,4 +1,4 @@
-//! The on-disk correspondence cache (SPEC §2: matching runs once per
+//! The on-disk correspondence cache (docs/METHOD.md §2.3: matching runs once per
 //! dataset, matcher, resolution, pair and frame; every configuration reuses
 //! it).
 //!

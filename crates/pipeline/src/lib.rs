@@ -1,4 +1,4 @@
-//! The paper's method run over a dataset (SPEC §1-§2): per camera pair the
+//! The paper's method run over a dataset (docs/METHOD.md §1-§2): per camera pair the
 //! plane homography and overlap masks, matching at working resolution with
 //! an on-disk correspondence cache, box masses and affinities (M4, M5, G and
 //! their products), assignment, scoring, the 48-configuration sweep, and the

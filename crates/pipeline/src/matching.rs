@@ -1,6 +1,6 @@
 //! The matching stage: correspondences for every (pair, frame), from the
 //! cache when a valid entry exists, else computed at working resolution
-//! inside the pair's overlap masks (SPEC §1.3-§1.4) and stored. Given the
+//! inside the pair's overlap masks (docs/METHOD.md §1.3-§1.4) and stored. Given the
 //! frames' annotations, only the correspondences that can carry box mass are
 //! kept (and a matcher may skip the work for the others: LoFTR's fine stage).
 
@@ -48,7 +48,7 @@ fn geometry_stamp(g: &PairGeometry, size: ImageSize) -> String {
 type PairBoxes = (Vec<PixelBox>, Vec<PixelBox>);
 
 /// The boxes of both views of a pair at working resolution, grown by half a pixel: a
-/// superset of where SPEC §1.5 counts a correspondence in a box.
+/// superset of where docs/METHOD.md §1.5 counts a correspondence in a box.
 fn pair_boxes(ds: &Dataset, g: &PairGeometry, ann: &FrameAnnotations) -> PairBoxes {
     let resize = Resize::new(ds.description.native_size, g.cam_a.size);
     let grow = |c: CameraIndex| -> Vec<PixelBox> {

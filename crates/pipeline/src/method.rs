@@ -1,4 +1,4 @@
-//! From correspondences to scores: box masses, the affinities of SPEC §1.7
+//! From correspondences to scores: box masses, the affinities of docs/METHOD.md §1.7
 //! and §4 (M4, M5, G and the products M4 x G, M5 x G), the gated Hungarian
 //! assignment of §1.8, the protocol of §2, and the product's own methods:
 //! the uncertainty-aware, self-refining `geometric` and `fused`
@@ -23,13 +23,13 @@ use std::str::FromStr;
 /// An association method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 pub enum Method {
-    /// Bayesian metric on one frame (SPEC §1.7).
+    /// Bayesian metric on one frame (docs/METHOD.md §1.7).
     M4,
     /// Bayesian metric over a window of frames along tracklets.
     M5,
     /// The ground-plane method: with [`GroundKind::Robust`] (default) the
     /// uncertainty-aware foot transfer, self-refined homography and unmatched
-    /// option; with [`GroundKind::Fixed`] the fixed-scale G of SPEC §4.
+    /// option; with [`GroundKind::Fixed`] the fixed-scale G of docs/METHOD.md §4.
     Geometric,
     /// M4 x G (fixed-scale G, the paper-style product).
     M4Geometric,
@@ -87,7 +87,7 @@ impl FromStr for Method {
     }
 }
 
-/// The parameters of SPEC §1 (defaults as there).
+/// The parameters of docs/METHOD.md §1 (defaults as there).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Config {
     /// Confidence threshold theta.

@@ -1,6 +1,6 @@
 //! What a camera pair needs before matching: both cameras at working
-//! resolution, the paper's homography for the plane Z = h (SPEC §1.2), and
-//! the overlap masks (SPEC §1.3).
+//! resolution, the paper's homography for the plane Z = h (docs/METHOD.md §1.2), and
+//! the overlap masks (docs/METHOD.md §1.3).
 
 use anyhow::{Context, Result};
 use mvassoc_datasets::{CameraIndex, Dataset};
@@ -44,7 +44,7 @@ impl PairGeometry {
     }
 }
 
-/// SPEC §1.3: pixels p of view `from` whose image `H p` lies inside view
+/// docs/METHOD.md §1.3: pixels p of view `from` whose image `H p` lies inside view
 /// `to`. A homography alone cannot tell a plane point in front of the second
 /// camera from one behind it (both land at finite pixels), so a pixel also
 /// needs its ray to meet the plane in front of `from` and the plane point to

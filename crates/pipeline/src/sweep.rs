@@ -1,4 +1,4 @@
-//! The paper's sweep (SPEC §2): theta x sigma x metric = 4 x 6 x 2 = 48
+//! The paper's sweep (docs/METHOD.md §2.2): theta x sigma x metric = 4 x 6 x 2 = 48
 //! configurations per pair, all from the same correspondences, and the best
 //! configuration per pair by micro F1 (the paper's Table 2).
 

@@ -1,6 +1,6 @@
 //! Frames at working resolution: colour image resized from native, its
 //! grayscale for matching, and the annotated boxes scaled by the same
-//! factors (SPEC §1.1).
+//! factors (docs/METHOD.md §1.1).
 
 use anyhow::Result;
 use image::{imageops, GrayImage, RgbImage};

@@ -113,7 +113,7 @@ fn geometric_association_finds_the_people_on_pairs_1_4_and_1_6() {
     }
 }
 
-/// SPEC section 4's geometric association, written out here so that this
+/// The geometric association of docs/METHOD.md §4, written out here so that this
 /// crate's tests do not depend on the association crate: each box's
 /// bottom-centre back-projected to the ground Z = 0, G = exp(-d^2 / (2 s^2))
 /// with s = 50 cm, pairs taken greedily by decreasing G (each box once),
