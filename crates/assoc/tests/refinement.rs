@@ -6,9 +6,9 @@
 
 use mvassoc_assoc::ground::{Feet, GroundModel, GroundTransfer};
 use mvassoc_assoc::refine::{associate, refine, FrameFeet, RefineOptions, Start};
-use mvassoc_datasets::scene::{random_cylinders, Cylinder};
+use mvassoc_datasets::scene::random_cylinders;
 use mvassoc_datasets::{load_cameras, DatasetDescription, DatasetKind};
-use mvassoc_geometry::{perturb_rig, plane_homography, CalibrationError, Camera, Homography, ImageSize, PixelBox, WorldPoint};
+use mvassoc_geometry::{perturb_rig, plane_homography, CalibrationError, Camera, Homography, ImageSize, PixelBox};
 use std::path::PathBuf;
 
 const SIZE: ImageSize = ImageSize::new(1280, 720);
@@ -27,18 +27,8 @@ struct Frame {
     ids_b: Vec<i64>,
 }
 
-/// A person's box as the synthetic renderer draws it: the bottom-centre is
-/// the projected ground point under the person (so the exact calibration's
-/// ground homography maps feet onto feet), the top the projected head.
-fn person_box(cam: &Camera, c: &Cylinder) -> Option<PixelBox> {
-    let foot = cam.project(&WorldPoint::new(c.x, c.y, 0.0))?;
-    let head = cam.project(&WorldPoint::new(c.x, c.y, c.height))?;
-    let h = foot.y - head.y;
-    (h > 10.0 && SIZE.contains(&foot)).then_some(PixelBox { xmin: foot.x - 0.2 * h, xmax: foot.x + 0.2 * h, ymin: head.y, ymax: foot.y })
-}
-
 fn boxes(desc: &DatasetDescription, cam: &Camera, seed: u64, n: usize) -> (Vec<PixelBox>, Vec<i64>) {
-    random_cylinders(desc, n, desc.cm(70.0), seed).iter().filter_map(|c| person_box(cam, c).map(|b| (b, c.person_id))).unzip()
+    random_cylinders(desc, n, desc.cm(70.0), seed).iter().filter_map(|c| c.standing_box(cam).map(|b| (b, c.person_id))).unzip()
 }
 
 /// `frames` frames of `n` people seen by the exact cameras `a`, `b`.
@@ -146,7 +136,7 @@ fn recovers_when_thirty_percent_of_the_nearest_partners_are_wrong() {
         let mut ids = Vec::new();
         let mut shared = 0;
         for c in &people {
-            let Some(bx) = person_box(&cams[b], c) else { continue };
+            let Some(bx) = c.standing_box(&cams[b]) else { continue };
             let is_shared = f.ids_a.contains(&c.person_id);
             shared += is_shared as usize;
             if is_shared && shared % 10 < 3 {
@@ -157,7 +147,7 @@ fn recovers_when_thirty_percent_of_the_nearest_partners_are_wrong() {
                 other.x += desc.cm(100.0) * angle.cos();
                 other.y += desc.cm(100.0) * angle.sin();
                 other.person_id += 1000;
-                if let Some(ob) = person_box(&cams[b], &other) {
+                if let Some(ob) = other.standing_box(&cams[b]) {
                     bb.push(ob);
                     ids.push(other.person_id);
                     replaced += 1;

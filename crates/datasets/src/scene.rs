@@ -23,6 +23,23 @@ pub struct Cylinder {
 }
 
 impl Cylinder {
+    /// The box the synthetic renderer would draw for this person: the
+    /// bottom-centre is the projected ground point under the person (so an
+    /// exact ground homography maps feet onto feet), the top the projected
+    /// head, the width 0.4 of the height. `None` when the foot is behind the
+    /// camera or outside the image, or the box is under 10 px tall.
+    pub fn standing_box(&self, cam: &Camera) -> Option<PixelBox> {
+        let foot = cam.project(&WorldPoint::new(self.x, self.y, 0.0))?;
+        let head = cam.project(&WorldPoint::new(self.x, self.y, self.height))?;
+        let h = foot.y - head.y;
+        (h > 10.0 && cam.size.contains(&foot)).then_some(PixelBox {
+            xmin: foot.x - 0.2 * h,
+            xmax: foot.x + 0.2 * h,
+            ymin: head.y,
+            ymax: foot.y,
+        })
+    }
+
     /// The box of the projected cylinder in a camera (from 64 points on each
     /// of the bottom and top circles), unclipped like WILDTRACK's boxes; `None`
     /// when any of it is behind the camera or the box misses the image.
