@@ -5,8 +5,8 @@
 //! OpenCV convention: the centre of the top-left pixel is (0, 0).
 
 pub mod conv;
-pub mod loftr;
 pub mod draw;
+pub mod loftr;
 pub mod weights;
 pub mod xfeat;
 

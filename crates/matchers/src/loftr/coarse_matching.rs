@@ -165,34 +165,14 @@ fn collect_body(row: &[f32], lim: f32, j0: usize, list: &mut Vec<(u32, f32)>) {
     }
 }
 
-macro_rules! dispatch {
-    ($name:ident, $body:ident, ($($a:ident: $t:ty),*) -> $r:ty) => {
-        fn $name($($a: $t),*) -> $r {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx512f,avx2,fma")]
-                unsafe fn v4($($a: $t),*) -> $r { $body($($a),*) }
-                #[target_feature(enable = "avx2,fma")]
-                unsafe fn v3($($a: $t),*) -> $r { $body($($a),*) }
-                match simd_level() {
-                    2 => return unsafe { v4($($a),*) },
-                    1 => return unsafe { v3($($a),*) },
-                    _ => {}
-                }
-            }
-            $body($($a),*)
-        }
-    };
-}
+use crate::conv::simd_fn;
 
-use crate::conv::simd_level;
-
-dispatch!(vmax, max_body, (v: &[f32]) -> f32);
-dispatch!(col_max, col_max_body, (cm: &mut [f32], row: &[f32]) -> ());
-dispatch!(exp_sums, exp_sums_body, (row: &[f32], m: f32, cm: &[f32], cs: &mut [f32]) -> f32);
-dispatch!(conf_row, conf_row_body, (conf: &mut [f32], row: &[f32], m: f32, iz: f32, cm: &[f32], ic: &[f32]) -> ());
-dispatch!(vdiv, div_body, (v: &mut [f32], t: f32) -> ());
-dispatch!(collect, collect_body, (row: &[f32], lim: f32, j0: usize, list: &mut Vec<(u32, f32)>) -> ());
+simd_fn!(vmax, max_body, (v: &[f32]) -> f32);
+simd_fn!(col_max, col_max_body, (cm: &mut [f32], row: &[f32]) -> ());
+simd_fn!(exp_sums, exp_sums_body, (row: &[f32], m: f32, cm: &[f32], cs: &mut [f32]) -> f32);
+simd_fn!(conf_row, conf_row_body, (conf: &mut [f32], row: &[f32], m: f32, iz: f32, cm: &[f32], ic: &[f32]) -> ());
+simd_fn!(vdiv, div_body, (v: &mut [f32], t: f32) -> ());
+simd_fn!(collect, collect_body, (row: &[f32], lim: f32, j0: usize, list: &mut Vec<(u32, f32)>) -> ());
 
 // ---------------------------------------------------------------------------------------------
 // Similarity tiles

@@ -275,7 +275,6 @@ fn fnv(h: &mut u64, bytes: &[u8]) {
     }
 }
 
-/// Coarse grid size of an image side (kornia: `ceil(n / 8)` for any size).
 /// Coarse cells around a matched cell that the fine branch reads (through the FPN's 3x3
 /// convs and two bilinear upsamplings: rows y-2..=y+3 of the 1/8 map, plus one for the
 /// Winograd tiles of `layer2_outconv2`).
@@ -327,6 +326,7 @@ fn grown(b: &PixelBox, by: f32) -> PixelBox {
 /// the fine branch runs on regions later), the whole fine map, and the fine map for a trace.
 type Side = (Tensor, Option<CoarseOut>, Option<FineMap>, Option<Tensor>);
 
+/// Coarse grid size of an image side (kornia: `ceil(n / 8)` for any size).
 pub fn coarse_len(n: usize) -> usize {
     n.div_ceil(8)
 }

@@ -9,7 +9,7 @@
 use candle_core::{Result, Tensor, D};
 use candle_nn::VarBuilder;
 
-use crate::conv::{gemm_rowmajor, gemm_strided, simd_dispatch, with_slice};
+use crate::conv::{gemm_rowmajor, gemm_strided, simd_dispatch, with_slice, SendPtr};
 
 fn linear_nobias(x: &Tensor, w: &Tensor) -> Result<Tensor> {
     // x: (N, L, Cin), w: (Cout, Cin)
@@ -203,6 +203,8 @@ impl EncoderLayer {
                         let mut ks = vec![0f32; h * d];
                         for hh in 0..h {
                             // (d, rows) @ (rows, d): K^T as a strided view
+                            // SAFETY: head hh's d columns of `rows` rows from `base` (row stride
+                            // c) lie inside kf and vv (n * s * c values); kv holds h * d * d.
                             unsafe {
                                 gemm_strided(
                                     d,
@@ -235,11 +237,11 @@ impl EncoderLayer {
                 let mut out = vec![0f32; n * l * c];
                 let jobs: Vec<(usize, usize, usize)> =
                     (0..n).flat_map(|i| (0..per_item).map(move |b| (i, b * ROWS, (b * ROWS + ROWS).min(l)))).collect();
-                let op = SendOut(out.as_mut_ptr());
+                let op = SendPtr(out.as_mut_ptr());
                 jobs.par_iter().for_each_init(
                     || (vec![0f32; ROWS * c], vec![0f32; ROWS * c], vec![0f32; ROWS * 2 * c], vec![0f32; ROWS * 2 * c]),
                     |(q, msg, cat, hid), &(item, r0, r1)| {
-                        let ctx = QueryCtx { w, xv, kv: &kv, ks: &ks, out: &op, h, d, c, l, s };
+                        let ctx = QueryCtx { w, xv, kv: &kv, ks: &ks, out: op, h, d, c, l, s };
                         simd_dispatch!(query_block(&ctx, q, msg, cat, hid, item, r0, r1))
                     },
                 );
@@ -256,7 +258,7 @@ struct QueryCtx<'a> {
     xv: &'a [f32],
     kv: &'a [f32],
     ks: &'a [f32],
-    out: &'a SendOut,
+    out: SendPtr,
     h: usize,
     d: usize,
     c: usize,
@@ -269,6 +271,8 @@ struct QueryCtx<'a> {
 fn kv_block(w: &CpuLayer, src: &[f32], kb: &mut [f32], vb: &mut [f32], c: usize, s_len: f32) {
     // kornia: `values / v_length` (a division, as there)
     let rows = kb.len() / c;
+    // SAFETY: kb and vb hold `rows` rows of c; `src` at least as many (the block's source rows);
+    // the weights are (c, c).
     unsafe {
         gemm_rowmajor(rows, c, c, kb.as_mut_ptr(), c, src.as_ptr(), c, w.wk.as_ptr(), c);
         gemm_rowmajor(rows, c, c, vb.as_mut_ptr(), c, src.as_ptr(), c, w.wv.as_ptr(), c);
@@ -285,11 +289,14 @@ fn query_block(ctx: &QueryCtx, q: &mut [f32], msg: &mut [f32], cat: &mut [f32], 
     let rows = r1 - r0;
     let xb = &xv[(item * l + r0) * c..(item * l + r1) * c];
     let (q, msg) = (&mut q[..rows * c], &mut msg[..rows * c]);
+    // SAFETY: q and xb hold rows x c values, wq is (c, c).
     unsafe { gemm_rowmajor(rows, c, c, q.as_mut_ptr(), c, xb.as_ptr(), c, w.wq.as_ptr(), c) };
     elu1(q);
     let kvi = &kv[item * h * d * d..(item + 1) * h * d * d];
     let ksi = &ks[item * h * d..(item + 1) * h * d];
     for hh in 0..h {
+        // SAFETY: head hh's d columns of the rows x c `q` and `msg` (row stride c), and its
+        // (d, d) block of kvi.
         unsafe {
             gemm_strided(
                 rows,
@@ -316,22 +323,23 @@ fn query_block(ctx: &QueryCtx, q: &mut [f32], msg: &mut [f32], cat: &mut [f32], 
     for (cr, xr) in cat.chunks_exact_mut(2 * c).zip(xb.chunks_exact(c)) {
         cr[..c].copy_from_slice(xr);
     }
+    // SAFETY: the second halves of the rows x 2c `cat` (row stride 2c), msg rows x c, wm (c, c).
     unsafe { gemm_rowmajor(rows, c, c, cat.as_mut_ptr().add(c), 2 * c, msg.as_ptr(), c, w.wm.as_ptr(), c) };
     for cr in cat.chunks_exact_mut(2 * c) {
         layer_norm_rows(&mut cr[c..], c, &w.n1.0, &w.n1.1);
     }
     let hid = &mut hid[..rows * 2 * c];
+    // SAFETY: hid and cat hold rows x 2c values, w0 is (2c, 2c).
     unsafe { gemm_rowmajor(rows, 2 * c, 2 * c, hid.as_mut_ptr(), 2 * c, cat.as_ptr(), 2 * c, w.w0.as_ptr(), 2 * c) };
     hid.iter_mut().for_each(|v| *v = v.max(0.0));
-    let dst = unsafe { std::slice::from_raw_parts_mut(out.0.add((item * l + r0) * c), rows * c) };
+    // SAFETY: rows r0..r1 of batch item `item` of the (n, l, c) output, written by this job only
+    // (the jobs' row blocks are disjoint).
+    let dst = unsafe { std::slice::from_raw_parts_mut(out.get().add((item * l + r0) * c), rows * c) };
+    // SAFETY: dst rows x c, hid rows x 2c, w2 (2c, c).
     unsafe { gemm_rowmajor(rows, c, 2 * c, dst.as_mut_ptr(), c, hid.as_ptr(), 2 * c, w.w2.as_ptr(), c) };
     layer_norm_rows(dst, c, &w.n2.0, &w.n2.1);
     dst.iter_mut().zip(xb).for_each(|(v, &xx)| *v += xx);
 }
-
-struct SendOut(*mut f32);
-unsafe impl Send for SendOut {}
-unsafe impl Sync for SendOut {}
 
 /// `LocalFeatureTransformer`: `self` / `cross` layers, feat1's cross update seeing the updated feat0.
 #[derive(Clone, Debug)]

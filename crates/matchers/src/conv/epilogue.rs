@@ -1,0 +1,48 @@
+//! The fused output pass of every convolution: eval BatchNorm (or a bias), residual,
+//! activation.
+
+use candle_core::Tensor;
+
+/// The activation that ends an [`Epilogue`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Act {
+    None,
+    Relu,
+    /// LeakyReLU with this negative slope.
+    Leaky(f32),
+}
+
+/// What follows the convolution, fused into its output pass (same arithmetic order as
+/// PyTorch's separate ops): `y * scale + shift` (eval BatchNorm), `+ residual`, activation.
+pub struct Epilogue<'a> {
+    /// Per output channel `(scale, shift)`; a bias is `(1, bias)`.
+    pub bn: Option<(&'a [f32], &'a [f32])>,
+    /// Added after the BatchNorm; has the output's shape.
+    pub residual: Option<&'a Tensor>,
+    pub act: Act,
+}
+
+impl Epilogue<'_> {
+    /// The bare convolution.
+    pub const NONE: Epilogue<'static> = Epilogue { bn: None, residual: None, act: Act::None };
+}
+
+/// `y * scale + shift`, `+ residual`, activation, in PyTorch's order, over one output segment.
+#[inline(always)]
+pub(super) fn epilogue(seg: &mut [f32], bn: Option<(f32, f32)>, res: Option<&[f32]>, act: Act) {
+    if let Some((a, c)) = bn {
+        seg.iter_mut().for_each(|v| *v = *v * a + c);
+    }
+    if let Some(r) = res {
+        seg.iter_mut().zip(r).for_each(|(v, q)| *v += q);
+    }
+    match act {
+        Act::None => {}
+        Act::Relu => seg.iter_mut().for_each(|v| *v = v.max(0.0)),
+        Act::Leaky(s) => seg.iter_mut().for_each(|v| {
+            if *v < 0.0 {
+                *v *= s
+            }
+        }),
+    }
+}
