@@ -116,11 +116,44 @@ impl Scores {
     }
 }
 
+/// A camera pair, 0-based inside (`CameraIndex`); written as the 1-based
+/// `[a, b]` users read (the paper's numbering) and displayed as `a,b`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct CameraPair {
+    /// View a.
+    pub a: CameraIndex,
+    /// View b.
+    pub b: CameraIndex,
+}
+
+impl CameraPair {
+    /// The pair of two cameras.
+    pub fn new(a: CameraIndex, b: CameraIndex) -> Self {
+        Self { a, b }
+    }
+    /// 1-based camera numbers, as in the paper.
+    pub fn one_based(self) -> [usize; 2] {
+        [self.a.one_based(), self.b.one_based()]
+    }
+}
+
+impl std::fmt::Display for CameraPair {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{},{}", self.a.one_based(), self.b.one_based())
+    }
+}
+
+impl Serialize for CameraPair {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.one_based().serialize(s)
+    }
+}
+
 /// The result of one method on one camera pair: what `results.json` lists.
 #[derive(Clone, Debug, Serialize)]
 pub struct PairResult {
-    /// 1-based camera numbers, as in the paper.
-    pub pair: [usize; 2],
+    /// The pair (written 1-based, as in the paper).
+    pub pair: CameraPair,
     #[serde(flatten)]
     pub scores: Scores,
     pub method: String,
@@ -140,7 +173,7 @@ impl PairResult {
         per_frame: Vec<FrameCounts>,
     ) -> Self {
         Self {
-            pair: [pair.0.one_based(), pair.1.one_based()],
+            pair: CameraPair::new(pair.0, pair.1),
             scores: Scores::pooled(&per_frame),
             method: method.to_string(),
             parameters,
@@ -174,12 +207,14 @@ mod tests {
             FrameCounts { frame: 5, counts: Counts { tp: 0, fp: 0, fn_: 10 } },
         ];
         let r = PairResult::new((CameraIndex(0), CameraIndex(3)), "geometric", serde_json::json!({}), per_frame);
-        assert_eq!(r.pair, [1, 4]);
+        assert_eq!(r.pair.one_based(), [1, 4]);
+        assert_eq!(r.pair.to_string(), "1,4");
         assert!((r.scores.precision - 0.9).abs() < 1e-12);
         assert!((r.scores.recall - 9.0 / 19.0).abs() < 1e-12);
         assert_eq!(Counts::default().f1(), 0.0);
         let json = serde_json::to_value(&r).unwrap();
         assert_eq!(json["fn"], 10);
+        assert_eq!(json["pair"], serde_json::json!([1, 4]));
         assert_eq!(json["per_frame"][1]["fn"], 10);
     }
 }

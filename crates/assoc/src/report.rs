@@ -51,11 +51,10 @@ pub fn table2_markdown(results: &[PairResult]) -> String {
         "| pair | precision % | recall % | F1 % | theta | sigma | metric | frames | paper F1 % |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
-        let paper = paper_row(r.pair).map(|p| format!("{:.2}", p.f1)).unwrap_or_else(|| "-".into());
+        let paper = paper_row(r.pair.one_based()).map(|p| format!("{:.2}", p.f1)).unwrap_or_else(|| "-".into());
         s.push_str(&format!(
-            "| {},{} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} | {} |\n",
-            r.pair[0],
-            r.pair[1],
+            "| {} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} | {} |\n",
+            r.pair,
             100.0 * r.scores.precision,
             100.0 * r.scores.recall,
             100.0 * r.scores.f1,

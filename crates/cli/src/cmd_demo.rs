@@ -1,8 +1,9 @@
 //! `mvassoc demo`: the main job on the embedded default. Renders the
 //! synthetic dataset if absent, fetches the XFeat weights if absent, runs
-//! the paper's eight pairs with M4, M5, the geometric affinity and the fused
-//! variants, the 48-configuration sweep, and writes a report folder with
-//! tables, heatmaps, association figures and an index.html.
+//! the paper's eight pairs with M4, M5, geometric, the paper-style products
+//! and fused, the 48-configuration sweep, the robustness to calibration
+//! error at two levels, and writes a report folder with tables, heatmaps,
+//! association figures, the robustness plot and an index.html.
 
 use crate::args::{GroundArgs, PairsArg, RunArgs};
 use crate::cmd_eval::draw;
@@ -90,10 +91,19 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let title = format!("# Table 2 reproduced on {} ({} frames, {})", ds.root.display(), prepared.annotations.len(), args.matcher_label());
     let (_, best) = sweep_and_write(&prepared.pairs, &cfg, &report, &title)?;
     let first = prepared.annotations[0].frame.0.to_string();
-    let figures = draw(&ds, &prepared, &first, Method::M5Geometric, &cfg, &report.join("figures"))?;
-    write_output(&report.join("index.html"), &index_html(&title, &best, &comparison, &figures, &report))?;
+    let figures = draw(&ds, &prepared, &first, Method::Fused, &cfg, &report.join("figures"))?;
+    // How the methods survive calibration error: WILDTRACK's own level and the stress level.
+    eprintln!("robustness to calibration error (0.25°, 5 cm and 1°, 20 cm) ...");
+    let levels = [
+        mvassoc_geometry::CalibrationError { rotation_deg: 0.25, centre_cm: 5.0 },
+        mvassoc_geometry::CalibrationError { rotation_deg: 1.0, centre_cm: 20.0 },
+    ];
+    let matcher = run.matcher.load()?;
+    let robustness = crate::cmd_robustness::robustness(&run, &ds, &cfg, &levels, 1, Some(matcher.as_ref()), &report)?;
+    write_output(&report.join("index.html"), &index_html(&title, &best, &comparison, &robustness, &figures, &report))?;
     println!("{}", std::fs::read_to_string(report.join("table2.md"))?);
     println!("{comparison}");
+    println!("{robustness}");
     println!("report: {}", report.join("index.html").display());
     eprintln!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
     Ok(())
@@ -117,14 +127,14 @@ fn comparison_markdown(results: &[PairResult], cfg: &Config) -> String {
     s.push_str("\n|---|---|");
     s.push_str(&"---|".repeat(Method::ALL.len()));
     s.push('\n');
-    let mut pairs: Vec<[usize; 2]> = Vec::new();
+    let mut pairs: Vec<mvassoc_assoc::eval::CameraPair> = Vec::new();
     for r in results {
         if !pairs.contains(&r.pair) {
             pairs.push(r.pair);
         }
     }
     for p in pairs {
-        let _ = write!(s, "| {},{} | {} |", p[0], p[1], paper_row(p).map_or("-".into(), |r| format!("{:.2}", r.f1)));
+        let _ = write!(s, "| {p} | {} |", paper_row(p.one_based()).map_or("-".into(), |r| format!("{:.2}", r.f1)));
         for m in Method::ALL {
             let f1 = results.iter().find(|r| r.pair == p && r.method == m.to_string()).map(|r| r.scores.f1);
             let _ = write!(s, " {} |", f1.map_or("-".into(), |v| format!("{:.2}", 100.0 * v)));
@@ -183,7 +193,7 @@ fn rel(p: &Path, base: &Path) -> String {
     p.strip_prefix(base).unwrap_or(p).display().to_string()
 }
 
-fn index_html(title: &str, best: &[GridRow], comparison: &str, figures: &[PathBuf], report: &Path) -> String {
+fn index_html(title: &str, best: &[GridRow], comparison: &str, robustness: &str, figures: &[PathBuf], report: &Path) -> String {
     let table2 = std::fs::read_to_string(report.join("table2.md")).unwrap_or_default();
     let mut h = String::from(
         "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>mvassoc report</title>\n<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}th{background:#eee}img{max-width:100%;margin:4px 0}.grid{display:grid;grid-template-columns:1fr 1fr;gap:8px}</style></head><body>\n",
@@ -191,16 +201,19 @@ fn index_html(title: &str, best: &[GridRow], comparison: &str, figures: &[PathBu
     let _ = writeln!(h, "<h1>{}</h1>", esc(title.trim_start_matches("# ")));
     h.push_str(&md_table_to_html(&table2));
     h.push_str(&md_table_to_html(comparison));
+    h.push_str(&md_table_to_html(robustness));
+    h.push_str("<img src=\"robustness.png\" alt=\"F1 against calibration error\">\n");
     h.push_str("<h2>F1 over theta x sigma (best outlined in red)</h2>\n<div class=\"grid\">\n");
     for r in best {
         for m in ["M4", "M5"] {
-            let _ = writeln!(h, "<img src=\"heatmaps/f1_{}-{}_{m}.png\" alt=\"F1 heatmap pair {},{} {m}\">", r.pair[0], r.pair[1], r.pair[0], r.pair[1]);
+            let [a, b] = r.pair.one_based();
+            let _ = writeln!(h, "<img src=\"heatmaps/f1_{a}-{b}_{m}.png\" alt=\"F1 heatmap pair {a},{b} {m}\">");
         }
     }
-    h.push_str("</div>\n<h2>Associations (M5+geometric; green: correct, red: wrong) and the homography warp of view a onto view b</h2>\n");
+    h.push_str("</div>\n<h2>Associations (fused; green: correct, red: wrong) and the homography warp of view a onto view b</h2>\n");
     for f in figures {
         let _ = writeln!(h, "<img src=\"{}\" alt=\"{}\">", rel(f, report), rel(f, report));
     }
-    h.push_str("<p>Files: <a href=\"results.json\">results.json</a>, <a href=\"table2.csv\">table2.csv</a>, <a href=\"grid.csv\">grid.csv</a>, <a href=\"methods.md\">methods.md</a>.</p>\n</body></html>\n");
+    h.push_str("<p>Files: <a href=\"results.json\">results.json</a>, <a href=\"table2.csv\">table2.csv</a>, <a href=\"grid.csv\">grid.csv</a>, <a href=\"methods.md\">methods.md</a>, <a href=\"robustness.csv\">robustness.csv</a>.</p>\n</body></html>\n");
     h
 }

@@ -102,9 +102,8 @@ pub fn refinement_markdown(results: &[PairResult]) -> String {
     for r in rows {
         let f = r.refinement.as_ref().expect("filtered");
         s.push_str(&format!(
-            "| {},{} | {} | {:?} | {} | {} | {} | {:.2} |\n",
-            r.pair[0],
-            r.pair[1],
+            "| {} | {} | {:?} | {} | {} | {} | {:.2} |\n",
+            r.pair,
             r.method,
             f.start,
             px(f.residual_before_px),

@@ -33,7 +33,9 @@ pub struct RobustnessArgs {
     /// Distance coefficient sigma of M5 and fused (working pixels).
     #[arg(long, default_value_t = 10.0)]
     pub sigma: f64,
-    /// Output folder: robustness.csv, robustness.md, robustness.png.
+    /// Output folder: robustness.csv, robustness.md, robustness.png. The
+    /// methods: the fixed-scale G, geometric without and with refinement, M5
+    /// and fused (the last two need the dataset's images).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
 }
@@ -54,7 +56,7 @@ fn parse_levels(s: &str) -> Result<Levels, String> {
 }
 
 /// The methods compared, as they are labelled in the outputs.
-const VARIANTS: [&str; 4] = ["geometric (no refinement)", "geometric", "M5", "fused"];
+const VARIANTS: [&str; 5] = ["geometric (fixed G)", "geometric (no refinement)", "geometric", "M5", "fused"];
 
 /// One evaluated row.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -75,21 +77,25 @@ pub struct RobustnessRow {
     pub f1: f64,
 }
 
-/// Evaluates every variant on prepared pairs (refinement on) at one level.
+/// Evaluates every variant on prepared pairs (refinement on) at one level:
+/// the fixed-scale G (docs/METHOD.md §4, with tau), the robust geometry
+/// without and with refinement, M5, and fused.
 fn evaluate(pairs: &[PreparedPair], cfg: &Config, with_matches: bool) -> Vec<(String, [usize; 2], mvassoc_assoc::eval::Scores)> {
     use rayon::prelude::*;
     let robust = Config { ground_kind: GroundKind::Robust, ..*cfg };
+    let fixed = Config { ground_kind: GroundKind::Fixed, ..*cfg };
     pairs
         .par_iter()
         .flat_map_iter(|p| {
             let mut out = Vec::new();
             let unrefined = p.with_refinement(false);
             let pair = [p.a.one_based(), p.b.one_based()];
-            out.push((VARIANTS[0].to_string(), pair, unrefined.evaluate(Method::Geometric, &robust).scores));
-            out.push((VARIANTS[1].to_string(), pair, p.evaluate(Method::Geometric, &robust).scores));
+            out.push((VARIANTS[0].to_string(), pair, p.evaluate(Method::Geometric, &fixed).scores));
+            out.push((VARIANTS[1].to_string(), pair, unrefined.evaluate(Method::Geometric, &robust).scores));
+            out.push((VARIANTS[2].to_string(), pair, p.evaluate(Method::Geometric, &robust).scores));
             if with_matches {
-                out.push((VARIANTS[2].to_string(), pair, p.evaluate(Method::M5, &robust).scores));
-                out.push((VARIANTS[3].to_string(), pair, p.evaluate(Method::Fused, &robust).scores));
+                out.push((VARIANTS[3].to_string(), pair, p.evaluate(Method::M5, &robust).scores));
+                out.push((VARIANTS[4].to_string(), pair, p.evaluate(Method::Fused, &robust).scores));
             }
             out
         })
@@ -105,19 +111,36 @@ pub fn run(args: &RobustnessArgs) -> Result<()> {
     let cfg = Config { theta: args.theta, sigma: args.sigma, ..args.bayes.config(&args.run) };
     cfg.validate().map_err(anyhow::Error::msg)?;
     let ds = args.run.dataset.open()?;
+    let md = robustness(&args.run, &ds, &cfg, &args.levels.0, args.seeds, None, &args.out)?;
+    print!("{md}");
+    eprintln!("wrote {}", args.out.display());
+    Ok(())
+}
+
+/// Perturbs `ds`'s calibration at every level and seed, evaluates the four
+/// variants, writes robustness.csv / .md / .png into `out` and returns the
+/// Markdown table. `matcher`: an already loaded matcher to reuse.
+pub fn robustness(
+    run: &RunArgs,
+    ds: &mvassoc_datasets::Dataset,
+    cfg: &Config,
+    levels: &[CalibrationError],
+    seeds: u64,
+    matcher: Option<&dyn mvassoc_matchers::Matcher>,
+    out: &std::path::Path,
+) -> Result<String> {
     let with_matches = ds.has_images;
     if !with_matches {
         eprintln!("note: {} has no images: only the geometric methods are evaluated (M5 and fused need the frames)", ds.root.display());
     }
-    let matcher = if with_matches { Some(args.run.matcher.load()?) } else { None };
+    let loaded = if with_matches && matcher.is_none() { Some(run.matcher.load()?) } else { None };
+    let matcher = matcher.or(loaded.as_deref());
     let mut rows: Vec<RobustnessRow> = Vec::new();
-    let runs: Vec<(CalibrationError, u64)> = args
-        .levels
-        .0
+    let runs: Vec<(CalibrationError, u64)> = levels
         .iter()
         .flat_map(|l| {
-            let seeds = if l.is_exact() { 1 } else { args.seeds };
-            (0..seeds).map(move |s| (*l, s))
+            let n = if l.is_exact() { 1 } else { seeds };
+            (0..n).map(move |s| (*l, s))
         })
         .collect();
     let bar = crate::progress::bar(runs.len() as u64, "calibration levels");
@@ -125,11 +148,10 @@ pub fn run(args: &RobustnessArgs) -> Result<()> {
         bar.set_message(format!("{} seed {seed}", level_label(&level)));
         let mut perturbed = ds.clone();
         perturbed.cameras = perturb_rig(&ds.cameras, level, ds.description.units_per_cm, seed);
-        let prepared = args
-            .run
-            .prepare_on(&perturbed, with_matches, matcher.as_deref())
+        let prepared = run
+            .prepare_on(&perturbed, with_matches, matcher)
             .with_context(|| format!("calibration error {} (seed {seed})", level_label(&level)))?;
-        for (method, pair, s) in evaluate(&prepared.pairs, &cfg, with_matches) {
+        for (method, pair, s) in evaluate(&prepared.pairs, cfg, with_matches) {
             rows.push(RobustnessRow {
                 rotation_deg: level.rotation_deg,
                 centre_cm: level.centre_cm,
@@ -144,14 +166,12 @@ pub fn run(args: &RobustnessArgs) -> Result<()> {
         bar.set_position(k as u64 + 1);
     }
     bar.finish_and_clear();
-    let (md, series) = summarise(&args.levels.0, &rows, &ds.root.display().to_string());
-    write_output(&args.out.join("robustness.csv"), &csv(&rows)).context("writing robustness.csv")?;
-    write_output(&args.out.join("robustness.md"), &md).context("writing robustness.md")?;
-    let labels: Vec<String> = args.levels.0.iter().map(level_label).collect();
-    robustness_plot(&args.out.join("robustness.png"), "F1 against calibration error (paper pairs)", &labels, &series)?;
-    print!("{md}");
-    eprintln!("wrote {}", args.out.display());
-    Ok(())
+    let (md, series) = summarise(levels, &rows, &ds.root.display().to_string());
+    write_output(&out.join("robustness.csv"), &csv(&rows)).context("writing robustness.csv")?;
+    write_output(&out.join("robustness.md"), &md).context("writing robustness.md")?;
+    let labels: Vec<String> = levels.iter().map(level_label).collect();
+    robustness_plot(&out.join("robustness.png"), "F1 against calibration error", &labels, &series)?;
+    Ok(md)
 }
 
 fn csv(rows: &[RobustnessRow]) -> String {

@@ -36,11 +36,12 @@ pub fn sweep_and_write(pairs: &[PreparedPair], base: &Config, out: &Path, title:
     write_output(&out.join("grid.csv"), &grid_csv(&rows))?;
     let bar = crate::progress::bar((pairs.len() * METRICS.len()) as u64, "heatmaps");
     for p in pairs {
-        let pair = [p.a.one_based(), p.b.one_based()];
+        let pair = mvassoc_assoc::eval::CameraPair::new(p.a, p.b);
+        let [a, b] = pair.one_based();
         for m in METRICS {
-            let cells: Vec<&GridRow> = rows.iter().filter(|r| r.pair == pair && r.metric == m.to_string()).collect();
-            let path = out.join("heatmaps").join(format!("f1_{}-{}_{m}.png", pair[0], pair[1]));
-            f1_heatmap(&path, &format!("F1 % - pair ({},{}) {m}", pair[0], pair[1]), &cells)?;
+            let cells: Vec<&GridRow> = rows.iter().filter(|r| r.pair == pair && r.metric == m).collect();
+            let path = out.join("heatmaps").join(format!("f1_{a}-{b}_{m}.png"));
+            f1_heatmap(&path, &format!("F1 % - pair ({a},{b}) {m}"), &cells)?;
             bar.inc(1);
         }
     }

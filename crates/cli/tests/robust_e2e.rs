@@ -89,8 +89,8 @@ fn robustness_writes_its_files_and_rejects_malformed_levels() {
     assert!(err.contains("only the geometric methods"), "{err}");
     assert!(table.contains("| 1°, 20 cm |") && table.contains("geometric (no refinement)"), "{table}");
     let csv = std::fs::read_to_string(out.join("robustness.csv")).unwrap();
-    // 2 pairs x 2 methods x (1 exact + 2 seeds).
-    assert_eq!(csv.lines().count(), 1 + 2 * 2 * 3, "{csv}");
+    // 2 pairs x 3 geometric methods x (1 exact + 2 seeds).
+    assert_eq!(csv.lines().count(), 1 + 2 * 3 * 3, "{csv}");
     assert!(out.join("robustness.md").is_file() && std::fs::metadata(out.join("robustness.png")).unwrap().len() > 1000);
     for bad in ["1", "0.25:x", "-1:5", "0:0,"] {
         let (ok, _, err) = mvassoc(&["robustness", "--dataset", s(&ds), "--levels", bad, "--out", s(&out)]);
@@ -130,5 +130,5 @@ fn every_method_evaluates_on_a_perturbed_dataset_and_robustness_runs_all_four() 
     ]);
     assert!(ok, "{err}");
     assert!(table.contains("fused") && table.contains("M5"), "{table}");
-    assert_eq!(std::fs::read_to_string(out.join("robustness.csv")).unwrap().lines().count(), 1 + 4 * 2);
+    assert_eq!(std::fs::read_to_string(out.join("robustness.csv")).unwrap().lines().count(), 1 + 5 * 2);
 }

@@ -134,16 +134,21 @@ pub fn robustness_plot(path: &Path, title: &str, levels: &[String], series: &[Ro
             .label_style(("sans-serif", 14))
             .draw()
             .map_err(|e| anyhow!("{e}"))?;
+        // Distinct, print-friendly colours; earlier series are drawn wider so
+        // a later one lying on top of them (fused on geometric) leaves them visible.
+        let colours =
+            [RGBColor(127, 127, 127), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(255, 127, 14), RGBColor(31, 119, 180)];
         for (k, s) in series.iter().enumerate() {
-            let colour = Palette99::pick(k).to_rgba();
+            let colour = colours[k % colours.len()].to_rgba();
+            let width = 2 + 2 * (series.len() - k) as u32;
             let mean: Vec<(f64, f64)> = s.mean.iter().enumerate().map(|(x, v)| (x as f64, 100.0 * v)).collect();
             let worst: Vec<(f64, f64)> = s.worst.iter().enumerate().map(|(x, v)| (x as f64, 100.0 * v)).collect();
             chart
-                .draw_series(LineSeries::new(mean.clone(), colour.stroke_width(3)))
+                .draw_series(LineSeries::new(mean.clone(), colour.stroke_width(width)))
                 .map_err(|e| anyhow!("{e}"))?
                 .label(format!("{} (mean; dashed: worst pair)", s.name))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3)));
-            chart.draw_series(mean.iter().map(|&p| Circle::new(p, 4, colour.filled()))).map_err(|e| anyhow!("{e}"))?;
+            chart.draw_series(mean.iter().map(|&p| Circle::new(p, 2 + width, colour.filled()))).map_err(|e| anyhow!("{e}"))?;
             chart
                 .draw_series(DashedLineSeries::new(worst, 6, 4, colour.stroke_width(2)))
                 .map_err(|e| anyhow!("{e}"))?;
@@ -296,8 +301,8 @@ mod tests {
         let rows: Vec<GridRow> = THETAS
             .iter()
             .flat_map(|&t| SIGMAS.iter().map(move |&s| GridRow {
-                pair: [1, 4],
-                metric: "M4".into(),
+                pair: mvassoc_assoc::eval::CameraPair::new(mvassoc_datasets::CameraIndex(0), mvassoc_datasets::CameraIndex(3)),
+                metric: crate::method::Method::M4,
                 theta: t,
                 sigma: s,
                 scores: mvassoc_assoc::eval::Scores { frames: 3, tp: 1, fp: 0, fn_: 0, precision: 1.0, recall: 1.0, f1: (t + s / 40.0) / 2.0 },

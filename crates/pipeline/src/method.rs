@@ -20,8 +20,8 @@ use serde::Serialize;
 use std::fmt;
 use std::str::FromStr;
 
-/// An association method.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+/// An association method (written in files by its name, e.g. `M4+geometric`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Method {
     /// Bayesian metric on one frame (docs/METHOD.md §1.7).
     M4,
@@ -74,6 +74,12 @@ impl fmt::Display for Method {
             Method::M5Geometric => "M5+geometric",
             Method::Fused => "fused",
         })
+    }
+}
+
+impl Serialize for Method {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
     }
 }
 

@@ -15,8 +15,10 @@ pub const METRICS: [Method; 2] = [Method::M4, Method::M5];
 /// One configuration on one pair.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct GridRow {
-    pub pair: [usize; 2],
-    pub metric: String,
+    /// The pair (written 1-based).
+    pub pair: mvassoc_assoc::eval::CameraPair,
+    /// M4 or M5 (written as its name).
+    pub metric: Method,
     pub theta: f64,
     pub sigma: f64,
     #[serde(flatten)]
@@ -39,7 +41,7 @@ pub fn sweep(prepared: &[PreparedPair], base: &Config, progress: &indicatif::Pro
             progress.inc(1);
             GridRow {
                 pair: r.pair,
-                metric: metric.to_string(),
+                metric,
                 theta,
                 sigma,
                 scores: r.scores,
@@ -70,12 +72,12 @@ pub fn table2_markdown(best: &[GridRow], title: &str) -> String {
         "{title}\n\n| pair | precision % | recall % | F1 % | theta | sigma | metric | frames | paper P % | paper R % | paper F1 % | paper config |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     );
     for r in best {
-        let p = paper_row(r.pair);
+        let p = paper_row(r.pair.one_based());
         let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
         s.push_str(&format!(
             "| {},{} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-            r.pair[0],
-            r.pair[1],
+            r.pair.one_based()[0],
+            r.pair.one_based()[1],
             100.0 * r.scores.precision,
             100.0 * r.scores.recall,
             100.0 * r.scores.f1,
@@ -96,11 +98,11 @@ pub fn table2_markdown(best: &[GridRow], title: &str) -> String {
 pub fn table2_csv(best: &[GridRow]) -> String {
     let mut s = String::from("pair_a,pair_b,precision,recall,f1,theta,sigma,metric,frames,tp,fp,fn,paper_precision,paper_recall,paper_f1,paper_theta,paper_sigma,paper_metric\n");
     for r in best {
-        let p = paper_row(r.pair);
+        let p = paper_row(r.pair.one_based());
         let opt = |v: Option<String>| v.unwrap_or_default();
         s.push_str(&format!(
             "{},{},{:.6},{:.6},{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            r.pair[0], r.pair[1], r.scores.precision, r.scores.recall, r.scores.f1, r.theta, r.sigma, r.metric, r.scores.frames, r.scores.tp, r.scores.fp, r.scores.fn_,
+            r.pair.one_based()[0], r.pair.one_based()[1], r.scores.precision, r.scores.recall, r.scores.f1, r.theta, r.sigma, r.metric, r.scores.frames, r.scores.tp, r.scores.fp, r.scores.fn_,
             opt(p.map(|p| format!("{:.4}", p.precision / 100.0))),
             opt(p.map(|p| format!("{:.4}", p.recall / 100.0))),
             opt(p.map(|p| format!("{:.4}", p.f1 / 100.0))),
@@ -118,7 +120,7 @@ pub fn grid_csv(rows: &[GridRow]) -> String {
     for r in rows {
         s.push_str(&format!(
             "{},{},{},{},{},{},{},{},{},{:.6},{:.6},{:.6}\n",
-            r.pair[0], r.pair[1], r.metric, r.theta, r.sigma, r.scores.frames, r.scores.tp, r.scores.fp, r.scores.fn_, r.scores.precision, r.scores.recall, r.scores.f1
+            r.pair.one_based()[0], r.pair.one_based()[1], r.metric, r.theta, r.sigma, r.scores.frames, r.scores.tp, r.scores.fp, r.scores.fn_, r.scores.precision, r.scores.recall, r.scores.f1
         ));
     }
     s
@@ -130,7 +132,9 @@ mod tests {
 
     fn row(pair: [usize; 2], metric: &str, theta: f64, f1: f64) -> GridRow {
         let scores = Scores { frames: 1, tp: 0, fp: 0, fn_: 0, precision: f1, recall: f1, f1 };
-        GridRow { pair, metric: metric.into(), theta, sigma: 0.0, scores }
+        let c = |n| mvassoc_datasets::CameraIndex::from_one_based(n).unwrap();
+        let pair = mvassoc_assoc::eval::CameraPair::new(c(pair[0]), c(pair[1]));
+        GridRow { pair, metric: metric.parse().unwrap(), theta, sigma: 0.0, scores }
     }
 
     #[test]
@@ -138,7 +142,8 @@ mod tests {
         let rows = vec![row([1, 4], "M4", 0.0, 0.5), row([1, 4], "M5", 0.2, 0.7), row([1, 4], "M5", 0.4, 0.7), row([2, 3], "M4", 0.0, 0.1)];
         let b = best_per_pair(&rows);
         assert_eq!(b.len(), 2);
-        assert_eq!((b[0].metric.as_str(), b[0].theta), ("M5", 0.2));
+        assert_eq!((b[0].metric, b[0].theta), (Method::M5, 0.2));
+        assert_eq!(serde_json::to_value(&b[0]).unwrap()["metric"], "M5");
         let t = table2_markdown(&b, "# t");
         assert!(t.contains("| 1,4 | 70.00 | 70.00 | 70.00 | 0.2 | 0 | M5 | 1 | 98.72 | 97.05 | 97.88 |"), "{t}");
         assert_eq!(grid_csv(&rows).lines().count(), 5);
