@@ -60,7 +60,18 @@ enum Command {
     Models(cmd_models::ModelsArgs),
 }
 
+/// The matchers' stage spans (`tracing`) with their times on stderr when `MVASSOC_TRACE`
+/// names a level (`info`: stages, `debug`: and details); off otherwise, at no cost.
+fn trace_from_env() {
+    use tracing_subscriber::{filter::LevelFilter, fmt::format::FmtSpan};
+    let Some(level) = std::env::var("MVASSOC_TRACE").ok().and_then(|v| v.parse::<LevelFilter>().ok()) else {
+        return;
+    };
+    tracing_subscriber::fmt().with_max_level(level).with_span_events(FmtSpan::CLOSE).with_writer(std::io::stderr).init();
+}
+
 fn main() -> ExitCode {
+    trace_from_env();
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Demo(a) => cmd_demo::run(a),

@@ -9,6 +9,7 @@
 //!          assoc (match_pair_in_boxes: masks and the 20 person boxes of view a),
 //!          pipeline (match_pair_for_boxes, what `mvassoc eval` calls: masks, and the same 20
 //!          boxes standing for the boxes of view a and of view b)
+//!   stage times: MVASSOC_TRACE=info (or debug) prints the matcher's tracing spans on stderr
 
 use std::path::Path;
 use std::time::Instant;
@@ -30,7 +31,20 @@ fn bench_dir() -> std::path::PathBuf {
     }
 }
 
+/// The matcher's stage spans on stderr when `MVASSOC_TRACE` names a level (as the CLI does).
+fn trace_from_env() {
+    let Some(level) = std::env::var("MVASSOC_TRACE").ok().and_then(|v| v.parse::<tracing_subscriber::filter::LevelFilter>().ok()) else {
+        return;
+    };
+    tracing_subscriber::fmt()
+        .with_max_level(level)
+        .with_span_events(tracing_subscriber::fmt::format::FmtSpan::CLOSE)
+        .with_writer(std::io::stderr)
+        .init();
+}
+
 fn main() {
+    trace_from_env();
     let args: Vec<String> = std::env::args().collect();
     let arg = |k: &str, d: &str| -> String {
         args.iter().position(|a| a == k).and_then(|i| args.get(i + 1)).cloned().unwrap_or_else(|| d.to_string())

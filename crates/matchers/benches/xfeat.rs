@@ -26,7 +26,7 @@ fn bench(c: &mut Criterion) {
     let star = XFeat::load(&w, XFeatConfig::with_mode(XFeatMode::SemiDense), &Device::Cpu).unwrap();
     let mut g = c.benchmark_group("xfeat_1280x720");
     g.sample_size(10);
-    let only = std::env::var("XFEAT_BENCH_ONLY").unwrap_or_default();
+    let only = std::env::var("MVASSOC_XFEAT_BENCH_ONLY").unwrap_or_default();
     if only.is_empty() || only == "sparse" {
         g.bench_function("sparse_detect_describe_pair_top4096", |bch| {
             bch.iter(|| {

@@ -3,9 +3,14 @@
 //!
 //! Coordinates everywhere in this crate are pixels of the images passed in,
 //! OpenCV convention: the centre of the top-left pixel is (0, 0).
+//!
+//! Stage timings are `tracing` spans (`loftr` > `backbone`, `coarse_transformer`,
+//! `coarse_matching`, `fine`; `xfeat` > `detect`, `match`): free without a subscriber; the
+//! `mvassoc` binary prints them when `MVASSOC_TRACE` is set. Tuning knobs: [`knobs`].
 
 pub mod conv;
 pub mod draw;
+pub mod knobs;
 pub mod loftr;
 pub mod weights;
 pub mod xfeat;

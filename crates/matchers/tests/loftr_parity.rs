@@ -11,7 +11,7 @@
 //! Confidences: kornia's float32 run is itself not exact. The fixtures also hold the float64 run
 //! of the same model (`*_f64*.npy`, `tools/loftr_fixtures.py --f64`), and the 1e-4 is asserted
 //! against that. Measured (reduced config, unmasked / masked), max-normalised over all 1200 rows
-//! (`LOFTR_F64_DUMP`, below): kornia f32 vs f64 4.8e-5 / 3.8e-5 (the floor of a float32
+//! (`MVASSOC_LOFTR_F64_DUMP`, below): kornia f32 vs f64 4.8e-5 / 3.8e-5 (the floor of a float32
 //! implementation), ours vs f64 1.6e-5 / 1.9e-5, ours vs kornia f32 6.0e-5 / 4.4e-5. Most of it
 //! is the float32 similarity GEMM: |sim| reaches 277 with all terms of one sign, the 64-term
 //! float32 sum is ~1.3e-4 off, and conf ~ exp(2 sim) turns that into ~2e-4 per cell; our coarse
@@ -226,7 +226,7 @@ fn check_all(fx: &Fx, crop: (usize, usize, usize), conf_tol: f32, f64_tol: Optio
                 );
             }
         }
-        if let Ok(dump) = std::env::var("LOFTR_F64_DUMP") {
+        if let Ok(dump) = std::env::var("MVASSOC_LOFTR_F64_DUMP") {
             // analysis only (tools/loftr_fixtures.py --f64-dump): every row of the matrices
             let dump = Path::new(&dump);
             let all: Vec<usize> = (0..ref_rows.dim(1).unwrap()).collect();

@@ -1,5 +1,6 @@
 //! Renders one frame of the default scene and writes a montage of the
-//! seven views (the README picture): `montage OUT.jpg [WIDTH] [SEED] [FRAME]`.
+//! seven views (the README picture): `montage OUT.jpg [WIDTH] [SEED] [FRAME]`;
+//! with `MVASSOC_MONTAGE_BOXES` set, the person boxes are drawn too.
 
 use mvassoc_geometry::ImageSize;
 use mvassoc_synth::{render_frame, SynthConfig};
@@ -42,7 +43,7 @@ fn main() {
     }
     for b in &fr.persons {
         for (c, bx) in b.boxes.iter().enumerate() {
-            if let (Some(bx), true) = (bx, std::env::var_os("BOXES").is_some()) {
+            if let (Some(bx), true) = (bx, std::env::var_os("MVASSOC_MONTAGE_BOXES").is_some()) {
                 let (tx, ty) = ((c as u32 % 4) * tile_w, (c as u32 / 4) * tile_h);
                 let put = |m: &mut image::RgbImage, x: f64, y: f64| {
                     let (x, y) = (x.round() as i64, y.round() as i64);

@@ -173,7 +173,7 @@ unsafe fn row_kernel_avx512(j: &RowJob, y: usize) {
     }
 }
 
-/// The row kernel for [`simd_level`].
+/// The row kernel for [`simd_level`] (lowered with `MVASSOC_MAX_SIMD` to compare them).
 fn pick_row_kernel() -> fn(&RowJob, usize) {
     #[cfg(target_arch = "x86_64")]
     match simd_level() {

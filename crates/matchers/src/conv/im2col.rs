@@ -49,8 +49,7 @@ pub fn conv2d_fused_spans(
     }
     let kk = cin * k * k;
     let direct = k == 1 && stride == 1 && padding == 0;
-    // ~2 MiB of columns per strip (512 Ki floats)
-    let budget: usize = std::env::var("MVASSOC_CONV_COLBUF").ok().and_then(|v| v.parse().ok()).unwrap_or(512usize << 10);
+    let budget = crate::knobs::get().conv_colbuf;
     let rows_per = if spans.is_some() { 1 } else { (budget / (kk * ow).max(1)).clamp(1, oh) };
     // strips: (batch, first row, last row + 1, first column, last column + 1)
     let strips: Vec<(usize, usize, usize, usize, usize)> = (0..b)

@@ -10,11 +10,9 @@
 //!   and the CPU-tensor access every kernel (the transformer's and coarse matching's too) uses.
 //!
 //! Hand-written because candle 0.11's CPU conv2d reached ~50 GFLOP/s here against ~220 for
-//! these (BENCHMARKS.md, "LoFTR").
-//!
-//! Tuning knobs for measurements (environment): `MVASSOC_CONV_COLBUF` (f32 values of im2col
-//! columns per strip, default 524288 = 2 MiB) and `MVASSOC_WINOGRAD_TILES` (tiles per Winograd job,
-//! default 192); `cargo bench -p mvassoc-matchers --bench loftr_layers` shows their effect.
+//! these (BENCHMARKS.md, "LoFTR"). Tuning knobs: `MVASSOC_CONV_COLBUF`,
+//! `MVASSOC_WINOGRAD_TILES`, `MVASSOC_MAX_SIMD` ([`crate::knobs`], docs/ENVIRONMENT.md);
+//! `cargo bench -p mvassoc-matchers --bench loftr_layers` shows their effect.
 
 mod direct;
 mod epilogue;

@@ -2,11 +2,12 @@
 //! use wide vectors only inside `#[target_feature]` functions, entered after checking the CPU
 //! once ([`simd_level`]). This is the crate's only CPU-feature probe.
 
-/// The widest SIMD level of this CPU (2: AVX-512F + AVX2 + FMA, 1: AVX2 + FMA, 0: baseline),
-/// detected once. The `unsafe` calls of `target_feature` code below rely on it.
+/// The widest SIMD level the kernels use (2: AVX-512F + AVX2 + FMA, 1: AVX2 + FMA,
+/// 0: baseline): the CPU's, lowered by `MVASSOC_MAX_SIMD` ([`crate::knobs`]); detected once.
+/// The `unsafe` calls of `target_feature` code below rely on it never exceeding the CPU's.
 pub(crate) fn simd_level() -> u8 {
     static LEVEL: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
-    *LEVEL.get_or_init(cpu_level)
+    *LEVEL.get_or_init(|| cpu_level().min(crate::knobs::get().max_simd))
 }
 
 fn cpu_level() -> u8 {

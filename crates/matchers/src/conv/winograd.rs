@@ -169,7 +169,7 @@ pub fn conv3x3_winograd_spans(
         })
         .collect();
     // tiles per job (a tile row is split into chunks)
-    let chunk: usize = std::env::var("MVASSOC_WINOGRAD_TILES").ok().and_then(|v| v.parse().ok()).unwrap_or(192);
+    let chunk = crate::knobs::get().winograd_tiles;
     let jobs: Vec<(usize, usize, usize, usize)> = (0..b)
         .flat_map(|bi| {
             let tiles = &tiles;

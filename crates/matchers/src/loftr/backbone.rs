@@ -41,7 +41,7 @@ impl BatchNorm {
 }
 
 /// A bias-free `nn.Conv2d` (`conv1x1`, `conv3x3`, or the 7x7 stem). 3x3 stride-1 convs run
-/// as Winograd F(2x2, 3x3) (set `LOFTR_NO_WINOGRAD` for the im2col GEMM).
+/// as Winograd F(2x2, 3x3) (set `MVASSOC_LOFTR_NO_WINOGRAD` for the im2col GEMM).
 #[derive(Clone, Debug)]
 pub struct Conv {
     pub weight: Tensor,
@@ -51,7 +51,7 @@ pub struct Conv {
 }
 
 fn use_winograd() -> bool {
-    std::env::var_os("LOFTR_NO_WINOGRAD").is_none()
+    !crate::knobs::get().loftr_no_winograd
 }
 
 impl Conv {

@@ -409,13 +409,10 @@ impl Loftr {
     ) -> candle_core::Result<LoftrOutput> {
         let p = &self.parts;
         let bb = &p.backbone;
-        let prof = std::env::var_os("LOFTR_PROFILE").is_some();
-        let t_start = std::time::Instant::now();
-        let lap = |what: &str| {
-            if prof {
-                eprintln!("loftr {what}: {:.3}s", t_start.elapsed().as_secs_f64());
-            }
-        };
+        // stage timings: one span per stage (free without a subscriber; the CLI prints them
+        // with MVASSOC_TRACE)
+        let _run = tracing::info_span!("loftr", masks = pix_masks.is_some(), boxes = boxes.is_some()).entered();
+        let stage = tracing::info_span!("backbone").entered();
         // One image at a time: backbone, then (full runs) the fine branch right away, keeping
         // only the coarse map and the fine map, so that at most one image's 1/2-resolution
         // intermediates are alive. Box-restricted runs keep the ResNet maps for later.
@@ -435,9 +432,7 @@ impl Loftr {
                     let inb = margin_boxes.map(|b| cells_in_boxes(b, hc, wc));
                     let need = coarse_need(cm, inb.as_deref(), hc, wc);
                     let (c, frac) = bb.forward_coarse_spans(img, &need)?;
-                    if prof {
-                        eprintln!("loftr backbone on {:.0}% of the pixels", 100.0 * frac);
-                    }
+                    tracing::debug!(percent = (100.0 * frac).round(), "backbone on part of the pixels");
                     c
                 }
                 None => bb.forward_coarse(img)?,
@@ -458,7 +453,8 @@ impl Loftr {
         };
         let (x3_0, c0, fm0, tf0) = side(img0, cm0.as_ref(), margin_a)?;
         let (x3_1, c1, fm1, tf1) = side(img1, cm1.as_ref(), None)?;
-        lap("backbone");
+        drop(stage);
+        let stage = tracing::info_span!("coarse_transformer").entered();
         if let Some(t) = trace.as_deref_mut() {
             t.coarse0 = Some(x3_0.clone());
             t.coarse1 = Some(x3_1.clone());
@@ -493,7 +489,8 @@ impl Loftr {
         }
         let (f0, f1) = p.loftr_coarse.forward(&sel(&t0, &ids0, h0c * w0c)?, &sel(&t1, &ids1, h1c * w1c)?)?;
         let (f0, f1) = (f0.squeeze(0)?, f1.squeeze(0)?);
-        lap("coarse transformer");
+        drop(stage);
+        let stage = tracing::info_span!("coarse_matching").entered();
         if let Some(t) = trace.as_deref_mut() {
             t.tr0 = Some((f0.clone(), ids0.clone()));
             t.tr1 = Some((f1.clone(), ids1.clone()));
@@ -503,7 +500,6 @@ impl Loftr {
         let border1 = coarse_matching::off_border(h1c, w1c, mc.border_rm, cm1.as_deref());
         let mut matches: Vec<CoarseMatch> =
             coarse_matching::coarse_match(&f0, &f1, &ids0, &ids1, &border0, &border1, mc.dsmax_temperature, mc.thr)?;
-        lap("coarse matching");
         match boxes {
             Some(BoxFilter::A(a)) => {
                 let inb = cells_in_boxes(a, h0c, w0c);
@@ -519,10 +515,12 @@ impl Loftr {
             }
             None => {}
         }
+        drop(stage);
         let mut out = LoftrOutput::default();
         if matches.is_empty() {
             return Ok(out);
         }
+        let stage = tracing::info_span!("fine", matches = matches.len()).entered();
         let stride = self.cfg.resolution[0] / self.cfg.resolution[1];
         let cells0: Vec<(usize, usize)> = matches.iter().map(|m| (m.i / w0c, m.i % w0c)).collect();
         let cells1: Vec<(usize, usize)> = matches.iter().map(|m| (m.j / w1c, m.j % w1c)).collect();
@@ -554,7 +552,7 @@ impl Loftr {
             t.fine_tr = Some((fw0.clone(), fw1.clone()));
         }
         let (offs, stds) = fine_matching::fine_offsets(&fw0, &fw1)?;
-        lap("fine stage");
+        drop(stage);
         let half = self.fine_half_px();
         let sc = self.cfg.resolution[0] as f32;
         for (k, m) in matches.iter().enumerate() {

@@ -119,7 +119,7 @@ impl EncoderLayer {
 
     pub fn forward(&self, x: &Tensor, source: &Tensor) -> Result<Tensor> {
         if let Some(cpu) = &self.cpu {
-            if std::env::var_os("LOFTR_CANDLE_TRANSFORMER").is_none() {
+            if !crate::knobs::get().loftr_candle_transformer {
                 return self.forward_cpu(cpu, x, source);
             }
         }

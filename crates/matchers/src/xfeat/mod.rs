@@ -473,7 +473,11 @@ impl XFeat {
 
     /// Sparse matching of two images (`match_xfeat` with `min_cossim`).
     pub fn match_sparse(&self, a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+        let _run = tracing::info_span!("xfeat", mode = "sparse").entered();
+        let stage = tracing::info_span!("detect").entered();
         let (f0, f1) = self.detect_and_compute_pair(a, b, self.cfg.top_k, masks)?;
+        drop(stage);
+        let _stage = tracing::info_span!("match").entered();
         let mm = self.match_features(&f0, &f1, self.cfg.min_cossim)?;
         Ok(mm
             .into_iter()
@@ -483,11 +487,15 @@ impl XFeat {
 
     /// Semi-dense XFeat* matching of two images (`match_xfeat_star`).
     pub fn match_semidense(&self, a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+        let _run = tracing::info_span!("xfeat", mode = "semidense").entered();
+        let stage = tracing::info_span!("detect").entered();
         let (d0, d1) = rayon::join(
             || self.detect_and_compute_dense(a, self.cfg.top_k, masks.map(|m| m.0)),
             || self.detect_and_compute_dense(b, self.cfg.top_k, masks.map(|m| m.1)),
         );
         let (d0, d1) = (d0?, d1?);
+        drop(stage);
+        let _stage = tracing::info_span!("match").entered();
         let rm = self.match_dense(&d0, &d1)?;
         Ok(rm
             .into_iter()
