@@ -188,7 +188,7 @@ fn one_way(h: &Homography, p: &Pixel, va: f64, q: &Pixel, vb: f64) -> (f64, f64)
     let e = t - q;
     // Closed-form 2x2 inverse: s is symmetric positive definite when vb > 0.
     let det = s[(0, 0)] * s[(1, 1)] - s[(0, 1)] * s[(1, 0)];
-    if !(det > 0.0) || !det.is_finite() {
+    if det.is_nan() || det <= 0.0 || det.is_infinite() {
         return NONE;
     }
     let maha = (s[(1, 1)] * e.x * e.x - (s[(0, 1)] + s[(1, 0)]) * e.x * e.y + s[(0, 0)] * e.y * e.y) / det;

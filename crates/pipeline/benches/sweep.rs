@@ -10,7 +10,9 @@ use mvassoc_assoc::tracklets::{Tracklets, DEFAULT_MIN_IOU};
 use mvassoc_datasets::CameraIndex;
 use mvassoc_geometry::{Homography, PixelBox};
 use mvassoc_correspondence::Correspondence;
-use mvassoc_pipeline::method::{Config, PreparedPair};
+use mvassoc_assoc::ground::Feet;
+use mvassoc_assoc::refine::FrameFeet;
+use mvassoc_pipeline::method::{Config, GroundSettings, PreparedPair};
 use mvassoc_pipeline::sweep::sweep;
 use rand::{Rng, SeedableRng};
 
@@ -38,6 +40,12 @@ fn pair(seed: u64, frames: usize) -> PreparedPair {
         pfs.push(PairFrame { boxes_a: boxes.clone(), boxes_b: boxes, ids_a: ids.clone(), ids_b: ids });
     }
     let tracks = Tracklets::link(&pfs.iter().map(|p| p.boxes_a.clone()).collect::<Vec<_>>(), DEFAULT_MIN_IOU);
+    // The sweep evaluates M4/M5 only; the robust ground model is set up but
+    // not refined (it does not enter these evaluations).
+    let feet: Vec<FrameFeet> =
+        pfs.iter().map(|p| FrameFeet { a: Feet::of(&p.boxes_a, 1000.0), b: Feet::of(&p.boxes_b, 1000.0) }).collect();
+    let ground = GroundSettings { refine: false, ..GroundSettings::default() };
+    let refinement = mvassoc_assoc::refine::unrefined(&h, &feet, &ground.model);
     PreparedPair {
         a: CameraIndex(0),
         b: CameraIndex(3),
@@ -48,6 +56,9 @@ fn pair(seed: u64, frames: usize) -> PreparedPair {
         tracks_a: tracks.clone(),
         tracks_b: tracks,
         units_per_cm: 1.0,
+        feet,
+        ground,
+        refinement,
     }
 }
 

@@ -299,31 +299,31 @@ impl PreparedPair {
 
     /// How much `fused` trusts the correspondence evidence on this pair:
     /// the weight of a logistic regression that tells, from the evidence
-    /// alone, the geometric association's confident pairs (d² < 1) from their
-    /// rivals in the same row or column inside the wide gate. Bounded to
-    /// [0, 1]; 0 when the evidence does not separate them.
+    /// alone, the geometric association's confident pairs (Mahalanobis
+    /// distance below 1) from every
+    /// rival in the same row or column. Bounded to [0, 1]; 0 when the
+    /// evidence does not separate them (or there is nothing to learn from).
     pub fn evidence_weight(&self, cfg: &Config) -> f64 {
         let m = self.final_model();
-        let wide = m.scaled(2.0);
         let mut xs = Vec::new();
         let mut ys = Vec::new();
         for t in 0..self.frames.len() {
             let f = &self.feet[t];
             let nb = f.b.len();
-            let d2 = self.transfer().d2_matrix(&f.a, &f.b, &m);
-            let dw = self.transfer().d2_matrix(&f.a, &f.b, &wide);
             let ev = self.evidence(t, cfg);
             for (i, j) in refine::associate(self.transfer(), f, &m, None) {
-                if d2[i * nb + j] >= 1.0 {
+                // Confident: within one standard deviation (the Mahalanobis
+                // part of the cost, without its log-determinant).
+                if self.transfer().terms(&f.a, i, &f.b, j, &m).0 >= 1.0 {
                     continue;
                 }
                 xs.push(ev[i * nb + j]);
                 ys.push(1.0);
-                for jj in (0..nb).filter(|&jj| jj != j && dw[i * nb + jj] < wide.gate * wide.gate) {
+                for jj in (0..nb).filter(|&jj| jj != j) {
                     xs.push(ev[i * nb + jj]);
                     ys.push(0.0);
                 }
-                for ii in (0..f.a.len()).filter(|&ii| ii != i && dw[ii * nb + j] < wide.gate * wide.gate) {
+                for ii in (0..f.a.len()).filter(|&ii| ii != i) {
                     xs.push(ev[ii * nb + j]);
                     ys.push(0.0);
                 }
@@ -492,4 +492,35 @@ pub fn parameters(method: Method, cfg: &Config) -> serde_json::Value {
         v.as_object_mut().expect("object").remove("tau");
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn logistic_slope_is_positive_for_informative_evidence_and_zero_without_it() {
+        // Positives have high evidence, negatives low, with overlap.
+        let xs: Vec<f64> = (0..200).map(|k| if k < 100 { 2.0 + (k % 7) as f64 * 0.3 - 1.0 } else { -1.0 + (k % 5) as f64 * 0.4 }).collect();
+        let ys: Vec<f64> = (0..200).map(|k| if k < 100 { 1.0 } else { 0.0 }).collect();
+        let w = logistic_slope(&xs, &ys);
+        assert!(w > 0.5, "{w}");
+        // Evidence unrelated to the label: slope near 0.
+        let noise: Vec<f64> = (0..200).map(|k| ((k * 37) % 11) as f64 - 5.0).collect();
+        assert!(logistic_slope(&noise, &ys).abs() < 0.2);
+        // Evidence pointing the wrong way: negative (fused clamps it to 0).
+        let flipped: Vec<f64> = xs.iter().map(|x| -x).collect();
+        assert!(logistic_slope(&flipped, &ys) < 0.0);
+        // One class only: nothing to learn.
+        assert_eq!(logistic_slope(&xs[..100], &ys[..100]), 0.0);
+    }
+
+    #[test]
+    fn methods_parse_and_print_by_name() {
+        for m in Method::ALL {
+            assert_eq!(m.to_string().parse::<Method>(), Ok(m));
+            assert_eq!(serde_json::to_value(m).unwrap(), m.to_string());
+        }
+        assert!("g".parse::<Method>().unwrap_err().contains("fused"));
+    }
 }
