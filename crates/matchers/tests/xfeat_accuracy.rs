@@ -81,7 +81,8 @@ fn masks_restrict_matches() {
 fn fingerprint_names_weights_mode_and_thresholds() {
     let w = weights("fingerprint_names_weights_mode_and_thresholds");
     let s = XFeat::load(&w, XFeatConfig::with_mode(XFeatMode::Sparse), &Device::Cpu).unwrap();
-    let d = XFeat::load(&w, XFeatConfig::default(), &Device::Cpu).unwrap();
+    let d = XFeat::load(&w, XFeatConfig::with_mode(XFeatMode::SemiDense), &Device::Cpu).unwrap();
+    assert_eq!(XFeatConfig::default().mode, XFeatMode::Sparse, "one default: the CLI's");
     assert!(s.fingerprint().contains(mvassoc_matchers::weights::XFEAT_SHA256));
     assert!(s.fingerprint().contains("mode=sparse") && d.fingerprint().contains("mode=semidense"));
     assert!(s.fingerprint().contains("top_k=4096") && s.fingerprint().contains("min_cossim=0.82"));

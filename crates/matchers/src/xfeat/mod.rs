@@ -68,7 +68,10 @@ impl std::str::FromStr for XFeatMode {
     }
 }
 
-/// Configuration; the defaults are the reference's.
+/// Configuration; the thresholds default to the reference's. The mode
+/// defaults to sparse, the product's default everywhere (the CLI's
+/// `--xfeat-mode` too): it is the better of the two on the paper's pairs
+/// (BENCHMARKS.md, "XFeat* instead").
 #[derive(Clone, Debug, PartialEq)]
 pub struct XFeatConfig {
     pub mode: XFeatMode,
@@ -85,7 +88,7 @@ pub struct XFeatConfig {
 
 impl Default for XFeatConfig {
     fn default() -> Self {
-        Self { mode: XFeatMode::SemiDense, top_k: 4096, detection_threshold: 0.05, min_cossim: 0.82, fine_conf: 0.25 }
+        Self { mode: XFeatMode::Sparse, top_k: 4096, detection_threshold: 0.05, min_cossim: 0.82, fine_conf: 0.25 }
     }
 }
 
