@@ -8,9 +8,12 @@ pub struct AffinityMatrix {
 }
 
 impl AffinityMatrix {
+    /// A `rows x cols` matrix of zeros (rows: boxes of view a, columns: boxes of view b).
     pub fn zeros(rows: usize, cols: usize) -> Self {
         Self { rows, cols, data: vec![0.0; rows * cols] }
     }
+    /// Entry `(i, j)` is `f(i, j)`, with `i` the 0-based box of view a and `j`
+    /// the 0-based box of view b; filled row by row.
     pub fn from_fn(rows: usize, cols: usize, mut f: impl FnMut(usize, usize) -> f64) -> Self {
         let mut m = Self::zeros(rows, cols);
         for i in 0..rows {
@@ -25,18 +28,24 @@ impl AffinityMatrix {
         assert_eq!(data.len(), rows * cols, "affinity data length");
         Self { rows, cols, data }
     }
+    /// Number of rows: boxes of view a.
     pub fn rows(&self) -> usize {
         self.rows
     }
+    /// Number of columns: boxes of view b.
     pub fn cols(&self) -> usize {
         self.cols
     }
+    /// The affinity of box `i` of view a and box `j` of view b (0-based);
+    /// panics out of range.
     pub fn get(&self, i: usize, j: usize) -> f64 {
         self.data[i * self.cols + j]
     }
+    /// Sets the affinity of box `i` of view a and box `j` of view b (0-based).
     pub fn set(&mut self, i: usize, j: usize, v: f64) {
         self.data[i * self.cols + j] = v;
     }
+    /// All entries, row-major (`i * cols + j`).
     pub fn as_slice(&self) -> &[f64] {
         &self.data
     }

@@ -7,11 +7,17 @@ pub struct Assignment {
     pub i: usize,
     /// Box index in view b.
     pub j: usize,
+    /// The matrix entry of the pair: the affinity for [`assign`], the score
+    /// (not the gain) for [`assign_with_unmatched`].
     pub affinity: f64,
 }
 
+/// Why an assignment could not be computed.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum AssignError {
+    /// The entry at (row, column), 0-based, is NaN or infinite: the
+    /// Hungarian method needs finite values (callers map impossible pairs to
+    /// a finite value, e.g. 0 affinity or a gain clipped at 0).
     #[error("affinity matrix has a NaN or infinite entry at ({0}, {1})")]
     NonFinite(usize, usize),
 }
@@ -19,7 +25,9 @@ pub enum AssignError {
 /// The Hungarian method on a rectangular matrix: the set of min(rows, cols)
 /// pairs, no row or column used twice, with the largest total affinity.
 /// Solved by `lsap` (the Jonker-Volgenant variant of SciPy's
-/// `linear_sum_assignment`).
+/// `linear_sum_assignment`), docs/METHOD.md §1.8. Returns `(i, j)` pairs of
+/// 0-based indices (row: box of view a, column: box of view b); empty when
+/// either side has no box.
 pub fn hungarian_max(m: &AffinityMatrix) -> Result<Vec<(usize, usize)>, AssignError> {
     if let Some(k) = m.as_slice().iter().position(|v| !v.is_finite()) {
         return Err(AssignError::NonFinite(k / m.cols(), k % m.cols()));
@@ -34,7 +42,7 @@ pub fn hungarian_max(m: &AffinityMatrix) -> Result<Vec<(usize, usize)>, AssignEr
 
 /// Optimal assignment followed by the gate of docs/METHOD.md §1.8: keeps assigned
 /// pairs with affinity >= `tau` for which `keep(i, j)` holds (M4/M5 pass
-/// `w_ij > 0` here).
+/// `w_ij > 0` here; `i`, `j` are 0-based boxes of view a / view b).
 pub fn assign(
     m: &AffinityMatrix,
     tau: f64,
@@ -57,7 +65,31 @@ pub fn assign(
 /// unmatched_b(j)`, so the problem is a maximum-weight bipartite matching
 /// on those gains with the non-positive ones removed, which the Hungarian
 /// method on the gains clipped at 0 solves exactly (a pair of gain 0 adds
-/// nothing, so dropping it afterwards keeps the optimum).
+/// nothing, so dropping it afterwards keeps the optimum). This is the
+/// assignment of the robust methods, docs/METHOD.md §6.2; `score` is
+/// `rows x cols` (boxes of view a x boxes of view b, 0-based), `unmatched_a`
+/// and `unmatched_b` hold one value per row / column (panics otherwise).
+/// The returned [`Assignment::affinity`] is the score of the pair.
+///
+/// # Example
+///
+/// Box 0 of a is box 0 of b; box 1 of a is seen in view a only. Maximising
+/// the sum of affinities forces the wrong cross pairs (0.5 + 0.5 > 0.9);
+/// with log-likelihood scores and the unmatched option (value 0) only the
+/// right pair is taken and box 1 of a stays alone.
+///
+/// ```
+/// use mvassoc_assoc::{assign_with_unmatched, hungarian_max, AffinityMatrix};
+///
+/// let affinity = AffinityMatrix::from_row_major(2, 2, vec![0.9, 0.5, 0.5, 0.0]);
+/// assert_eq!(hungarian_max(&affinity).unwrap(), vec![(0, 1), (1, 0)]);
+///
+/// // Scores: positive = more likely the same person than not.
+/// let score = AffinityMatrix::from_row_major(2, 2, vec![4.0, -1.0, -1.0, -6.0]);
+/// let pairs = assign_with_unmatched(&score, &[0.0; 2], &[0.0; 2]).unwrap();
+/// assert_eq!(pairs.len(), 1);
+/// assert_eq!((pairs[0].i, pairs[0].j, pairs[0].affinity), (0, 0, 4.0));
+/// ```
 pub fn assign_with_unmatched(
     score: &AffinityMatrix,
     unmatched_a: &[f64],

@@ -7,11 +7,13 @@ use crate::AffinityMatrix;
 use mvassoc_geometry::{Homography, Pixel, PixelBox};
 use mvassoc_correspondence::Correspondence;
 
-/// Marks "in no box".
+/// Marks "in no box" in [`BoxedMatches::box_a`] / [`BoxedMatches::box_b`].
 pub const NONE: u16 = u16::MAX;
 
 /// The box of `boxes` that contains `p`; when several do, the front-most one
 /// (largest `ymax`: the person nearest the camera). Ties keep the first.
+/// docs/METHOD.md §1.5. `p` is `[x, y]` in pixels (OpenCV convention), edges
+/// count as inside; the result is a 0-based index into `boxes`.
 pub fn front_most_box(p: [f32; 2], boxes: &[PixelBox]) -> Option<usize> {
     let (x, y) = (p[0] as f64, p[1] as f64);
     let mut best: Option<usize> = None;
@@ -30,16 +32,26 @@ pub fn front_most_box(p: [f32; 2], boxes: &[PixelBox]) -> Option<usize> {
 /// so a sweep computes it once.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct BoxedMatches {
+    /// Number of boxes of view a in the frame.
     pub n_a: usize,
+    /// Number of boxes of view b in the frame.
     pub n_b: usize,
+    /// Per correspondence: the 0-based box of view a that holds p_a (front-most
+    /// rule, docs/METHOD.md §1.5), or [`NONE`].
     pub box_a: Vec<u16>,
+    /// Per correspondence: the 0-based box of view b that holds p_b, or [`NONE`].
     pub box_b: Vec<u16>,
+    /// Per correspondence: the matcher's confidence c_k in [0, 1] (docs/METHOD.md §1.4).
     pub confidence: Vec<f32>,
     /// ||H_ab(p_a) - p_b||^2 in working pixels (infinite when H sends p_a to infinity).
     pub dist2: Vec<f32>,
 }
 
 impl BoxedMatches {
+    /// Reduces one frame's correspondences against the boxes of view a and
+    /// view b (working-resolution pixels, like the correspondences) and the
+    /// plane homography `h_ab` of docs/METHOD.md §1.2 (a → b), which gives the
+    /// distance of §1.6. Panics with `u16::MAX` boxes or more on a side.
     pub fn new(corrs: &[Correspondence], boxes_a: &[PixelBox], boxes_b: &[PixelBox], h_ab: &Homography) -> Self {
         assert!(boxes_a.len() < NONE as usize && boxes_b.len() < NONE as usize, "too many boxes");
         let mut m = BoxedMatches { n_a: boxes_a.len(), n_b: boxes_b.len(), ..Default::default() };
@@ -61,15 +73,18 @@ impl BoxedMatches {
         m
     }
 
+    /// Number of correspondences kept (those in a box on at least one side).
     pub fn len(&self) -> usize {
         self.confidence.len()
     }
+    /// Whether no correspondence was kept.
     pub fn is_empty(&self) -> bool {
         self.confidence.is_empty()
     }
 
-    /// The masses w_ij, W_i, W_j for confidence threshold `theta` and
-    /// distance coefficient `sigma` (0 = no refactoring).
+    /// The masses w_ij, W_i, W_j (docs/METHOD.md §1.7.1) for confidence
+    /// threshold `theta` and distance coefficient `sigma` in working pixels
+    /// (0 = no refactoring, docs/METHOD.md §1.6).
     pub fn masses(&self, theta: f64, sigma: f64) -> Masses {
         let mut m = Masses::zeros(self.n_a, self.n_b);
         self.add_masses(theta, sigma, &mut m, None, None);
@@ -121,7 +136,9 @@ impl BoxedMatches {
 /// Correspondence masses between the boxes of two views (docs/METHOD.md §1.7).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Masses {
+    /// Number of boxes of view a (rows).
     pub n_a: usize,
+    /// Number of boxes of view b (columns).
     pub n_b: usize,
     /// w_ij, row-major n_a x n_b.
     pub w: Vec<f64>,
@@ -132,16 +149,43 @@ pub struct Masses {
 }
 
 impl Masses {
+    /// No mass anywhere, for `n_a` boxes of view a and `n_b` of view b.
     pub fn zeros(n_a: usize, n_b: usize) -> Self {
         Self { n_a, n_b, w: vec![0.0; n_a * n_b], w_a: vec![0.0; n_a], w_b: vec![0.0; n_b] }
     }
+    /// w_ij: the mass between box `i` of view a and box `j` of view b (0-based).
     pub fn w(&self, i: usize, j: usize) -> f64 {
         self.w[i * self.n_b + j]
     }
 
     /// The Bayesian affinity (M4; M5 when the masses were summed over a
     /// window): P(j|i) = (w_ij + alpha/(n_b+1)) / (W_i + alpha),
-    /// P(i|j) = (w_ij + alpha/(n_a+1)) / (W_j + alpha), A_ij = P(j|i) P(i|j).
+    /// P(i|j) = (w_ij + alpha/(n_a+1)) / (W_j + alpha), A_ij = P(j|i) P(i|j)
+    /// (docs/METHOD.md §1.7.2; M5: §1.7.3). `alpha` is the Dirichlet prior
+    /// mass over "one of the boxes or none"; without any mass every entry is
+    /// `1/((n_a+1)(n_b+1))`.
+    ///
+    /// # Example
+    ///
+    /// One box in view a, two in view b; all of box 0's mass (2.0) goes to
+    /// box 0 of b, so that pair stands out against the prior.
+    ///
+    /// ```
+    /// use mvassoc_assoc::bayes::Masses;
+    ///
+    /// let mut m = Masses::zeros(1, 2);
+    /// m.w[0] = 2.0; // w_00
+    /// m.w_a[0] = 2.0; // W_0 of view a
+    /// m.w_b[0] = 2.0; // W_0 of view b
+    /// let a = m.bayes_affinity(1.0);
+    /// // P(0|0) = (2 + 1/3) / 3, P(0|0) the other way = (2 + 1/2) / 3.
+    /// assert!((a.get(0, 0) - 7.0 / 9.0 * 5.0 / 6.0).abs() < 1e-12);
+    /// // No joint mass: (1/3) / 3 * (1/2) / 1.
+    /// assert!((a.get(0, 1) - 1.0 / 18.0).abs() < 1e-12);
+    /// // Without any mass, only the prior: 1/((1+1)(2+1)).
+    /// let prior = Masses::zeros(1, 2).bayes_affinity(1.0);
+    /// assert!((prior.get(0, 1) - 1.0 / 6.0).abs() < 1e-12);
+    /// ```
     pub fn bayes_affinity(&self, alpha: f64) -> AffinityMatrix {
         let (na, nb) = (self.n_a as f64, self.n_b as f64);
         AffinityMatrix::from_fn(self.n_a, self.n_b, |i, j| {

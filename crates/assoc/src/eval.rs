@@ -9,13 +9,18 @@ use serde::Serialize;
 /// True positives, false positives, false negatives.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Counts {
+    /// True positives: predicted pairs whose boxes carry the same personID.
     pub tp: u64,
+    /// False positives: predicted pairs of two different persons.
     pub fp: u64,
+    /// False negatives: persons with a box in both views that were not predicted
+    /// (`fn` in JSON; `fn` is a Rust keyword).
     #[serde(rename = "fn")]
     pub fn_: u64,
 }
 
 impl Counts {
+    /// Adds `o` into `self` (micro-averaging sums counts before dividing).
     pub fn add(&mut self, o: Counts) {
         self.tp += o.tp;
         self.fp += o.fp;
@@ -29,6 +34,7 @@ impl Counts {
     pub fn recall(&self) -> f64 {
         ratio(self.tp, self.tp + self.fn_)
     }
+    /// The harmonic mean of precision and recall; 0 when both are 0.
     pub fn f1(&self) -> f64 {
         let (p, r) = (self.precision(), self.recall());
         if p + r > 0.0 {
@@ -51,13 +57,20 @@ fn ratio(a: u64, b: u64) -> f64 {
 /// behind each box (used only for scoring, never for association).
 #[derive(Clone, Debug)]
 pub struct PairFrame {
+    /// The boxes visible in view a, in annotation order; pixels as the
+    /// annotations give them (native resolution, OpenCV convention).
     pub boxes_a: Vec<mvassoc_geometry::PixelBox>,
+    /// The boxes visible in view b, in annotation order.
     pub boxes_b: Vec<mvassoc_geometry::PixelBox>,
+    /// personID of each box of `boxes_a` (same index).
     pub ids_a: Vec<i64>,
+    /// personID of each box of `boxes_b` (same index).
     pub ids_b: Vec<i64>,
 }
 
 impl PairFrame {
+    /// The boxes of views `a` and `b` (0-based cameras) in one frame's
+    /// annotations; persons not visible in a view have no box there.
     pub fn new(ann: &FrameAnnotations, a: CameraIndex, b: CameraIndex) -> Self {
         let (ba, bb) = (ann.boxes_in(a), ann.boxes_in(b));
         Self {
@@ -68,7 +81,8 @@ impl PairFrame {
         }
     }
 
-    /// Scores predicted pairs `(i, j)` (indices into `boxes_a`, `boxes_b`).
+    /// Scores predicted pairs `(i, j)` (0-based indices into `boxes_a`,
+    /// `boxes_b`; each box at most once) by docs/METHOD.md §2.1.
     pub fn score(&self, pairs: &[(usize, usize)]) -> Counts {
         let positives = self.ids_a.iter().filter(|id| self.ids_b.contains(id)).count() as u64;
         let tp = pairs.iter().filter(|&&(i, j)| self.ids_a[i] == self.ids_b[j]).count() as u64;
@@ -79,7 +93,9 @@ impl PairFrame {
 /// Counts of one frame.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct FrameCounts {
+    /// The frame id (the annotation file's number, e.g. 5 for `00000005.json`).
     pub frame: u32,
+    /// The frame's counts (flattened into `tp`, `fp`, `fn` in JSON).
     #[serde(flatten)]
     pub counts: Counts,
 }
@@ -88,17 +104,25 @@ pub struct FrameCounts {
 /// (per method) and `grid.csv` (per sweep configuration) list.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct Scores {
+    /// Number of frames scored.
     pub frames: usize,
+    /// True positives over all frames.
     pub tp: u64,
+    /// False positives over all frames.
     pub fp: u64,
+    /// False negatives over all frames (`fn` in JSON).
     #[serde(rename = "fn")]
     pub fn_: u64,
+    /// Micro-averaged precision, a fraction in [0, 1].
     pub precision: f64,
+    /// Micro-averaged recall, a fraction in [0, 1].
     pub recall: f64,
+    /// Micro-averaged F1, a fraction in [0, 1].
     pub f1: f64,
 }
 
 impl Scores {
+    /// Sums the per-frame counts, then divides (micro average, docs/METHOD.md §2.1).
     pub fn pooled(per_frame: &[FrameCounts]) -> Self {
         let mut total = Counts::default();
         for f in per_frame {
@@ -154,18 +178,26 @@ impl Serialize for CameraPair {
 pub struct PairResult {
     /// The pair (written 1-based, as in the paper).
     pub pair: CameraPair,
+    /// Counts and micro-averaged scores over the frames (flattened in JSON).
     #[serde(flatten)]
     pub scores: Scores,
+    /// The method's name as written in `results.json` (`M4`, `M5`,
+    /// `geometric`, `M4+geometric`, `M5+geometric`, `fused`; docs/METHOD.md §7.5).
     pub method: String,
+    /// The parameters the method used (e.g. `tau`, `theta`, `sigma`, `alpha`),
+    /// as a JSON object.
     pub parameters: serde_json::Value,
     /// What self-refinement did to the pair's ground homography (methods
     /// that use the robust ground model).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub refinement: Option<crate::refine::Refinement>,
+    /// The counts of every frame, in evaluation order.
     pub per_frame: Vec<FrameCounts>,
 }
 
 impl PairResult {
+    /// A result for the 0-based cameras `pair`, pooling `per_frame` into
+    /// [`Self::scores`]; no refinement recorded.
     pub fn new(
         pair: (CameraIndex, CameraIndex),
         method: &str,

@@ -1,5 +1,5 @@
-//! The ground-plane affinity that models its own uncertainty (docs/METHOD.md,
-//! "Robust geometry"): a person's foot point (the bottom-centre of the box) is
+//! The ground-plane affinity that models its own uncertainty (docs/METHOD.md
+//! §6.1, "Robust geometry"): a person's foot point (the bottom-centre of the box) is
 //! carried from view a to view b by the pair's ground homography `H` (plane
 //! Z = 0, from the calibration or refined from the data), and the transfer
 //! error is judged against the uncertainty of both feet carried into the same

@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! Association and evaluation: box-to-box affinity matrices between two
 //! views, their optimal assignment (Hungarian method with the tau gate of
 //! docs/METHOD.md §1.8), the calibrated geometric affinity G (docs/METHOD.md §4), and the

@@ -6,16 +6,24 @@ use crate::eval::PairResult;
 /// One row of the paper's Table 2 (best configuration per pair).
 #[derive(Clone, Copy, Debug)]
 pub struct PaperRow {
+    /// The camera pair, 1-based (the paper's numbering).
     pub pair: [usize; 2],
+    /// Precision, in percent.
     pub precision: f64,
+    /// Recall, in percent.
     pub recall: f64,
+    /// F1, in percent.
     pub f1: f64,
+    /// The best configuration's confidence threshold theta.
     pub theta: f64,
+    /// The best configuration's distance coefficient sigma, pixels at 1280x720.
     pub sigma: f64,
+    /// The best configuration's metric, `M4` or `M5`.
     pub metric: &'static str,
 }
 
-/// Kathein, Hernandez, Medeiros — Table 2, in percent.
+/// Kathein, Hernandez, Medeiros — Table 2, in percent (docs/METHOD.md §3).
+/// Real WILDTRACK, LoFTR, 1280x720.
 pub const PAPER_TABLE2: [PaperRow; 8] = [
     PaperRow { pair: [1, 4], precision: 98.72, recall: 97.05, f1: 97.88, theta: 0.4, sigma: 10.0, metric: "M5" },
     PaperRow { pair: [1, 7], precision: 75.70, recall: 98.14, f1: 85.47, theta: 0.0, sigma: 10.0, metric: "M4" },
@@ -32,6 +40,7 @@ pub fn paper_pairs() -> Vec<[usize; 2]> {
     PAPER_TABLE2.iter().map(|r| r.pair).collect()
 }
 
+/// The paper's row for a 1-based camera pair, if the paper reports it.
 pub fn paper_row(pair: [usize; 2]) -> Option<&'static PaperRow> {
     PAPER_TABLE2.iter().find(|r| r.pair == pair)
 }

@@ -1,4 +1,4 @@
-//! Per-view tracklets for the multi-frame metric M5 (docs/METHOD.md §1.7): each view's
+//! Per-view tracklets for the multi-frame metric M5 (docs/METHOD.md §1.7.3): each view's
 //! boxes are linked between consecutive annotated frames by optimal
 //! assignment on 1 - IoU, keeping links with IoU >= a gate (0.3). Ground-truth
 //! ids are never used.
@@ -7,7 +7,7 @@ use crate::bayes::{BoxedMatches, Masses};
 use crate::{assign, AffinityMatrix};
 use mvassoc_geometry::PixelBox;
 
-/// The IoU gate of docs/METHOD.md §1.7.
+/// The IoU gate of docs/METHOD.md §1.7.3.
 pub const DEFAULT_MIN_IOU: f64 = 0.3;
 
 /// Tracklet ids of every box of one view over a sequence of frames.
@@ -41,9 +41,11 @@ impl Tracklets {
         Self { ids }
     }
 
+    /// Number of frames.
     pub fn len(&self) -> usize {
         self.ids.len()
     }
+    /// Whether there are no frames.
     pub fn is_empty(&self) -> bool {
         self.ids.is_empty()
     }
@@ -57,7 +59,9 @@ impl Tracklets {
 
 /// M5's masses for frame `t` of a pair: the masses of frames t-K..t+K
 /// (clamped to the sequence), each box mapped to the box of frame t on the
-/// same tracklet in its view.
+/// same tracklet in its view (docs/METHOD.md §1.7.3). `matches[s]`,
+/// `tracks_a.ids[s]` and `tracks_b.ids[s]` describe the same frame s (0-based
+/// position in the run); `window` is K, and K = 0 gives frame t's own (M4) masses.
 pub fn window_masses(
     matches: &[BoxedMatches],
     tracks_a: &Tracklets,
