@@ -11,6 +11,7 @@ mod annotations;
 mod calibration;
 mod dataset;
 mod description;
+mod detections;
 mod error;
 pub mod io;
 pub mod scene;
@@ -19,4 +20,5 @@ pub use annotations::{parse_annotations, write_annotations, FrameAnnotations, Pe
 pub use calibration::{parse_extrinsics, parse_intrinsics, write_extrinsics, write_intrinsics};
 pub use dataset::{load_cameras, load_rgb, CameraIndex, Dataset, FrameId};
 pub use description::{DatasetDescription, DatasetKind};
+pub use detections::{parse_mot, Detection, Detections};
 pub use error::DatasetError;
