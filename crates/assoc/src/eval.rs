@@ -191,6 +191,17 @@ pub struct PairResult {
     /// that use the robust ground model).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub refinement: Option<crate::refine::Refinement>,
+    /// With detections (docs/METHOD.md §5.2): the scores whose false
+    /// negatives are every person with a ground-truth box in both views.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub end_to_end: Option<Scores>,
+    /// With detections: the scores whose false negatives are only the persons
+    /// detected in both views (the same as the top-level scores).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub association: Option<Scores>,
+    /// With detections: the detector's scores in the pair's two views.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub detection: Option<[crate::detection::DetectionScores; 2]>,
     /// The counts of every frame, in evaluation order.
     pub per_frame: Vec<FrameCounts>,
 }
@@ -210,6 +221,9 @@ impl PairResult {
             method: method.to_string(),
             parameters,
             refinement: None,
+            end_to_end: None,
+            association: None,
+            detection: None,
             per_frame,
         }
     }

@@ -210,6 +210,17 @@ pub struct RunArgs {
     pub matcher: MatcherArgs,
     #[command(flatten)]
     pub ground: GroundArgs,
+    /// Associate detector boxes instead of the annotations' boxes: a folder
+    /// with one MOTChallenge file per camera, C1.txt ... (lines
+    /// frame,id,x,y,w,h,conf,...: top-left corner and size in native pixels,
+    /// frame = the annotation frame number), or `<frame>.json` files in the
+    /// annotation layout. The annotations then only score the result: a
+    /// detection is a person when its IoU with that person's box is >= 0.5.
+    #[arg(long, value_name = "DIR")]
+    pub boxes: Option<PathBuf>,
+    /// With --boxes: drop detections whose confidence is below C.
+    #[arg(long, default_value_t = 0.0, value_name = "C", requires = "boxes")]
+    pub min_conf: f64,
     /// Correspondence cache folder (default: $MVASSOC_CACHE_DIR, else the XDG cache).
     #[arg(long, value_name = "DIR")]
     pub cache_dir: Option<PathBuf>,
@@ -240,6 +251,18 @@ impl RunArgs {
             None => ds.frames.clone(),
         };
         let ground = self.ground.settings()?;
+        anyhow::ensure!(self.min_conf.is_finite(), "--min-conf {} is not a number", self.min_conf);
+        let detections = match &self.boxes {
+            Some(dir) => {
+                let d = mvassoc_datasets::Detections::read_dir(dir, ds.num_cameras(), self.min_conf)?;
+                let unknown = d.frames_not_in(&ds.frames);
+                if unknown > 0 {
+                    eprintln!("note: {}: {unknown} frames with detections have no annotation and are ignored", dir.display());
+                }
+                Some(d)
+            }
+            None => None,
+        };
         let loaded = if needs_matches && matcher.is_none() { Some(self.matcher.load()?) } else { None };
         let matcher = if needs_matches { matcher.or(loaded.as_deref()) } else { None };
         let cache = (!self.no_cache)
@@ -253,6 +276,7 @@ impl RunArgs {
             matcher,
             matching: MatchingOptions { size: self.size, cache },
             ground,
+            detections: detections.as_ref(),
         };
         let bar = crate::progress::bar(0, "matching");
         let prepared = prepare(&spec, &bar)?;

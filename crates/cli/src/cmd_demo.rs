@@ -75,6 +75,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         plane_height_cm: 100.0,
         matcher: args.matcher.clone(),
         ground: GroundArgs::default(),
+        boxes: None,
+        min_conf: 0.0,
         cache_dir: args.cache_dir.clone(),
         no_cache: false,
     };

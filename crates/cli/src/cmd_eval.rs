@@ -47,9 +47,11 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     cfg.validate().map_err(anyhow::Error::msg)?;
     let method = Method::from(args.method);
     let (ds, prepared) = args.run.prepare(method.needs_matches())?;
-    let results: Vec<PairResult> = prepared.pairs.iter().map(|p| p.evaluate(method, &cfg)).collect();
+    let mut results: Vec<PairResult> = prepared.pairs.iter().map(|p| p.evaluate(method, &cfg)).collect();
+    attach_detector_scores(&mut results, &prepared);
     let json = serde_json::to_string_pretty(&results)?;
     let mut table = table2_markdown(&results);
+    table.push_str(&detections_markdown(&results));
     table.push_str(&refinement_markdown(&results));
     write_output(&args.out.join("results.json"), &json).context("writing results")?;
     write_output(&args.out.join("table.md"), &table).context("writing table")?;
@@ -86,6 +88,45 @@ pub fn draw(
         }
     }
     Ok(written)
+}
+
+/// With detections: each result gets its two views' detector scores.
+pub fn attach_detector_scores(results: &mut [PairResult], prepared: &Prepared) {
+    use mvassoc_assoc::detection::DetectionScores;
+    if let Some(det) = &prepared.detector {
+        for r in results {
+            let (a, b) = (r.pair.a, r.pair.b);
+            r.detection = Some([DetectionScores::new(a, det[a.0]), DetectionScores::new(b, det[b.0])]);
+        }
+    }
+}
+
+/// With detections: end-to-end and association-only F1 per pair beside the
+/// detector's recall and precision in both views, so the two can be told apart.
+pub fn detections_markdown(results: &[PairResult]) -> String {
+    let rows: Vec<&PairResult> = results.iter().filter(|r| r.end_to_end.is_some()).collect();
+    if rows.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from(
+        "\n| pair | method | end-to-end F1 % | association F1 % | detector recall % (a, b) | detector precision % (a, b) |\n|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let (e, a) = (r.end_to_end.expect("filtered"), r.association.unwrap_or(r.scores));
+        let d = r.detection.unwrap_or_default();
+        s.push_str(&format!(
+            "| {} | {} | {:.2} | {:.2} | {:.1}, {:.1} | {:.1}, {:.1} |\n",
+            r.pair,
+            r.method,
+            100.0 * e.f1,
+            100.0 * a.f1,
+            100.0 * d[0].recall,
+            100.0 * d[1].recall,
+            100.0 * d[0].precision,
+            100.0 * d[1].precision
+        ));
+    }
+    s
 }
 
 /// What refinement did per pair (robust methods only): the median foot

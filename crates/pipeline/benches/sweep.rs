@@ -59,6 +59,7 @@ fn pair(seed: u64, frames: usize) -> PreparedPair {
         feet,
         ground,
         refinement,
+        end_to_end_positives: None,
     }
 }
 

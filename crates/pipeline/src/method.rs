@@ -7,7 +7,7 @@
 use crate::pair::PairGeometry;
 use crate::views::boxes_at;
 use mvassoc_assoc::bayes::BoxedMatches;
-use mvassoc_assoc::eval::{FrameCounts, PairFrame, PairResult};
+use mvassoc_assoc::eval::{Counts, FrameCounts, PairFrame, PairResult, Scores};
 use mvassoc_assoc::geometric::foot_points;
 use mvassoc_assoc::ground::{self, Feet, GroundModel, GroundTransfer};
 use mvassoc_assoc::refine::{self, FrameFeet, RefineOptions, Refinement};
@@ -180,6 +180,9 @@ pub struct PreparedPair {
     /// The pair's ground homography from the calibration, and what
     /// refinement made of it (equal when refinement is off).
     pub refinement: Refinement,
+    /// With detections: per frame, the persons with a ground-truth box in
+    /// both views (the end-to-end positives of docs/METHOD.md §5.2).
+    pub end_to_end_positives: Option<Vec<u64>>,
 }
 
 impl PreparedPair {
@@ -255,6 +258,7 @@ impl PreparedPair {
             feet,
             ground: *ground,
             refinement,
+            end_to_end_positives: None,
         })
     }
 
@@ -406,12 +410,20 @@ impl PreparedPair {
     /// Scores a method and configuration over all frames of the pair.
     pub fn evaluate(&self, method: Method, cfg: &Config) -> PairResult {
         let lambda = (method == Method::Fused).then(|| self.evidence_weight(cfg));
-        let per_frame = (0..self.frames.len())
+        let per_frame: Vec<FrameCounts> = (0..self.frames.len())
             .map(|t| FrameCounts {
                 frame: self.frame_ids[t],
                 counts: self.frames[t].score(&self.associate_with(t, method, cfg, lambda)),
             })
             .collect();
+        let end_to_end = self.end_to_end_positives.as_ref().map(|pos| {
+            let frames: Vec<FrameCounts> = per_frame
+                .iter()
+                .zip(pos)
+                .map(|(f, &p)| FrameCounts { frame: f.frame, counts: Counts { fn_: p.saturating_sub(f.counts.tp), ..f.counts } })
+                .collect();
+            Scores::pooled(&frames)
+        });
         let mut params = parameters(method, cfg);
         if self.is_robust(method, cfg) {
             params["ground_model"] = serde_json::to_value(self.ground.model).expect("serialisable");
@@ -423,6 +435,10 @@ impl PreparedPair {
         let mut r = PairResult::new((self.a, self.b), &method.to_string(), params, per_frame);
         if self.is_robust(method, cfg) {
             r.refinement = Some(self.refinement.clone());
+        }
+        if end_to_end.is_some() {
+            r.association = Some(r.scores);
+            r.end_to_end = end_to_end;
         }
         r
     }

@@ -1,0 +1,112 @@
+//! Detector boxes as input, end to end (issue 11 items 1-2): MOTChallenge
+//! files written from the bundled fixture's annotations with one person
+//! dropped per camera and frame, a false alarm, jittered edges and a low-
+//! confidence duplicate; `eval --boxes` scores end to end and association
+//! only, with the detector's recall and precision, and bad files give
+//! one-line errors naming file and line.
+
+use mvassoc_datasets::{CameraIndex, Dataset};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn mvassoc(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_mvassoc")).args(args).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+}
+
+fn fixture() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/wildtrack-mini")
+}
+
+/// Writes C1.txt ... from the annotations: every box slightly jittered, the
+/// first person of each view dropped, a false alarm and a duplicate at
+/// confidence 0.1 per frame.
+fn write_detections(dir: &Path) -> (u64, u64) {
+    let ds = Dataset::open(&fixture(), None).unwrap();
+    std::fs::create_dir_all(dir).unwrap();
+    let (mut kept, mut dropped) = (0, 0);
+    for c in 0..ds.num_cameras() {
+        let mut text = String::new();
+        for &f in &ds.frames {
+            let ann = ds.annotations(f).unwrap();
+            for (k, (_, b)) in ann.boxes_in(CameraIndex(c)).into_iter().enumerate() {
+                if k == 0 {
+                    dropped += 1;
+                    continue;
+                }
+                kept += 1;
+                let (w, h) = (b.xmax - b.xmin, b.ymax - b.ymin);
+                let j = 0.02 * h * if k % 2 == 0 { 1.0 } else { -1.0 };
+                writeln!(text, "{},-1,{:.2},{:.2},{:.2},{:.2},0.9,-1,-1,-1", f.0, b.xmin + j, b.ymin - j, w, h + j).unwrap();
+                if k == 1 {
+                    writeln!(text, "{},-1,{:.2},{:.2},{:.2},{:.2},0.1,-1,-1,-1", f.0, b.xmin + 3.0, b.ymin, w, h).unwrap();
+                }
+            }
+            writeln!(text, "{},-1,5,5,40,90,0.8", f.0).unwrap();
+        }
+        std::fs::write(dir.join(format!("C{}.txt", c + 1)), text).unwrap();
+    }
+    (kept, dropped)
+}
+
+#[test]
+fn eval_with_detections_scores_end_to_end_and_association() {
+    let tmp = tempfile::tempdir().unwrap();
+    let boxes = tmp.path().join("boxes");
+    let (kept, dropped) = write_detections(&boxes);
+    assert!(kept > 10 * dropped);
+    let out = tmp.path().join("eval");
+    let fx = fixture();
+    let (ok, table, err) = mvassoc(&[
+        "eval", "--dataset", fx.to_str().unwrap(), "--method", "geometric", "--pairs", "1-4,4-7", "--boxes", boxes.to_str().unwrap(),
+        "--min-conf", "0.5", "--out", out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(table.contains("end-to-end F1 %") && table.contains("detector recall"), "{table}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    for r in v.as_array().unwrap() {
+        let (e, a) = (&r["end_to_end"], &r["association"]);
+        assert_eq!(e["tp"], a["tp"], "{r}");
+        assert_eq!(e["fp"], a["fp"]);
+        // Dropping a person per view loses end-to-end recall, not association recall.
+        assert!(e["fn"].as_u64().unwrap() > a["fn"].as_u64().unwrap(), "{r}");
+        assert!(a["f1"].as_f64().unwrap() > 0.95, "{r}");
+        let d = &r["detection"];
+        assert_eq!(d[0]["camera"], r["pair"][0]);
+        let (rec, prec) = (d[0]["recall"].as_f64().unwrap(), d[0]["precision"].as_f64().unwrap());
+        assert!(rec < 1.0 && rec > 0.8 && prec < 1.0 && prec > 0.8, "{d}");
+        assert_eq!(a["f1"], r["f1"], "the top-level scores are association-only");
+    }
+    // Without --boxes nothing of this appears.
+    let (ok, _, err) = mvassoc(&["eval", "--dataset", fx.to_str().unwrap(), "--method", "geometric", "--pairs", "1-4", "--out", out.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert!(v[0].get("end_to_end").is_none() && v[0].get("detection").is_none());
+}
+
+#[test]
+fn bad_detection_files_are_one_line_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let boxes = tmp.path().join("boxes");
+    write_detections(&boxes);
+    let fx = fixture();
+    let out = tmp.path().join("eval");
+    let run = || mvassoc(&["eval", "--dataset", fx.to_str().unwrap(), "--method", "geometric", "--boxes", boxes.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let c3 = boxes.join("C3.txt");
+    let good = std::fs::read_to_string(&c3).unwrap();
+    for (text, want) in [("0,-1,1,2,3\n", "C3.txt: line 1: 5 columns"), ("0,-1,1,2,-3,4,0.5\n", "not positive"), ("0,-1,nan,2,3,4,0.5\n", "x is NaN")] {
+        std::fs::write(&c3, text).unwrap();
+        let (ok, _, err) = run();
+        assert!(!ok && err.contains(want) && err.trim_end().lines().count() == 1, "{text}: {err}");
+    }
+    std::fs::write(&c3, good).unwrap();
+    std::fs::write(boxes.join("C9.txt"), "").unwrap();
+    let (ok, _, err) = run();
+    assert!(!ok && err.contains("C9.txt") && err.contains("camera 9 does not exist"), "{err}");
+    std::fs::remove_file(boxes.join("C9.txt")).unwrap();
+    std::fs::remove_file(boxes.join("C7.txt")).unwrap();
+    let (ok, _, err) = run();
+    assert!(!ok && err.contains("C7.txt") && err.contains("missing"), "{err}");
+    assert!(!out.join("results.json").exists(), "nothing written on bad input");
+}
