@@ -60,6 +60,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                     cameras: None,
                     calib_error: mvassoc_geometry::CalibrationError::EXACT,
                     calib_seed: 0,
+                    detections: true,
                     quiet: false,
                 };
                 mvassoc_synth::cli::run(&synth)?;

@@ -41,6 +41,14 @@ pub struct SynthArgs {
     /// Seed of the calibration error's random axes and directions.
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub calib_seed: u64,
+    /// Also write `detections/C1.txt …` (MOTChallenge): a simulated detector's
+    /// boxes — the visible part of each person (cut by occluders and the image
+    /// border), each edge jittered by 3 % of the box height, 2 % of people
+    /// missed (80 % when under 35 % visible or under 30 px tall), 0.5 false
+    /// alarms per view and frame on background structure, a confidence that
+    /// grows with visibility and size. Deterministic per --seed.
+    #[arg(long)]
+    pub detections: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -79,6 +87,7 @@ impl SynthArgs {
             cameras,
             calib_error: self.calib_error,
             calib_seed: self.calib_seed,
+            detections: self.detections,
         };
         cfg.validate()?;
         Ok(cfg)

@@ -36,6 +36,9 @@ pub struct SynthConfig {
     pub calib_error: CalibrationError,
     /// Seed of the calibration error's random axes and directions.
     pub calib_seed: u64,
+    /// Also write `detections/C1.txt …`: the simulated detector's boxes
+    /// (MOTChallenge format; [`crate::detector`]).
+    pub detections: bool,
 }
 
 impl SynthConfig {
@@ -50,6 +53,7 @@ impl SynthConfig {
             cameras: (0..NUM_CAMERAS).collect(),
             calib_error: CalibrationError::EXACT,
             calib_seed: 0,
+            detections: false,
         }
     }
 
@@ -238,6 +242,8 @@ fn prepare_out(out: &Path) -> Result<(), SynthError> {
         name.starts_with(".tmp-")
             || (p.extension().is_some_and(|e| e == ext) && p.file_stem().and_then(|s| s.to_str()).is_some_and(|s| s.parse::<u32>().is_ok()))
     };
+    // An earlier run's detections must not survive into this one.
+    let _ = std::fs::remove_dir_all(out.join("detections"));
     let mut dirs = vec![(out.join("annotations_positions"), "json")];
     dirs.extend((1..=NUM_CAMERAS).map(|c| (out.join(format!("Image_subsets/C{c}")), "png")));
     for (dir, ext) in dirs {
@@ -299,6 +305,7 @@ fn write_metadata(cfg: &SynthConfig) -> Result<(), SynthError> {
         "seed": cfg.seed,
         "calib_error": { "rotation_deg": cfg.calib_error.rotation_deg, "centre_cm": cfg.calib_error.centre_cm },
         "calib_seed": cfg.calib_seed,
+        "detections": cfg.detections,
     });
     let text = serde_json::to_string_pretty(&meta).expect("metadata serialises") + "\n";
     write_atomic(&cfg.out.join(METADATA_FILE), text.as_bytes())?;
@@ -323,9 +330,32 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
         create_dir_all(&cfg.out.join(format!("Image_subsets/C{}", c + 1)))?;
     }
     let scene = cfg.scene();
+    let model = crate::detector::DetectorModel::default();
+    let mut mot: Vec<String> = vec![String::new(); NUM_CAMERAS];
     progress(0, cfg.frames);
     for k in 0..cfg.frames {
-        let fr = render_frame(cfg, &scene, &cameras, k, false);
+        let fr = render_frame(cfg, &scene, &cameras, k, cfg.detections);
+        if cfg.detections {
+            let people = scene.looks.len();
+            let found: Vec<(usize, String)> = fr
+                .views
+                .par_iter()
+                .map(|(c, v)| {
+                    let cam = &cameras[*c];
+                    let heights = |x: f64, y: f64| -> Option<f64> {
+                        let g = cam.back_project_to_plane(&mvassoc_geometry::Pixel::new(x, y), 0.0)?;
+                        let head = cam.project(&mvassoc_geometry::WorldPoint::new(g.x, g.y, 170.0))?;
+                        (y - head.y > 0.0).then_some(y - head.y)
+                    };
+                    let seed = cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ ((*c as u64) << 32) ^ fr.frame_id as u64;
+                    let dets = crate::detector::detect(v, cfg.size.width, cfg.size.height, people, &heights, &model, seed);
+                    (*c, crate::detector::mot_lines(fr.frame_id, &dets))
+                })
+                .collect();
+            for (c, lines) in found {
+                mot[c].push_str(&lines);
+            }
+        }
         fr.views.par_iter().try_for_each(|(c, v)| -> Result<(), SynthError> {
             let path = cfg.out.join(format!("Image_subsets/C{}/{:08}.png", c + 1, fr.frame_id));
             let bytes = encode_png(&v.rgb, &path)?;
@@ -334,6 +364,14 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
         })?;
         write_annotations(&ann_dir.join(format!("{:08}.json", fr.frame_id)), &fr.persons)?;
         progress(k + 1, cfg.frames);
+    }
+    if cfg.detections {
+        // Written at the end, each file whole: an interrupted run leaves none.
+        let dir = cfg.out.join("detections");
+        create_dir_all(&dir)?;
+        for (c, lines) in mot.iter().enumerate() {
+            write_atomic(&dir.join(format!("C{}.txt", c + 1)), lines.as_bytes())?;
+        }
     }
     Ok(())
 }

@@ -32,6 +32,7 @@
 pub mod calib;
 pub mod cli;
 pub mod dataset;
+pub mod detector;
 pub mod render;
 pub mod scene;
 pub mod texture;

@@ -331,3 +331,37 @@ fn a_calibration_error_changes_only_the_written_calibrations() {
     render_dataset(&SynthConfig { out: c.path().to_path_buf(), ..off.clone() }, |_, _| {}).unwrap();
     assert_eq!(files(c.path()), fb);
 }
+
+#[test]
+fn simulated_detections_are_deterministic_inside_the_image_and_leave_images_alone() {
+    let size = ImageSize::new(480, 270);
+    let (a, b, c) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let plain = config(a.path(), 2, 20, size, &[0, 3, 5]);
+    render_dataset(&plain, |_, _| {}).unwrap();
+    let with = SynthConfig { detections: true, ..config(b.path(), 2, 20, size, &[0, 3, 5]) };
+    render_dataset(&with, |_, _| {}).unwrap();
+    render_dataset(&SynthConfig { out: c.path().to_path_buf(), ..with.clone() }, |_, _| {}).unwrap();
+    let (fa, fb) = (files(a.path()), files(b.path()));
+    assert_eq!(fb, files(c.path()), "deterministic");
+    for (n, bytes) in &fa {
+        if n.ends_with(".png") || n.starts_with("annotations") || n.starts_with("calibrations") {
+            assert_eq!(Some(bytes), fb.iter().find(|(m, _)| m == n).map(|(_, d)| d), "{n} changed with --detections");
+        }
+    }
+    let ds = Dataset::open(b.path(), None).unwrap();
+    let dets = mvassoc_datasets::Detections::read_dir(&b.path().join("detections"), 7, 0.0).unwrap();
+    let mut n = 0;
+    for c in [0, 3, 5] {
+        for &f in &ds.frames {
+            for d in dets.in_frame(CameraIndex(c), f) {
+                n += 1;
+                let bx = d.bbox;
+                assert!(bx.xmin >= 0.0 && bx.ymin >= 0.0 && bx.xmax <= 480.0 && bx.ymax <= 270.0 && bx.xmax > bx.xmin, "{bx:?}");
+                assert!(d.confidence > 0.0 && d.confidence <= 1.0);
+            }
+        }
+        // Cameras that were not rendered detect nobody.
+        assert!(ds.frames.iter().all(|&f| dets.in_frame(CameraIndex(1), f).is_empty()));
+    }
+    assert!(n > 20, "{n} detections");
+}
