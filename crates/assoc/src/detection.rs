@@ -8,7 +8,7 @@
 //! count every person with a ground-truth box in both views that is not a TP
 //! pair; the association-only ones only those detected in both views.
 
-use crate::eval::Counts;
+use crate::eval::{Counts, Scores};
 use crate::{assign_with_unmatched, AffinityMatrix};
 use mvassoc_datasets::{CameraIndex, FrameAnnotations, Person};
 use mvassoc_geometry::PixelBox;
@@ -37,29 +37,21 @@ pub fn match_to_ground_truth(gt: &[PixelBox], dets: &[PixelBox], min_iou: f64) -
     out
 }
 
-/// How a detector did in one view: detections matched to a person (tp),
-/// unmatched detections (fp), people it missed (fn).
+/// How a detector did in one view over a run's frames: detections matched
+/// to a person (tp), unmatched detections (fp), people it missed (fn).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct DetectionScores {
     /// 1-based camera number.
     pub camera: usize,
-    /// Matched detections.
-    pub tp: u64,
-    /// Detections of nobody.
-    pub fp: u64,
-    /// Ground-truth boxes no detection matched.
-    #[serde(rename = "fn")]
-    pub fn_: u64,
-    /// tp / (tp + fp).
-    pub precision: f64,
-    /// tp / (tp + fn).
-    pub recall: f64,
+    /// Counts and the precision, recall and F1 from them.
+    #[serde(flatten)]
+    pub scores: Scores,
 }
 
 impl DetectionScores {
-    /// Scores of a camera from its pooled counts.
-    pub fn new(camera: CameraIndex, c: Counts) -> Self {
-        Self { camera: camera.one_based(), tp: c.tp, fp: c.fp, fn_: c.fn_, precision: c.precision(), recall: c.recall() }
+    /// Scores of a camera from its counts pooled over `frames` frames.
+    pub fn new(camera: CameraIndex, frames: usize, c: Counts) -> Self {
+        Self { camera: camera.one_based(), scores: Scores::of(frames, c) }
     }
 }
 

@@ -128,8 +128,13 @@ impl Scores {
         for f in per_frame {
             total.add(f.counts);
         }
+        Self::of(per_frame.len(), total)
+    }
+
+    /// The scores of counts already pooled over `frames` frames.
+    pub fn of(frames: usize, total: Counts) -> Self {
         Self {
-            frames: per_frame.len(),
+            frames,
             tp: total.tp,
             fp: total.fp,
             fn_: total.fn_,

@@ -94,9 +94,10 @@ pub fn draw(
 pub fn attach_detector_scores(results: &mut [PairResult], prepared: &Prepared) {
     use mvassoc_assoc::detection::DetectionScores;
     if let Some(det) = &prepared.detector {
+        let n = prepared.annotations.len();
         for r in results {
             let (a, b) = (r.pair.a, r.pair.b);
-            r.detection = Some([DetectionScores::new(a, det[a.0]), DetectionScores::new(b, det[b.0])]);
+            r.detection = Some([DetectionScores::new(a, n, det[a.0]), DetectionScores::new(b, n, det[b.0])]);
         }
     }
 }
@@ -120,10 +121,10 @@ pub fn detections_markdown(results: &[PairResult]) -> String {
             r.method,
             100.0 * e.f1,
             100.0 * a.f1,
-            100.0 * d[0].recall,
-            100.0 * d[1].recall,
-            100.0 * d[0].precision,
-            100.0 * d[1].precision
+            100.0 * d[0].scores.recall,
+            100.0 * d[1].scores.recall,
+            100.0 * d[0].scores.precision,
+            100.0 * d[1].scores.precision
         ));
     }
     s
