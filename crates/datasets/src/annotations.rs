@@ -71,9 +71,14 @@ pub fn parse_annotations(path: &Path, frame: FrameId, num_cameras: usize) -> Res
         let mut boxes = vec![None; num_cameras];
         for v in p.views {
             if v.view_num < 0 || v.view_num as usize >= num_cameras {
+                // (A dataset without cameras has no range to show: `0..{n - 1}` would underflow.)
+                let range = match num_cameras {
+                    0 => "it has no cameras".to_string(),
+                    n => format!("0..{}", n - 1),
+                };
                 return Err(DatasetError::new(
                     path,
-                    format!("{who}: viewNum {} is not a camera of this dataset (0..{})", v.view_num, num_cameras - 1),
+                    format!("{who}: viewNum {} is not a camera of this dataset ({range})", v.view_num),
                 ));
             }
             let num = |n: &serde_json::Number, name: &str| -> Result<f64, DatasetError> {
@@ -187,6 +192,16 @@ mod tests {
             assert!(e.contains("00000000.json") && e.contains(want), "{text}: {e}");
             assert!(!e.contains('\n'), "one line: {e}");
         }
+    }
+
+    #[test]
+    fn a_view_of_a_dataset_without_cameras_is_an_error_not_a_panic() {
+        // Found by the fuzz suite (tests/fuzz.rs): `num_cameras - 1` underflowed.
+        let (_d, p) = write(SAMPLE);
+        let e = parse_annotations(&p, FrameId(0), 0).unwrap_err().to_string();
+        assert!(e.contains("00000000.json") && e.contains("viewNum 0") && e.contains("no cameras"), "{e}");
+        let (_d, p) = write("[]");
+        assert!(parse_annotations(&p, FrameId(0), 0).unwrap().persons.is_empty());
     }
 
     #[test]

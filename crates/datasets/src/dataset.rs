@@ -230,7 +230,11 @@ fn read_synth_metadata(root: &Path, description: &mut DatasetDescription) -> Res
         serde_json::from_str(&text).map_err(|e| DatasetError::new(&path, format!("malformed JSON: {e}")))?;
     if let Some(size) = v.get("image_size") {
         let s = size.as_str().ok_or_else(|| DatasetError::new(&path, "image_size is not a \"WxH\" string"))?;
-        description.native_size = s.parse::<ImageSize>().map_err(|e| DatasetError::new(&path, e))?;
+        // The value is shown escaped ({s:?}): a "\n" in the JSON string must not
+        // break the error's one line.
+        description.native_size = s.parse::<ImageSize>().map_err(|_| {
+            DatasetError::new(&path, format!("image_size {s:?} is not \"WxH\" with positive integers (e.g. \"1280x720\")"))
+        })?;
     }
     let Some(cams) = v.get("cameras") else { return Ok(None) };
     let list = cams.as_array().ok_or_else(|| DatasetError::new(&path, "cameras is not a list"))?;
@@ -344,6 +348,17 @@ mod synth_metadata_tests {
         let t = tempfile::tempdir().unwrap();
         write_dataset(t.path(), Some(r#"{"image_size": "480 by 270"}"#), &[0, 3]);
         let e = Dataset::open(t.path(), None).unwrap_err().to_string();
-        assert!(e.contains(SYNTH_METADATA_FILE), "{e}");
+        assert!(e.contains(SYNTH_METADATA_FILE) && e.contains("\"480 by 270\""), "{e}");
+    }
+
+    #[test]
+    fn a_bad_image_size_is_reported_on_one_line() {
+        // Found by the fuzz suite (tests/fuzz.rs): the raw value, with the
+        // newline its JSON escape decodes to, was copied into the message.
+        let t = tempfile::tempdir().unwrap();
+        write_dataset(t.path(), Some(r#"{"image_size": "\nNaNx720"}"#), &[]);
+        let e = Dataset::open(t.path(), None).unwrap_err().to_string();
+        assert!(e.contains(SYNTH_METADATA_FILE) && e.contains(r#""\nNaNx720""#), "{e}");
+        assert!(!e.contains('\n'), "one line: {e}");
     }
 }
