@@ -133,11 +133,15 @@ pub fn decode(bytes: &[u8], key: &CacheKey) -> Result<Vec<Correspondence>, Strin
     if &body[16..kend] != key.0.as_bytes() {
         return Err("entry belongs to another key".into());
     }
-    let n = u64::from_le_bytes(body[kend..kend + 8].try_into().unwrap()) as usize;
+    let n = u64::from_le_bytes(body[kend..kend + 8].try_into().unwrap());
     let data = &body[kend + 8..];
-    if data.len() != n * 20 {
-        return Err("length does not match its count".into());
-    }
+    // Checked: a huge count made `n * 20` overflow (a panic in debug builds;
+    // in release it wrapped, and a count that wrapped to the payload's length
+    // read past it).
+    let n = match usize::try_from(n).ok().filter(|n| n.checked_mul(20) == Some(data.len())) {
+        Some(n) => n,
+        None => return Err("length does not match its count".into()),
+    };
     let f = |o: usize| f32::from_le_bytes(data[o..o + 4].try_into().unwrap());
     Ok((0..n)
         .map(|k| {
@@ -205,5 +209,23 @@ mod tests {
         cache.put(&key, &sample()).unwrap();
         assert_eq!(cache.get(&other), Lookup::Miss);
         assert!(cache.get(&key) == Lookup::Hit(sample()));
+    }
+
+    #[test]
+    fn a_count_whose_length_overflows_is_invalid_not_a_panic() {
+        // Found by the fuzz suite (tests/fuzz_cache.rs): an entry with a valid
+        // checksum and a count near 2^64 / 20 overflowed `n * 20`.
+        let key = CacheKey::new(["a.png:1:2", "b.png:1:2"], "xfeat", "1280x720");
+        let good = encode(&key, &sample());
+        let count_at = 16 + key.0.len();
+        for n in [u64::MAX / 20 + 1, u64::MAX, 2 + (1 << 62), 2 + (3 << 62)] {
+            let mut b = good.clone();
+            b[count_at..count_at + 8].copy_from_slice(&n.to_le_bytes());
+            let body = b.len() - 32;
+            let digest = Sha256::digest(&b[..body]);
+            b[body..].copy_from_slice(&digest);
+            assert_eq!(decode(&b, &key), Err("length does not match its count".to_string()), "count {n}");
+        }
+        assert_eq!(decode(&good, &key), Ok(sample()));
     }
 }
