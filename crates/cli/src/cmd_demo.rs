@@ -102,7 +102,28 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         mvassoc_geometry::CalibrationError { rotation_deg: 1.0, centre_cm: 20.0 },
     ];
     let matcher = run.matcher.load()?;
-    let robustness = crate::cmd_robustness::robustness(&run, &ds, &cfg, &levels, 1, Some(matcher.as_ref()), &report)?;
+    let mut robustness = crate::cmd_robustness::robustness(&run, &ds, &cfg, &levels, 1, Some(matcher.as_ref()), &report)?;
+    // Detector boxes instead of ground truth, when the dataset has them (the
+    // synthetic one does: `synth --detections`).
+    let det_dir = ds.root.join("detections");
+    if det_dir.join("C1.txt").is_file() {
+        eprintln!("the same pairs with the simulated detector's boxes ...");
+        let det_run = RunArgs { boxes: Some(det_dir), ..run.clone() };
+        let prepared_d = det_run.prepare_on(&ds, true, Some(matcher.as_ref()))?;
+        let mut res: Vec<PairResult> = Vec::new();
+        for m in [Method::Geometric, Method::Fused] {
+            res.extend(prepared_d.pairs.iter().map(|p| p.evaluate(m, &cfg)));
+        }
+        crate::cmd_eval::attach_detector_scores(&mut res, &prepared_d);
+        write_output(&report.join("results_detections.json"), &serde_json::to_string_pretty(&res)?)?;
+        let md = format!(
+            "## With the simulated detector's boxes (DATASET/detections, scored against the annotations)\n{}",
+            crate::cmd_eval::detections_markdown(&res)
+        );
+        write_output(&report.join("detections.md"), &md)?;
+        robustness.push('\n');
+        robustness.push_str(&md);
+    }
     write_output(&report.join("index.html"), &index_html(&title, &best, &comparison, &robustness, &figures, &report))?;
     println!("{}", std::fs::read_to_string(report.join("table2.md"))?);
     println!("{comparison}");
