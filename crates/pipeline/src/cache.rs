@@ -15,9 +15,22 @@
 //! The full key is stored and compared, so a foreign entry (a hash
 //! collision, a file copied from elsewhere) is never used; a bad checksum,
 //! truncation or wrong version means "recompute".
+//!
+//! Several processes may share one cache folder. Entries are only ever
+//! renamed into place whole, so a reader never sees a torn one; and an entry
+//! is computed by one process at a time: whoever computes it holds an
+//! advisory exclusive lock (`flock`, through `fs4`) on `<entry>.lock` beside
+//! it, and whoever finds that lock held waits for it and then reads the entry
+//! the holder wrote ([`CorrespondenceCache::try_lock`],
+//! [`CorrespondenceCache::lock`]). Stale locks cannot exist: the operating
+//! system releases the lock when its holder's process ends, however it ends
+//! (SIGKILL included), so a lock file left behind by a dead process is not
+//! locked; its mere existence means nothing.
 
 use mvassoc_correspondence::Correspondence;
+use mvassoc_datasets::DatasetError;
 use sha2::{Digest, Sha256};
+use std::fs::File;
 use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"MVACORR\0";
@@ -88,10 +101,68 @@ impl CorrespondenceCache {
         }
     }
 
-    pub fn put(&self, key: &CacheKey, corrs: &[Correspondence]) -> Result<(), mvassoc_datasets::DatasetError> {
+    pub fn put(&self, key: &CacheKey, corrs: &[Correspondence]) -> Result<(), DatasetError> {
         let p = self.path(key);
         mvassoc_datasets::io::create_dir_all(p.parent().unwrap())?;
         mvassoc_datasets::io::write_atomic(&p, &encode(key, corrs))
+    }
+
+    /// The lock file of an entry: `<entry>.lock` beside it.
+    pub fn lock_path(&self, key: &CacheKey) -> PathBuf {
+        let mut p = self.path(key).into_os_string();
+        p.push(".lock");
+        PathBuf::from(p)
+    }
+
+    fn open_lock(&self, key: &CacheKey) -> Result<(File, PathBuf), DatasetError> {
+        let p = self.lock_path(key);
+        mvassoc_datasets::io::create_dir_all(p.parent().unwrap())?;
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&p)
+            .map_err(|e| DatasetError::new(&p, format!("cannot open the cache entry's lock file: {e}")))?;
+        Ok((f, p))
+    }
+
+    /// The entry's lock if no other process (or thread) holds it, else `None`.
+    pub fn try_lock(&self, key: &CacheKey) -> Result<Option<EntryLock>, DatasetError> {
+        let (file, path) = self.open_lock(key)?;
+        match fs4::FileExt::try_lock(&file) {
+            Ok(()) => Ok(Some(EntryLock { file, path })),
+            Err(fs4::TryLockError::WouldBlock) => Ok(None),
+            Err(fs4::TryLockError::Error(e)) => Err(DatasetError::new(&path, format!("cannot lock: {e}"))),
+        }
+    }
+
+    /// The entry's lock, waiting while another process (or thread) holds it.
+    pub fn lock(&self, key: &CacheKey) -> Result<EntryLock, DatasetError> {
+        let (file, path) = self.open_lock(key)?;
+        fs4::FileExt::lock(&file).map_err(|e| DatasetError::new(&path, format!("cannot lock: {e}")))?;
+        Ok(EntryLock { file, path })
+    }
+}
+
+/// An entry's exclusive lock, held until dropped (or until the process
+/// ends). Whoever holds it looks the entry up again before computing it:
+/// the previous holder may have written it.
+#[derive(Debug)]
+pub struct EntryLock {
+    file: File,
+    path: PathBuf,
+}
+
+impl EntryLock {
+    /// Releases the lock once the entry is in place (written by the holder,
+    /// or found written by the previous one), removing the lock file first. Removing it while still holding it is safe: a process that
+    /// opened the old file waits on it and then finds the entry, and one that
+    /// opens a new file after the removal finds the entry too, since the
+    /// entry was in place before either could lock. (Without an entry, the
+    /// lock file is simply left; an unheld lock file is free.)
+    pub fn release_written(self) {
+        let _ = std::fs::remove_file(&self.path);
+        drop(self.file);
     }
 }
 

@@ -121,29 +121,59 @@ pub fn match_all(
                     }
                 }
             }
+            // The missing entries, each computed under its lock (docs/METHOD.md §7.4): a
+            // first pass takes the entries no other process is computing, a second waits
+            // for the others' locks and then reads what their holders wrote.
             let mut views: BTreeMap<CameraIndex, View> = BTreeMap::new();
-            for (k, g) in pairs.iter().enumerate() {
-                if out[k].is_some() {
-                    continue;
-                }
-                for c in [g.a, g.b] {
-                    if let std::collections::btree_map::Entry::Vacant(e) = views.entry(c) {
-                        e.insert(load_view(ds, c, f, opts.size)?);
+            let mut pending: Vec<usize> = (0..pairs.len()).filter(|&k| out[k].is_none()).collect();
+            let mut wait = false;
+            while !pending.is_empty() {
+                let mut deferred = Vec::new();
+                for k in pending {
+                    let lock = match &opts.cache {
+                        None => None,
+                        Some(cache) => {
+                            let lock = if wait { Some(cache.lock(&keys[k])?) } else { cache.try_lock(&keys[k])? };
+                            let Some(lock) = lock else {
+                                deferred.push(k);
+                                continue;
+                            };
+                            // Written by another process since the lookup above?
+                            if let Lookup::Hit(c) = cache.get(&keys[k]) {
+                                lock.release_written();
+                                out[k] = Some(c);
+                                reused.fetch_add(1, Ordering::Relaxed);
+                                progress.inc(1);
+                                continue;
+                            }
+                            Some(lock)
+                        }
+                    };
+                    let g = &pairs[k];
+                    for c in [g.a, g.b] {
+                        if let std::collections::btree_map::Entry::Vacant(e) = views.entry(c) {
+                            e.insert(load_view(ds, c, f, opts.size)?);
+                        }
                     }
+                    let (va, vb) = (&views[&g.a], &views[&g.b]);
+                    let masks = Some((&g.mask_a, &g.mask_b));
+                    let corrs = match &boxes[k] {
+                        Some((a, b)) => matcher.match_pair_for_boxes(&va.gray, &vb.gray, masks, BoxesAB { a, b }),
+                        None => matcher.match_pair(&va.gray, &vb.gray, masks),
+                    }
+                    .with_context(|| format!("matching pair ({}) on frame {f}", g.label()))?;
+                    if let Some(cache) = &opts.cache {
+                        cache.put(&keys[k], &corrs)?;
+                    }
+                    if let Some(lock) = lock {
+                        lock.release_written();
+                    }
+                    computed.fetch_add(1, Ordering::Relaxed);
+                    progress.inc(1);
+                    out[k] = Some(corrs);
                 }
-                let (va, vb) = (&views[&g.a], &views[&g.b]);
-                let masks = Some((&g.mask_a, &g.mask_b));
-                let corrs = match &boxes[k] {
-                    Some((a, b)) => matcher.match_pair_for_boxes(&va.gray, &vb.gray, masks, BoxesAB { a, b }),
-                    None => matcher.match_pair(&va.gray, &vb.gray, masks),
-                }
-                .with_context(|| format!("matching pair ({}) on frame {f}", g.label()))?;
-                if let Some(cache) = &opts.cache {
-                    cache.put(&keys[k], &corrs)?;
-                }
-                computed.fetch_add(1, Ordering::Relaxed);
-                progress.inc(1);
-                out[k] = Some(corrs);
+                pending = deferred;
+                wait = true;
             }
             Ok(out.into_iter().map(Option::unwrap).collect())
         })
