@@ -121,6 +121,9 @@ impl Detections {
     }
 }
 
+/// Largest coordinate or size a box may have, pixels.
+pub const MAX_PIXEL: f64 = 1e7;
+
 /// Parses one MOTChallenge file: frame number -> detections.
 pub fn parse_mot(path: &Path, min_conf: f64) -> Result<BTreeMap<u32, Vec<Detection>>, DatasetError> {
     // An empty file is a camera whose detector found nobody (unlike an
@@ -141,7 +144,8 @@ pub fn parse_mot(path: &Path, min_conf: f64) -> Result<BTreeMap<u32, Vec<Detecti
             return Err(at(format!("{} columns; MOTChallenge lines are frame,id,x,y,w,h,conf[,...]", cols.len())));
         }
         let num = |i: usize, name: &str| -> Result<f64, DatasetError> {
-            let v: f64 = cols[i].parse().map_err(|_| at(format!("{name} '{}' is not a number", cols[i])))?;
+            // Escaped: a stray control character in the file must not break the one-line error.
+            let v: f64 = cols[i].parse().map_err(|_| at(format!("{name} '{}' is not a number", cols[i].escape_debug())))?;
             if !v.is_finite() {
                 return Err(at(format!("{name} is {v}")));
             }
@@ -158,6 +162,13 @@ pub fn parse_mot(path: &Path, min_conf: f64) -> Result<BTreeMap<u32, Vec<Detecti
         let (x, y, w, h) = (num(2, "x")?, num(3, "y")?, num(4, "width")?, num(5, "height")?);
         if w <= 0.0 || h <= 0.0 {
             return Err(at(format!("box size {w}x{h} is not positive")));
+        }
+        // Far enough out, x + w rounds back to x in f64; no camera has such pixels.
+        if [x, y, w, h].iter().any(|v| v.abs() > MAX_PIXEL) {
+            return Err(at(format!("box {x},{y},{w},{h} lies beyond ±{MAX_PIXEL} px")));
+        }
+        if x + w <= x || y + h <= y {
+            return Err(at(format!("box size {w}x{h} is below the precision of its corner {x},{y}")));
         }
         let confidence = num(6, "confidence")?;
         if confidence < min_conf {
@@ -200,9 +211,11 @@ mod tests {
             ("0,-1,10,20,30\n", "line 1: 5 columns"),
             ("0,-1,10,20,30,60,0.9\n0,-1,10,20,0,60,0.9\n", "line 2: box size 0x60 is not positive"),
             ("0,-1,10,20,-3,60,0.9\n", "not positive"),
+            ("0,-1,-9e18,20,10,60,0.9\n", "beyond"),
             ("0,-1,NaN,20,3,60,0.9\n", "x is NaN"),
             ("0,-1,10,20,3,60,inf\n", "confidence is inf"),
             ("x,-1,10,20,3,60,1\n", "frame 'x' is not a number"),
+            ("0,-1,1,2,3,4,1\r{\n", "confidence '1\\r{' is not a number"),
             ("-5,-1,10,20,3,60,1\n", "frame -5 is not a frame number"),
             ("2.5,-1,10,20,3,60,1\n", "not a frame number"),
         ] {

@@ -529,3 +529,40 @@ fn fuzz_dataset_kind() {
         }
     });
 }
+
+// ---------------------------------------------------------------------------
+// MOTChallenge detections (`--boxes`)
+
+fn mot_seeds() -> &'static Vec<Vec<u8>> {
+    static S: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
+    S.get_or_init(|| {
+        vec![
+            b"0,-1,10.5,20,30,60,0.9,-1,-1,-1\n0,-1,100,20,30,60,0.2\n5,3,1.5,2.5,10,20,0.7\n".to_vec(),
+            b"10,-1,1,2,3,4,1\r\n\r\n15,7,0,0,1919,1079,0.01,1,2,3,4\n".to_vec(),
+        ]
+    })
+}
+
+#[test]
+fn fuzz_mot() {
+    let path = scratch().join("boxes").join("C1.txt");
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    fuzz("mot", 400, input(), |inp: &Input| {
+        std::fs::write(&path, inp.bytes(&JSON, mot_seeds())).unwrap();
+        match mvassoc_datasets::parse_mot(&path, 0.5) {
+            Ok(frames) => {
+                for d in frames.values().flatten() {
+                    let b = d.bbox;
+                    if !finite(&[b.xmin, b.ymin, b.xmax, b.ymax, d.confidence]) || b.xmax <= b.xmin || b.ymax <= b.ymin {
+                        return Err(format!("accepted a bad detection {d:?}"));
+                    }
+                    if d.confidence < 0.5 {
+                        return Err(format!("kept a detection below --min-conf: {d:?}"));
+                    }
+                }
+                Ok(Outcome::Valid)
+            }
+            Err(e) => names_file(&e.to_string(), &path),
+        }
+    });
+}
