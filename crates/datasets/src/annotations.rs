@@ -66,6 +66,8 @@ pub fn parse_annotations(path: &Path, frame: FrameId, num_cameras: usize) -> Res
     let raw: Vec<RawPerson> = serde_json::from_str(&text)
         .map_err(|e| DatasetError::new(path, format!("malformed annotation JSON: {e}")))?;
     let mut persons = Vec::with_capacity(raw.len());
+    // A set, not a scan of `persons`: a file with many persons stays linear.
+    let mut seen = std::collections::HashSet::with_capacity(raw.len());
     for (k, p) in raw.into_iter().enumerate() {
         let who = format!("person {} (entry {k})", p.person_id);
         let mut boxes = vec![None; num_cameras];
@@ -105,7 +107,7 @@ pub fn parse_annotations(path: &Path, frame: FrameId, num_cameras: usize) -> Res
             }
             *slot = Some(b);
         }
-        if persons.iter().any(|q: &Person| q.person_id == p.person_id) {
+        if !seen.insert(p.person_id) {
             return Err(DatasetError::new(path, format!("personID {} appears twice", p.person_id)));
         }
         persons.push(Person { person_id: p.person_id, position_id: p.position_id, boxes });
