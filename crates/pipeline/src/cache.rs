@@ -214,6 +214,11 @@ pub fn decode(bytes: &[u8], key: &CacheKey) -> Result<Vec<Correspondence>, Strin
         None => return Err("length does not match its count".into()),
     };
     let f = |o: usize| f32::from_le_bytes(data[o..o + 4].try_into().unwrap());
+    // A matcher's values are finite; a NaN or an infinity (an entry crafted with
+    // a valid checksum) would reach the affinities as a NaN mass (issue 15.4).
+    if (0..n * 5).any(|k| !f(4 * k).is_finite()) {
+        return Err("non-finite coordinate or confidence".into());
+    }
     Ok((0..n)
         .map(|k| {
             let o = k * 20;
@@ -276,6 +281,13 @@ mod tests {
         let other = CacheKey::new(["a.png:1:2", "b.png:1:2"], "xfeat-other-config", "1280x720");
         std::fs::write(&p, encode(&other, &sample())).unwrap();
         assert!(matches!(cache.get(&key), Lookup::Invalid(w) if w.contains("another key")));
+        // A checksum-valid entry holding a NaN or an infinity: detected.
+        for bad in [f32::NAN, f32::INFINITY] {
+            let mut c = sample();
+            c[1].pb[0] = bad;
+            std::fs::write(&p, encode(&key, &c)).unwrap();
+            assert!(matches!(cache.get(&key), Lookup::Invalid(w) if w.contains("non-finite")));
+        }
         // Another matcher configuration never finds this entry.
         cache.put(&key, &sample()).unwrap();
         assert_eq!(cache.get(&other), Lookup::Miss);

@@ -60,6 +60,14 @@ pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
         .map(|&(a, b)| PairGeometry::new(ds, a, b, spec.size, spec.plane_height_cm))
         .collect::<Result<Vec<_>>>()?;
     let truth = spec.frames.par_iter().map(|&f| ds.annotations(f)).collect::<Result<Vec<_>, _>>()?;
+    let n = ds.num_cameras();
+    let counts: Vec<Vec<usize>> = truth.iter().map(|a| view_counts(a, n)).collect();
+    check_boxes_per_view(&spec.pairs, &counts, |t| ds.annotation_path(truth[t].frame).display().to_string())?;
+    if let Some(dets) = spec.detections {
+        let counts: Vec<Vec<usize>> =
+            truth.iter().map(|gt| (0..n).map(|c| dets.in_frame(CameraIndex(c), gt.frame).len()).collect()).collect();
+        check_boxes_per_view(&spec.pairs, &counts, |t| format!("--boxes: the detections of frame {}", truth[t].frame))?;
+    }
     let (annotations, ground_truth, detector) = match spec.detections {
         None => (truth, None, None),
         Some(dets) => {
@@ -80,6 +88,7 @@ pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
             (labelled, Some(truth), Some(pooled))
         }
     };
+    check_box_pairs(&spec.pairs, &annotations.iter().map(|a| view_counts(a, n)).collect::<Vec<_>>(), ds)?;
     let (corrs, stats) = match spec.matcher {
         Some(m) => {
             progress.set_length((geometries.len() * spec.frames.len()) as u64);
@@ -101,4 +110,94 @@ pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
         })
         .collect::<Result<Vec<_>>>()?;
     Ok(Prepared { geometries, pairs, annotations, ground_truth, detector, stats })
+}
+
+/// At most this many boxes in one view of one frame (of the views a run
+/// associates; issue 15.4). The assignment of a frame is cubic in its boxes and
+/// refinement scores every box pair: at this limit one frame of one pair takes
+/// about 4.5 s with refinement (2,000 boxes: 30 s; 5,000: many minutes; the
+/// figures are in BENCHMARKS.md, "Reliability"). More is refused, naming the file.
+pub const MAX_BOXES_PER_VIEW: usize = 1_000;
+
+/// At most this many box pairs (a box of view a with one of view b in the same
+/// frame), summed over a run's frames and camera pairs: each is kept as a ground
+/// distance (8 bytes) until the run ends, so this bounds that memory at 0.8 GB.
+/// A WILDTRACK-sized run (400 frames, the 8 paper pairs, 20-40 people a view) holds 1-5 million.
+pub const MAX_BOX_PAIRS: u64 = 100_000_000;
+
+/// Boxes per camera (0-based) in one frame.
+fn view_counts(ann: &FrameAnnotations, num_cameras: usize) -> Vec<usize> {
+    let mut n = vec![0; num_cameras];
+    for p in &ann.persons {
+        for (c, b) in p.boxes.iter().enumerate() {
+            if b.is_some() && c < num_cameras {
+                n[c] += 1;
+            }
+        }
+    }
+    n
+}
+
+/// Refuses a frame with more than [`MAX_BOXES_PER_VIEW`] boxes in a view of
+/// `pairs`; `counts[t][c]`: boxes of camera `c` in frame `t`, `source(t)` names
+/// where frame `t`'s boxes come from.
+fn check_boxes_per_view(pairs: &[(CameraIndex, CameraIndex)], counts: &[Vec<usize>], source: impl Fn(usize) -> String) -> Result<()> {
+    for (t, row) in counts.iter().enumerate() {
+        for c in pairs.iter().flat_map(|&(a, b)| [a, b]) {
+            let k = row.get(c.0).copied().unwrap_or(0);
+            if k > MAX_BOXES_PER_VIEW {
+                bail!(
+                    "{}: {k} boxes in view C{}, more than the {MAX_BOXES_PER_VIEW} per view and frame that association takes (its assignment is cubic in the boxes)",
+                    source(t),
+                    c.0 + 1
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a run of more than [`MAX_BOX_PAIRS`] box pairs.
+fn check_box_pairs(pairs: &[(CameraIndex, CameraIndex)], counts: &[Vec<usize>], ds: &Dataset) -> Result<()> {
+    let at = |row: &[usize], c: CameraIndex| row.get(c.0).copied().unwrap_or(0) as u64;
+    let total: u64 = counts.iter().map(|row| pairs.iter().map(|&(a, b)| at(row, a) * at(row, b)).sum::<u64>()).sum();
+    if total > MAX_BOX_PAIRS {
+        bail!(
+            "{}: {total} box pairs (a box of one view with a box of the other, in one frame) over {} frames and {} camera pairs, more than the {MAX_BOX_PAIRS} a run holds in memory; choose fewer frames (--frames) or pairs (--pairs)",
+            ds.root.join("annotations_positions").display(),
+            counts.len(),
+            pairs.len()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_limits_refuse_beyond_and_accept_at_the_limit() {
+        let pairs = [(CameraIndex(0), CameraIndex(3))];
+        let name = |t: usize| format!("frame{t}.json");
+        let mut row = vec![0; 7];
+        row[0] = MAX_BOXES_PER_VIEW;
+        row[3] = MAX_BOXES_PER_VIEW;
+        // A view outside the run's pairs may hold any number.
+        row[1] = 50 * MAX_BOXES_PER_VIEW;
+        check_boxes_per_view(&pairs, &[row.clone()], name).unwrap();
+        row[3] += 1;
+        let e = check_boxes_per_view(&pairs, &[vec![0; 7], row], name).unwrap_err().to_string();
+        assert!(e.starts_with("frame1.json: 1001 boxes in view C4, more than the 1000"), "{e}");
+        assert!(!e.contains('\n'));
+
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/wildtrack-mini");
+        let ds = Dataset::open(&root, None).unwrap();
+        let full = vec![MAX_BOXES_PER_VIEW; 7];
+        let frames = (MAX_BOX_PAIRS / (MAX_BOXES_PER_VIEW * MAX_BOXES_PER_VIEW) as u64) as usize;
+        check_box_pairs(&pairs, &vec![full.clone(); frames], &ds).unwrap();
+        let e = check_box_pairs(&pairs, &vec![full; frames + 1], &ds).unwrap_err().to_string();
+        assert!(e.contains("annotations_positions: 101000000 box pairs") && e.contains("over 101 frames and 1 camera pairs"), "{e}");
+        assert!(!e.contains('\n'));
+    }
 }
