@@ -56,6 +56,10 @@ impl BoxedMatches {
         assert!(boxes_a.len() < NONE as usize && boxes_b.len() < NONE as usize, "too many boxes");
         let mut m = BoxedMatches { n_a: boxes_a.len(), n_b: boxes_b.len(), ..Default::default() };
         for c in corrs {
+            // A matcher's non-finite output would become a NaN mass and break the assignment.
+            if !(c.pa.iter().chain(&c.pb).all(|v| v.is_finite()) && c.confidence.is_finite()) {
+                continue;
+            }
             let ia = front_most_box(c.pa, boxes_a).map_or(NONE, |i| i as u16);
             let jb = front_most_box(c.pb, boxes_b).map_or(NONE, |j| j as u16);
             if ia == NONE && jb == NONE {
@@ -251,6 +255,15 @@ mod tests {
         // theta drops low-confidence correspondences.
         let s = m.masses(0.45, 0.0);
         assert!((s.w(0, 1)).abs() < 1e-12 && (s.w_a[0] - 1.4).abs() < 1e-6 && s.w_b[1] == 0.0);
+    }
+
+    #[test]
+    fn non_finite_correspondences_carry_no_mass() {
+        let b = [bx(0.0, 0.0, 10.0, 10.0)];
+        let corrs = [corr([f32::NAN, 1.0], [1.0, 1.0], 0.5), corr([1.0, 1.0], [1.0, f32::INFINITY], 0.5), corr([1.0, 1.0], [1.0, 1.0], f32::NAN), corr([1.0, 1.0], [1.0, 1.0], 0.5)];
+        let m = BoxedMatches::new(&corrs, &b, &b, &identity());
+        assert_eq!(m.len(), 1);
+        assert!(m.masses(0.0, 10.0).bayes_affinity(1.0).as_slice().iter().all(|v| v.is_finite()));
     }
 
     #[test]
