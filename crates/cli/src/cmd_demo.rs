@@ -81,7 +81,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         cache_dir: args.cache_dir.clone(),
         no_cache: false,
     };
-    let (ds, prepared) = run.prepare(true)?;
+    // One matcher for the run, the robustness levels and the detections.
+    let ds = run.dataset.open()?;
+    let matcher = run.matcher.load()?;
+    let prepared = run.prepare_on(&ds, true, Some(matcher.as_ref()))?;
     let report = args.dir.join("report");
     let cfg = Config::default();
     let mut results: Vec<PairResult> = Vec::new();
@@ -101,7 +104,6 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         mvassoc_geometry::CalibrationError { rotation_deg: 0.25, centre_cm: 5.0 },
         mvassoc_geometry::CalibrationError { rotation_deg: 1.0, centre_cm: 20.0 },
     ];
-    let matcher = run.matcher.load()?;
     let mut robustness = crate::cmd_robustness::robustness(&run, &ds, &cfg, &levels, 1, Some(matcher.as_ref()), &report)?;
     // Detector boxes instead of ground truth, when the dataset has them (the
     // synthetic one does: `synth --detections`).
