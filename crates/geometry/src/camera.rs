@@ -1,6 +1,8 @@
+use crate::distortion::Distortion;
 use crate::types::{ImageSize, Pixel, Resize, WorldPoint};
 use crate::GeometryError;
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
+use std::fmt;
 
 /// Rodrigues' formula: the rotation matrix of a rotation vector (axis times
 /// angle in radians), as OpenCV's `cv::Rodrigues`.
@@ -15,11 +17,23 @@ pub fn rotation_to_rvec(r: &Matrix3<f64>) -> Vector3<f64> {
     Rotation3::from_matrix_unchecked(*r).scaled_axis()
 }
 
-/// A calibrated pinhole camera without distortion: `x ~ K (R X + t)`.
+/// A calibrated camera: `x ~ K D(R X + t)`, with `D` OpenCV's lens distortion
+/// on normalized coordinates ([`Distortion`]; none by default: the pinhole
+/// `x ~ K (R X + t)`).
+///
+/// Pixels come in two kinds (docs/METHOD.md §0.1): pixels *as given* (of the
+/// images as they are, distorted) and *ideal* pixels (where the pinhole camera
+/// with the same K would see the point). [`Camera::project`],
+/// [`Camera::ray_direction`] and [`Camera::back_project_to_plane`] take and
+/// give pixels as given; [`Camera::plane_to_image`] and every homography
+/// built from it work on ideal pixels; [`Camera::undistort_pixel`] and
+/// [`Camera::distort_pixel`] convert. Without distortion the two coincide and
+/// every method computes exactly what the pinhole camera did.
 ///
 /// The intrinsics refer to `size`; use [`Camera::scaled_to`] to get the same
-/// camera at another (working) resolution.
-#[derive(Clone, Debug, PartialEq)]
+/// camera at another (working) resolution (the distortion, being on
+/// normalized coordinates, is the same at every resolution).
+#[derive(Clone, PartialEq)]
 pub struct Camera {
     /// Intrinsics K, for images of `size`.
     pub k: Matrix3<f64>,
@@ -29,6 +43,22 @@ pub struct Camera {
     pub t: Vector3<f64>,
     /// The image size K refers to.
     pub size: ImageSize,
+    /// Lens distortion ([`Distortion::NONE`] for the pinhole camera).
+    pub distortion: Distortion,
+}
+
+impl fmt::Debug for Camera {
+    /// As derived, but the distortion is shown only when it is not zero: the
+    /// correspondence cache keys hash this text (docs/METHOD.md §7.4), and a
+    /// pinhole camera keeps the key it had before cameras had distortion.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let mut d = f.debug_struct("Camera");
+        d.field("k", &self.k).field("r", &self.r).field("t", &self.t).field("size", &self.size);
+        if !self.distortion.is_zero() {
+            d.field("distortion", &self.distortion.coefficients());
+        }
+        d.finish()
+    }
 }
 
 impl Camera {
@@ -48,7 +78,76 @@ impl Camera {
         if (r.determinant() - 1.0).abs() > 1e-6 || (r.transpose() * r - Matrix3::identity()).norm() > 1e-6 {
             return Err(GeometryError::Degenerate("R is not a rotation".into()));
         }
-        Ok(Self { k, r, t, size })
+        Ok(Self { k, r, t, size, distortion: Distortion::NONE })
+    }
+
+    /// The same camera with lens distortion `d`. Refused when the model folds
+    /// back inside the image (the distorted radius stops growing before the
+    /// image's corners: no lens does that, and undistortion would be ambiguous).
+    pub fn with_distortion(self, d: Distortion) -> Result<Self, GeometryError> {
+        let cam = Camera { distortion: d, ..self };
+        if d.is_zero() {
+            return Ok(cam);
+        }
+        let r2 = d.max_radius2();
+        if r2.is_finite() {
+            let rd_max = d.distort(Point2::new(r2.sqrt(), 0.0)).x.abs();
+            let (w, h) = (cam.size.width as f64, cam.size.height as f64);
+            let k_inv = cam.k.try_inverse().ok_or_else(|| GeometryError::Degenerate("camera matrix K is singular".into()))?;
+            for (x, y) in [(-0.5, -0.5), (w - 0.5, -0.5), (-0.5, h - 0.5), (w - 0.5, h - 0.5)] {
+                let n = k_inv * Vector3::new(x, y, 1.0);
+                if (n.x / n.z).hypot(n.y / n.z) >= rd_max || cam.distortion.try_undistort(Point2::new(n.x / n.z, n.y / n.z)).is_none() {
+                    return Err(GeometryError::Degenerate(format!(
+                        "distortion {:?} folds back inside the image (the distorted radius stops growing at {:.3}, before the corner ({x}, {y}))",
+                        d.coefficients(),
+                        rd_max
+                    )));
+                }
+            }
+        }
+        Ok(cam)
+    }
+
+    /// Whether the camera has lens distortion.
+    pub fn is_distorted(&self) -> bool {
+        !self.distortion.is_zero()
+    }
+
+    /// Normalized coordinates `K⁻¹ (u, v, 1)` of a pixel.
+    fn normalized(&self, p: &Pixel) -> Point2<f64> {
+        let k_inv = self.k.try_inverse().expect("K was checked non-singular at construction");
+        let n = k_inv * Vector3::new(p.x, p.y, 1.0);
+        Point2::new(n.x / n.z, n.y / n.z)
+    }
+
+    /// The pixel `K (x, y, 1)` of normalized coordinates.
+    fn pixel_of(&self, n: Point2<f64>) -> Pixel {
+        let p = self.k * Vector3::new(n.x, n.y, 1.0);
+        Pixel::new(p.x / p.z, p.y / p.z)
+    }
+
+    /// The ideal pixel of a pixel as given: where the pinhole camera with the
+    /// same K sees the point this camera shows at `p` (solved to double
+    /// precision, [`Distortion::undistort`]). The identity without distortion.
+    pub fn undistort_pixel(&self, p: &Pixel) -> Pixel {
+        if self.distortion.is_zero() {
+            return *p;
+        }
+        self.pixel_of(self.distortion.undistort(self.normalized(p)))
+    }
+
+    /// The pixel as given of an ideal pixel (the inverse of
+    /// [`Self::undistort_pixel`]); `None` beyond the model's limit
+    /// ([`Distortion::max_radius2`]), far outside the image.
+    pub fn distort_pixel(&self, ideal: &Pixel) -> Option<Pixel> {
+        if self.distortion.is_zero() {
+            return Some(*ideal);
+        }
+        let n = self.normalized(ideal);
+        if n.coords.norm_squared() >= self.distortion.max_radius2() {
+            return None;
+        }
+        Some(self.pixel_of(self.distortion.distort(n)))
     }
 
     /// Builds a camera from a Rodrigues vector and a translation.
@@ -98,8 +197,11 @@ impl Camera {
         self.to_camera_frame(x).z
     }
 
-    /// Projects a world point; `None` when it is not in front of the camera.
-    /// The pixel may lie outside the image.
+    /// Projects a world point to its pixel as given (distorted, as OpenCV's
+    /// `projectPoints`); `None` when it is not in front of the camera, or
+    /// beyond the distortion model's limit ([`Distortion::max_radius2`], where
+    /// OpenCV folds far-off points back into the image). The pixel may lie
+    /// outside the image.
     ///
     /// A camera 3 m up looking at a point of the ground, the projection of a
     /// foot and its back-projection onto the ground plane Z = 0 (what the
@@ -135,6 +237,23 @@ impl Camera {
     /// # Ok::<(), mvassoc_geometry::GeometryError>(())
     /// ```
     pub fn project(&self, x: &WorldPoint) -> Option<Pixel> {
+        if self.distortion.is_zero() {
+            return self.project_ideal(x);
+        }
+        let c = self.to_camera_frame(x);
+        if c.z <= 1e-9 {
+            return None;
+        }
+        let n = Point2::new(c.x / c.z, c.y / c.z);
+        if n.coords.norm_squared() >= self.distortion.max_radius2() {
+            return None;
+        }
+        Some(self.pixel_of(self.distortion.distort(n)))
+    }
+
+    /// Projects a world point to its ideal pixel (the pinhole camera with the
+    /// same K, no distortion); `None` when it is not in front of the camera.
+    pub fn project_ideal(&self, x: &WorldPoint) -> Option<Pixel> {
         let c = self.to_camera_frame(x);
         if c.z <= 1e-9 {
             return None;
@@ -147,21 +266,31 @@ impl Camera {
     /// being resized, not cropped).
     pub fn scaled_to(&self, size: ImageSize) -> Camera {
         let s = Resize::new(self.size, size).matrix();
-        Camera { k: s * self.k, r: self.r, t: self.t, size }
+        Camera { k: s * self.k, r: self.r, t: self.t, size, distortion: self.distortion }
     }
 
-    /// The viewing ray of a pixel as a world direction (not normalised).
+    /// The viewing ray of a pixel as given as a world direction (not normalised).
     pub fn ray_direction(&self, p: &Pixel) -> Vector3<f64> {
+        self.ray_direction_ideal(&self.undistort_pixel(p))
+    }
+
+    /// The viewing ray of an ideal pixel as a world direction (not normalised).
+    pub fn ray_direction_ideal(&self, p: &Pixel) -> Vector3<f64> {
         let k_inv = self.k.try_inverse().expect("K was checked non-singular at construction");
         self.r.transpose() * (k_inv * Vector3::new(p.x, p.y, 1.0))
     }
 
-    /// Back-projects a pixel onto the horizontal plane Z = h: the point of the
-    /// plane that projects to `p`, or `None` if the ray meets the plane behind
-    /// the camera or runs parallel to it.
+    /// Back-projects a pixel as given onto the horizontal plane Z = h: the
+    /// point of the plane that projects to `p`, or `None` if the ray meets the
+    /// plane behind the camera or runs parallel to it.
     pub fn back_project_to_plane(&self, p: &Pixel, h: f64) -> Option<WorldPoint> {
+        self.back_project_ideal_to_plane(&self.undistort_pixel(p), h)
+    }
+
+    /// [`Self::back_project_to_plane`] for an ideal pixel.
+    pub fn back_project_ideal_to_plane(&self, p: &Pixel, h: f64) -> Option<WorldPoint> {
         let c = self.centre();
-        let d = self.ray_direction(p);
+        let d = self.ray_direction_ideal(p);
         if d.z.abs() < 1e-12 {
             return None;
         }
@@ -173,7 +302,8 @@ impl Camera {
     }
 
     /// The 3x3 matrix that maps plane coordinates (X, Y, 1) of the plane
-    /// Z = h to pixels: `K [r1 r2 (h r3 + t)]`.
+    /// Z = h to ideal pixels: `K [r1 r2 (h r3 + t)]` (a homography cannot
+    /// model the distortion; see [`Self::undistort_pixel`]).
     pub fn plane_to_image(&self, h: f64) -> Matrix3<f64> {
         let mut m = Matrix3::zeros();
         m.set_column(0, &self.r.column(0));
@@ -262,6 +392,34 @@ mod tests {
         let r = c.project(&WorldPoint::new(50.0, 200.0, 0.0)).unwrap();
         assert!(r.x > p.x);
         assert!((c.centre() - WorldPoint::new(0.0, -300.0, 300.0)).norm() < 1e-9);
+    }
+
+    #[test]
+    fn distorted_cameras_round_trip_and_refuse_a_model_that_folds_in_the_image() {
+        let d = Distortion::new([-0.26, 0.08, 0.0012, -0.0007, -0.01]).unwrap();
+        let c = cam().with_distortion(d).unwrap();
+        for &(x, y, h) in &[(0.0, 0.0, 0.0), (300.0, 800.0, 100.0), (-200.0, 2000.0, 50.0)] {
+            let w = WorldPoint::new(x, y, h);
+            let p = c.project(&w).expect("in front");
+            // The pixel as given moved away from the ideal one; undistorting it
+            // gives the ideal pixel back, and back-projection the world point.
+            let ideal = c.project_ideal(&w).unwrap();
+            assert!((c.undistort_pixel(&p) - ideal).norm() < 1e-9);
+            assert!((c.distort_pixel(&ideal).unwrap() - p).norm() < 1e-9);
+            assert!((c.back_project_to_plane(&p, h).unwrap() - w).norm() < 1e-6);
+        }
+        // Resizing keeps the distortion (it acts on normalized coordinates).
+        let small = c.scaled_to(ImageSize::new(1280, 720));
+        let w = WorldPoint::new(100.0, 900.0, 0.0);
+        let r = Resize::new(c.size, small.size).apply(&c.project(&w).unwrap());
+        assert!((small.project(&w).unwrap() - r).norm() < 1e-9);
+        // The cache key text of a pinhole camera is unchanged; a distorted one differs.
+        assert!(!format!("{:?}", cam()).contains("distortion") && format!("{c:?}").contains("distortion"));
+        // k3 < 0 makes this model's radius stop growing inside a wide image.
+        let k = Matrix3::new(1000.0, 0.0, 962.0, 0.0, 1002.0, 537.0, 0.0, 0.0, 1.0);
+        let wide = Camera::from_rvec(k, Vector3::new(1.9, 0.3, -0.2), Vector3::new(0.0, 0.0, 800.0), ImageSize::new(1920, 1080)).unwrap();
+        let e = wide.with_distortion(Distortion::new([-0.42, 0.2, 0.0, 0.0, -0.045]).unwrap()).unwrap_err();
+        assert!(e.to_string().contains("folds back inside the image"), "{e}");
     }
 
     #[test]

@@ -97,7 +97,7 @@ pub fn plane_homography(a: &Camera, b: &Camera, h: f64) -> Result<Homography, Ge
     // visible, so use the pre-image of a's principal point instead.
     let mut hmg = Homography(m / m.norm());
     let probe = Pixel::new(a.k[(0, 2)], a.k[(1, 2)]);
-    if let Some(w) = a.back_project_to_plane(&probe, h) {
+    if let Some(w) = a.back_project_ideal_to_plane(&probe, h) {
         let q = hmg.0 * Vector3::new(probe.x, probe.y, 1.0);
         let in_front_b = b.depth(&w) > 0.0;
         if (q.z > 0.0) != in_front_b {
@@ -281,6 +281,7 @@ pub fn homography_from_4(src: &[Pixel; 4], dst: &[Pixel; 4]) -> Option<Homograph
 /// The paper's homography (docs/METHOD.md §1.2): every ground-grid point lifted to the
 /// plane Z = h, projected into both cameras (kept only when in front of both
 /// and inside both images), then fitted robustly with `ransac_px` tolerance.
+/// With lens distortion the fit maps ideal pixels (docs/METHOD.md §0.1).
 /// `grid` holds world points; their Z is replaced by `h`.
 pub fn paper_homography(
     a: &Camera,
@@ -293,9 +294,11 @@ pub fn paper_homography(
         .par_iter()
         .filter_map(|g| {
             let w = WorldPoint::new(g.x, g.y, h);
-            let pa = a.project(&w)?;
-            let pb = b.project(&w)?;
-            (a.size.contains(&pa) && b.size.contains(&pb)).then_some((pa, pb))
+            // Fitted on ideal pixels (a homography cannot model distortion),
+            // kept when the pixels as given are inside both images.
+            let (ia, ib) = (a.project_ideal(&w)?, b.project_ideal(&w)?);
+            let visible = |c: &Camera, i: &Pixel| c.distort_pixel(i).is_some_and(|p| c.size.contains(&p));
+            (visible(a, &ia) && visible(b, &ib)).then_some((ia, ib))
         })
         .unzip();
     if src.len() < 4 {

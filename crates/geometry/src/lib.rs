@@ -1,5 +1,5 @@
 //! Camera geometry for mvassoc: pinhole cameras (K, R, t) with explicit image
-//! sizes, projection and back-projection onto horizontal planes, plane-induced
+//! sizes and optional OpenCV lens distortion, projection and back-projection onto horizontal planes, plane-induced
 //! homographies between two views (closed form and the paper's grid + RANSAC
 //! fit), and a general robust `find_homography`.
 //!
@@ -9,11 +9,13 @@
 #![warn(missing_docs)]
 
 mod camera;
+mod distortion;
 mod homography;
 mod perturb;
 mod types;
 
 pub use camera::{rodrigues, rotation_to_rvec, Camera};
+pub use distortion::Distortion;
 pub use homography::{
     find_homography, find_homography_with, fit_homography_weighted, homography_from_4, max_transfer_difference,
     paper_homography, plane_homography, Homography, HomographyFit, RansacOptions,

@@ -77,7 +77,7 @@ pub fn perturb_camera(cam: &Camera, rotation_rad: f64, centre_shift: f64, rng: &
     let dir = random_unit(rng);
     let r = rodrigues(&(axis * rotation_rad)) * cam.r;
     let c = cam.centre().coords + dir * centre_shift;
-    Camera { k: cam.k, r, t: -(r * c), size: cam.size }
+    Camera { k: cam.k, r, t: -(r * c), size: cam.size, distortion: cam.distortion }
 }
 
 /// Every camera of a rig perturbed by `err` (centre shift converted with
