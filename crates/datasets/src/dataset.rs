@@ -1,5 +1,6 @@
 use crate::annotations::{parse_annotations, FrameAnnotations};
-use crate::calibration::{parse_extrinsics, parse_intrinsics};
+use crate::calibration::{parse_extrinsics, read_intrinsics};
+use crate::cameras_json::read_cameras_json;
 use crate::description::{DatasetDescription, DatasetKind};
 use crate::DatasetError;
 use mvassoc_geometry::{Camera, ImageSize};
@@ -79,25 +80,103 @@ impl Dataset {
     /// # Ok::<(), mvassoc_datasets::DatasetError>(())
     /// ```
     pub fn open(root: &Path, kind: Option<DatasetKind>) -> Result<Self, DatasetError> {
+        Self::open_with(root, kind, None)
+    }
+
+    /// [`Self::open`] with the calibration taken from elsewhere
+    /// (`--calibration`, docs/METHOD.md §7.2): a `cameras.json` file (the
+    /// whole rig: cameras, image size, unit, optionally the ground grid), or a
+    /// folder of intrinsic files in WILDTRACK's layout (`intr_NAME.xml|yml`,
+    /// e.g. `calibrations/intrinsic_original`; the extrinsics stay the
+    /// dataset's). Without it the dataset's `calibrations/intrinsic_zero` is
+    /// read, or `calibrations/intrinsic_original` when that is the only one.
+    ///
+    /// A dataset with a `cameras.json` needs no `calibrations/` folder; when it
+    /// has one, the file must have as many cameras as the dataset.
+    pub fn open_with(root: &Path, kind: Option<DatasetKind>, calibration: Option<&Path>) -> Result<Self, DatasetError> {
         if !root.is_dir() {
             return Err(DatasetError::new(root, "dataset folder not found"));
         }
-        let intr_dir = root.join("calibrations/intrinsic_zero");
-        if !intr_dir.is_dir() {
-            return Err(DatasetError::new(&intr_dir, "calibration folder not found"));
-        }
-        let kind = match kind {
-            Some(k) => k,
-            None => DatasetDescription::detect(&intr_dir).ok_or_else(|| {
-                DatasetError::new(
-                    &intr_dir,
-                    "cannot tell the dataset kind (no intr_CVLab1.xml or intr_Camera1.xml); pass --dataset-kind",
-                )
-            })?,
+        let calib_dir = root.join("calibrations");
+        let own_intr = intrinsic_dir(&calib_dir);
+        let detect = |dir: &Path, kind: Option<DatasetKind>| -> Result<DatasetKind, DatasetError> {
+            match kind {
+                Some(k) => Ok(k),
+                None => DatasetDescription::detect(dir).ok_or_else(|| {
+                    DatasetError::new(
+                        dir,
+                        "cannot tell the dataset kind (no intr_CVLab1.xml or intr_Camera1.xml); pass --dataset-kind",
+                    )
+                }),
+            }
         };
-        let mut description = DatasetDescription::of(kind);
-        let rendered = read_synth_metadata(root, &mut description)?;
-        let cameras = load_cameras(&root.join("calibrations"), &description)?;
+        let (description, cameras, rendered) = match calibration {
+            None => {
+                let intr_dir = own_intr.ok_or_else(|| {
+                    DatasetError::new(calib_dir.join("intrinsic_zero"), "calibration folder not found (nor intrinsic_original)")
+                })?;
+                let mut description = DatasetDescription::of(detect(&intr_dir, kind)?);
+                let rendered = read_synth_metadata(root, &mut description)?;
+                let cameras = load_cameras_from(&intr_dir, &calib_dir.join("extrinsic"), &description)?;
+                (description, cameras, rendered)
+            }
+            Some(dir) if dir.is_dir() => {
+                let kind = match (kind, &own_intr) {
+                    (Some(k), _) => k,
+                    (None, Some(own)) if DatasetDescription::detect(dir).is_none() => detect(own, None)?,
+                    _ => detect(dir, None)?,
+                };
+                let mut description = DatasetDescription::of(kind);
+                let rendered = read_synth_metadata(root, &mut description)?;
+                let cameras = load_cameras_from(dir, &calib_dir.join("extrinsic"), &description)?;
+                (description, cameras, rendered)
+            }
+            Some(file) => {
+                let rig = read_cameras_json(file)?;
+                let kind = match (kind, &own_intr) {
+                    (Some(k), _) => k,
+                    (None, Some(own)) => detect(own, None)?,
+                    (None, None) => DatasetKind::Wildtrack,
+                };
+                let mut description = DatasetDescription::of(kind);
+                let rendered = read_synth_metadata(root, &mut description)?;
+                if own_intr.is_some() && rig.cameras.len() != description.num_cameras() {
+                    return Err(DatasetError::new(
+                        file,
+                        format!(
+                            "has {} cameras, but the dataset {} has {} ({kind})",
+                            rig.cameras.len(),
+                            root.display(),
+                            description.num_cameras()
+                        ),
+                    ));
+                }
+                description.camera_names = rig.names.clone();
+                let size = rig.cameras[0].size;
+                if let Some(i) = rig.cameras.iter().position(|c| c.size != size) {
+                    return Err(DatasetError::new(
+                        file,
+                        format!("cameras[{i}].image_size: {} differs from cameras[0]'s {size} (one image size per rig)", rig.cameras[i].size),
+                    ));
+                }
+                description.native_size = size;
+                // The kind's grid is a place on the ground: carried into the file's unit.
+                let f = rig.units_per_cm / description.units_per_cm;
+                description.origin = (description.origin.0 * f, description.origin.1 * f);
+                description.cell *= f;
+                description.units_per_cm = rig.units_per_cm;
+                if let Some(g) = rig.grid {
+                    description.origin = g.origin;
+                    description.cell = g.cell;
+                    description.grid_cols = g.cols;
+                    description.grid_rows = g.rows;
+                }
+                if let Some(c) = rendered.as_ref().and_then(|r| r.iter().find(|&&c| c >= rig.cameras.len())) {
+                    return Err(DatasetError::new(root.join(SYNTH_METADATA_FILE), format!("cameras: {} is not a camera of {}", c + 1, file.display())));
+                }
+                (description, rig.cameras, rendered)
+            }
+        };
 
         let ann_dir = root.join("annotations_positions");
         let annotated = list_frames(&ann_dir, &["json"])?;
@@ -248,25 +327,46 @@ fn read_synth_metadata(root: &Path, description: &mut DatasetDescription) -> Res
     Ok(Some(out))
 }
 
+/// The intrinsic folder of a `calibrations` folder: `intrinsic_zero` (for the
+/// undistorted images WILDTRACK's `Image_subsets` hold) when it exists, else
+/// `intrinsic_original` (with distortion: the images are then the original,
+/// distorted ones).
+pub fn intrinsic_dir(calib_dir: &Path) -> Option<PathBuf> {
+    ["intrinsic_zero", "intrinsic_original"].into_iter().map(|d| calib_dir.join(d)).find(|d| d.is_dir())
+}
+
+/// A calibration file `PREFIX_NAME.xml` (or `.yml`, `.yaml`) in `dir`.
+fn calibration_file(dir: &Path, prefix: &str, name: &str) -> Option<PathBuf> {
+    ["xml", "yml", "yaml"].into_iter().map(|e| dir.join(format!("{prefix}_{name}.{e}"))).find(|p| p.is_file())
+}
+
 /// Reads the cameras of a dataset from its `calibrations` folder
-/// (`intrinsic_zero/intr_NAME.xml` and `extrinsic/extr_NAME.xml` for every
-/// camera of the description), at the description's native size.
+/// (`intrinsic_zero/intr_NAME.xml`, or `intrinsic_original/` when there is no
+/// `intrinsic_zero`, and `extrinsic/extr_NAME.xml` for every camera of the
+/// description), at the description's native size.
 pub fn load_cameras(calib_dir: &Path, description: &DatasetDescription) -> Result<Vec<Camera>, DatasetError> {
+    let intr = intrinsic_dir(calib_dir).unwrap_or_else(|| calib_dir.join("intrinsic_zero"));
+    load_cameras_from(&intr, &calib_dir.join("extrinsic"), description)
+}
+
+/// Reads the cameras from an intrinsic and an extrinsic folder
+/// (`intr_NAME` and `extr_NAME`, FileStorage `.xml`, `.yml` or `.yaml`), with
+/// the distortion the intrinsic files give, at the description's native size.
+pub fn load_cameras_from(intr_dir: &Path, extr_dir: &Path, description: &DatasetDescription) -> Result<Vec<Camera>, DatasetError> {
     let mut cameras = Vec::new();
     for name in &description.camera_names {
-        let ip = calib_dir.join(format!("intrinsic_zero/intr_{name}.xml"));
-        let ep = calib_dir.join(format!("extrinsic/extr_{name}.xml"));
-        for p in [&ip, &ep] {
-            if !p.is_file() {
-                return Err(DatasetError::new(
-                    p,
-                    format!("calibration of camera {name} (C{}) is missing", cameras.len() + 1),
-                ));
-            }
-        }
-        let k = parse_intrinsics(&ip)?;
+        let n = cameras.len() + 1;
+        let find = |dir: &Path, prefix: &str| {
+            calibration_file(dir, prefix, name).ok_or_else(|| {
+                DatasetError::new(dir.join(format!("{prefix}_{name}.xml")), format!("calibration of camera {name} (C{n}) is missing"))
+            })
+        };
+        let ip = find(intr_dir, "intr")?;
+        let ep = find(extr_dir, "extr")?;
+        let intr = read_intrinsics(&ip)?;
         let (r, t) = parse_extrinsics(&ep)?;
-        let cam = Camera::from_rvec(k, r, t, description.native_size).map_err(|e| DatasetError::new(&ep, e.to_string()))?;
+        let cam = Camera::from_rvec(intr.k, r, t, description.native_size).map_err(|e| DatasetError::new(&ep, e.to_string()))?;
+        let cam = cam.with_distortion(intr.distortion).map_err(|e| DatasetError::new(&ip, e.to_string()))?;
         cameras.push(cam);
     }
     Ok(cameras)
@@ -360,5 +460,91 @@ mod synth_metadata_tests {
         let e = Dataset::open(t.path(), None).unwrap_err().to_string();
         assert!(e.contains(SYNTH_METADATA_FILE) && e.contains(r#""\nNaNx720""#), "{e}");
         assert!(!e.contains('\n'), "one line: {e}");
+    }
+}
+
+#[cfg(test)]
+mod calibration_choice_tests {
+    use super::*;
+    use crate::cameras_json::write_cameras_json;
+
+    /// The mini fixture's calibrations and two annotated frames, without images.
+    fn mini(dir: &Path) {
+        let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/wildtrack-mini");
+        for sub in ["calibrations/intrinsic_zero", "calibrations/extrinsic"] {
+            std::fs::create_dir_all(dir.join(sub)).unwrap();
+            for e in std::fs::read_dir(fixture.join(sub)).unwrap() {
+                let e = e.unwrap();
+                std::fs::copy(e.path(), dir.join(sub).join(e.file_name())).unwrap();
+            }
+        }
+        std::fs::create_dir_all(dir.join("annotations_positions")).unwrap();
+        std::fs::write(dir.join("annotations_positions/00000000.json"), "[]").unwrap();
+    }
+
+    const DIST: &str = "-0.26 0.08 0.0012 -0.0007 -0.01";
+
+    /// Turns the intrinsic files of `from` into distorted ones in `to`.
+    fn distorted_copy(from: &Path, to: &Path) {
+        std::fs::create_dir_all(to).unwrap();
+        for e in std::fs::read_dir(from).unwrap() {
+            let e = e.unwrap();
+            let text = std::fs::read_to_string(e.path()).unwrap();
+            let i = text.rfind("<data>").unwrap();
+            let j = text.rfind("</data>").unwrap();
+            let out = format!("{}<data>{DIST}{}", &text[..i], &text[j..]);
+            std::fs::write(to.join(e.file_name()), out).unwrap();
+        }
+    }
+
+    #[test]
+    fn intrinsic_original_is_read_when_it_is_the_only_one_or_chosen() {
+        let t = tempfile::tempdir().unwrap();
+        mini(t.path());
+        let zero = t.path().join("calibrations/intrinsic_zero");
+        let original = t.path().join("calibrations/intrinsic_original");
+        distorted_copy(&zero, &original);
+        // Both present: intrinsic_zero (the undistorted Image_subsets) wins.
+        let ds = Dataset::open(t.path(), None).unwrap();
+        assert!(ds.cameras.iter().all(|c| !c.is_distorted()));
+        // Chosen with --calibration DIR.
+        let ds = Dataset::open_with(t.path(), None, Some(&original)).unwrap();
+        assert!(ds.cameras.iter().all(|c| c.distortion.coefficients() == [-0.26, 0.08, 0.0012, -0.0007, -0.01]));
+        // The only one.
+        std::fs::remove_dir_all(&zero).unwrap();
+        let ds = Dataset::open(t.path(), None).unwrap();
+        assert_eq!(ds.description.kind, DatasetKind::Wildtrack);
+        assert!(ds.cameras.iter().all(|c| c.is_distorted()));
+        // Neither.
+        std::fs::remove_dir_all(&original).unwrap();
+        let e = Dataset::open(t.path(), None).unwrap_err().to_string();
+        assert!(e.contains("intrinsic_zero: calibration folder not found"), "{e}");
+    }
+
+    #[test]
+    fn cameras_json_replaces_the_calibration() {
+        let t = tempfile::tempdir().unwrap();
+        mini(t.path());
+        let own = Dataset::open(t.path(), None).unwrap();
+        let names: Vec<String> = (1..=7).map(|i| format!("cam{i}")).collect();
+        let d = mvassoc_geometry::Distortion::new([-0.2, 0.05, 0.0, 0.0, 0.0]).unwrap();
+        let cams: Vec<Camera> = own.cameras.iter().map(|c| c.clone().with_distortion(d).unwrap()).collect();
+        let json = t.path().join("cameras.json");
+        write_cameras_json(&json, "m", &names, &cams, None).unwrap();
+        let ds = Dataset::open_with(t.path(), None, Some(&json)).unwrap();
+        assert_eq!(ds.cameras.len(), 7);
+        assert!(ds.cameras.iter().all(|c| c.distortion == d));
+        // The unit is the file's; the WILDTRACK grid is carried into metres.
+        assert_eq!(ds.description.units_per_cm, 0.01);
+        assert!((ds.description.cell - 0.025).abs() < 1e-15 && (ds.description.origin.0 + 3.0).abs() < 1e-12);
+        // Too few cameras for the dataset: one line naming the file.
+        write_cameras_json(&json, "cm", &names[..6], &cams[..6], None).unwrap();
+        let e = Dataset::open_with(t.path(), None, Some(&json)).unwrap_err().to_string();
+        assert!(e.contains("cameras.json: has 6 cameras, but the dataset") && e.contains("has 7 (wildtrack)"), "{e}");
+        // Without calibrations/ at all, the file alone defines the rig.
+        std::fs::remove_dir_all(t.path().join("calibrations")).unwrap();
+        let ds = Dataset::open_with(t.path(), None, Some(&json)).unwrap();
+        assert_eq!((ds.cameras.len(), ds.description.camera_names[5].as_str()), (6, "cam6"));
+        assert!(Dataset::open(t.path(), None).is_err());
     }
 }

@@ -1,5 +1,5 @@
 //! Datasets in the WILDTRACK layout: calibrations (both XML styles of the
-//! family), per-frame person annotations, frame discovery, and the ground
+//! family, FileStorage YAML, lens distortion, `cameras.json`), per-frame person annotations, frame discovery, and the ground
 //! grid of each dataset kind (WILDTRACK, MultiviewX).
 //!
 //! Camera indices are 0-based here ([`CameraIndex`]); the CLI speaks the
@@ -9,16 +9,21 @@
 
 mod annotations;
 mod calibration;
+pub mod cameras_json;
 mod dataset;
 mod description;
 mod detections;
 mod error;
+pub mod filestorage;
 pub mod io;
 pub mod scene;
 
 pub use annotations::{parse_annotations, write_annotations, FrameAnnotations, Person};
-pub use calibration::{parse_extrinsics, parse_intrinsics, write_extrinsics, write_intrinsics};
-pub use dataset::{load_cameras, load_rgb, CameraIndex, Dataset, FrameId};
+pub use calibration::{
+    distortion_from_opencv, parse_extrinsics, parse_intrinsics, read_intrinsics, write_extrinsics, write_intrinsics, Intrinsics,
+};
+pub use cameras_json::{read_cameras_json, write_cameras_json, GroundGrid, RigCalibration};
+pub use dataset::{intrinsic_dir, load_cameras, load_cameras_from, load_rgb, CameraIndex, Dataset, FrameId};
 pub use description::{DatasetDescription, DatasetKind};
 pub use detections::{parse_mot, Detection, Detections};
 pub use error::DatasetError;
