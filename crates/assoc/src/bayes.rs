@@ -53,6 +53,32 @@ impl BoxedMatches {
     /// plane homography `h_ab` of docs/METHOD.md §1.2 (a → b), which gives the
     /// distance of §1.6. Panics with `u16::MAX` boxes or more on a side.
     pub fn new(corrs: &[Correspondence], boxes_a: &[PixelBox], boxes_b: &[PixelBox], h_ab: &Homography) -> Self {
+        Self::build(corrs, boxes_a, boxes_b, h_ab, None)
+    }
+
+    /// [`Self::new`] for cameras that may have lens distortion: boxes and
+    /// correspondences are in the images as given, `h_ab` maps ideal pixels,
+    /// so the distance of §1.6 is taken between the undistorted end points
+    /// (docs/METHOD.md §0.1). Identical to [`Self::new`] without distortion.
+    pub fn for_cameras(
+        corrs: &[Correspondence],
+        boxes_a: &[PixelBox],
+        boxes_b: &[PixelBox],
+        h_ab: &Homography,
+        cam_a: &mvassoc_geometry::Camera,
+        cam_b: &mvassoc_geometry::Camera,
+    ) -> Self {
+        let cams = (cam_a.is_distorted() || cam_b.is_distorted()).then_some((cam_a, cam_b));
+        Self::build(corrs, boxes_a, boxes_b, h_ab, cams)
+    }
+
+    fn build(
+        corrs: &[Correspondence],
+        boxes_a: &[PixelBox],
+        boxes_b: &[PixelBox],
+        h_ab: &Homography,
+        cams: Option<(&mvassoc_geometry::Camera, &mvassoc_geometry::Camera)>,
+    ) -> Self {
         assert!(boxes_a.len() < NONE as usize && boxes_b.len() < NONE as usize, "too many boxes");
         let mut m = BoxedMatches { n_a: boxes_a.len(), n_b: boxes_b.len(), ..Default::default() };
         for c in corrs {
@@ -65,8 +91,13 @@ impl BoxedMatches {
             if ia == NONE && jb == NONE {
                 continue;
             }
-            let d2 = match h_ab.apply(&Pixel::new(c.pa[0] as f64, c.pa[1] as f64)) {
-                Some(q) => ((q.x - c.pb[0] as f64).powi(2) + (q.y - c.pb[1] as f64).powi(2)) as f32,
+            let (pa, pb) = (Pixel::new(c.pa[0] as f64, c.pa[1] as f64), Pixel::new(c.pb[0] as f64, c.pb[1] as f64));
+            let (pa, pb) = match cams {
+                Some((ca, cb)) => (ca.undistort_pixel(&pa), cb.undistort_pixel(&pb)),
+                None => (pa, pb),
+            };
+            let d2 = match h_ab.apply(&pa) {
+                Some(q) => ((q.x - pb.x).powi(2) + (q.y - pb.y).powi(2)) as f32,
                 None => f32::INFINITY,
             };
             m.box_a.push(ia);

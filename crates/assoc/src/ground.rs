@@ -75,6 +75,8 @@ impl GroundModel {
 
 /// The foot points of one view's boxes at working resolution, with what the
 /// uncertainty needs: the person's image height and the view's focal length.
+/// The points are ideal (undistorted) pixels, as the homographies take them:
+/// build them with [`Feet::seen_by`] from boxes in the images as given.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Feet {
     /// Bottom-centre of each box.
@@ -93,6 +95,19 @@ impl Feet {
             heights: boxes.iter().map(|b| (b.ymax - b.ymin).max(1.0)).collect(),
             focal,
         }
+    }
+    /// The feet of `boxes` (pixels as given) seen by `cam`, in ideal pixels
+    /// (undistorted, docs/METHOD.md §0.1: the ground homographies map ideal
+    /// pixels), with the camera's focal length. Equal to [`Feet::of`] for a
+    /// camera without distortion.
+    pub fn seen_by(cam: &mvassoc_geometry::Camera, boxes: &[PixelBox]) -> Self {
+        let mut feet = Self::of(boxes, 0.5 * (cam.k[(0, 0)] + cam.k[(1, 1)]));
+        if cam.is_distorted() {
+            for p in &mut feet.points {
+                *p = cam.undistort_pixel(p);
+            }
+        }
+        feet
     }
     /// Number of feet.
     pub fn len(&self) -> usize {

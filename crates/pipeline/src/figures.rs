@@ -232,12 +232,27 @@ pub fn association_figure(va: &RgbImage, vb: &RgbImage, pf: &PairFrame, pairs: &
 }
 
 /// View a warped onto view b by `h_ba` (b -> a), blended 50/50 over view b
-/// inside b's overlap mask; outside it, view b dimmed.
-pub fn warp_blend(va: &RgbImage, vb: &RgbImage, h_ba: &Homography, mask_b: &Mask) -> RgbImage {
+/// inside b's overlap mask; outside it, view b dimmed. The images are as given
+/// and `h_ba` maps ideal pixels: a pixel of b is undistorted by `cam_b`, carried
+/// to a, and distorted by `cam_a` before sampling (docs/METHOD.md §0.1).
+pub fn warp_blend(
+    va: &RgbImage,
+    vb: &RgbImage,
+    cam_a: &mvassoc_geometry::Camera,
+    cam_b: &mvassoc_geometry::Camera,
+    h_ba: &Homography,
+    mask_b: &Mask,
+) -> RgbImage {
     let mut out = vb.clone();
     for (x, y, px) in out.enumerate_pixels_mut() {
         let inside = x < mask_b.width && y < mask_b.height && mask_b.get(x, y);
-        let warped = if inside { h_ba.apply(&Pixel::new(x as f64, y as f64)).and_then(|p| sample(va, p.x, p.y)) } else { None };
+        let warped = if inside {
+            h_ba.apply(&cam_b.undistort_pixel(&Pixel::new(x as f64, y as f64)))
+                .and_then(|p| cam_a.distort_pixel(&p))
+                .and_then(|p| sample(va, p.x, p.y))
+        } else {
+            None
+        };
         match warped {
             Some(w) => {
                 for c in 0..3 {
@@ -287,7 +302,7 @@ pub fn draw_pair_frame(
     let assoc = dir.join(format!("assoc_{tag}.png"));
     let warp = dir.join(format!("warp_{tag}.png"));
     save_png(&assoc, &half(&association_figure(&va.rgb, &vb.rgb, &prep.frames[t], &pairs)))?;
-    save_png(&warp, &half(&warp_blend(&va.rgb, &vb.rgb, &geom.h_ba, &geom.mask_b)))?;
+    save_png(&warp, &half(&warp_blend(&va.rgb, &vb.rgb, &geom.cam_a, &geom.cam_b, &geom.h_ba, &geom.mask_b)))?;
     Ok([assoc, warp])
 }
 

@@ -207,7 +207,7 @@ impl PreparedPair {
             .iter()
             .enumerate()
             .map(|(t, pf)| match correspondences {
-                Some(c) => BoxedMatches::new(&c[t], &pf.boxes_a, &pf.boxes_b, &geom.h_ab),
+                Some(c) => BoxedMatches::for_cameras(&c[t], &pf.boxes_a, &pf.boxes_b, &geom.h_ab, &geom.cam_a, &geom.cam_b),
                 None => BoxedMatches { n_a: pf.boxes_a.len(), n_b: pf.boxes_b.len(), ..Default::default() },
             })
             .collect();
@@ -230,13 +230,12 @@ impl PreparedPair {
                 d
             })
             .collect();
-        let focal = |c: &mvassoc_geometry::Camera| 0.5 * (c.k[(0, 0)] + c.k[(1, 1)]);
+        // Boxes stay in the images as given (scoring, tracklets, box
+        // membership); the feet the homographies carry are ideal pixels
+        // (docs/METHOD.md §0.1), as foot_points' back-projection undistorts.
         let feet: Vec<FrameFeet> = frames
             .iter()
-            .map(|pf| FrameFeet {
-                a: Feet::of(&pf.boxes_a, focal(&geom.cam_a)),
-                b: Feet::of(&pf.boxes_b, focal(&geom.cam_b)),
-            })
+            .map(|pf| FrameFeet { a: Feet::seen_by(&geom.cam_a, &pf.boxes_a), b: Feet::seen_by(&geom.cam_b, &pf.boxes_b) })
             .collect();
         let h0 = plane_homography(&geom.cam_a, &geom.cam_b, 0.0)
             .map_err(|e| anyhow::anyhow!("pair ({}): the ground plane homography: {e}", geom.label()))?;

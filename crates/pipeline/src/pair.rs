@@ -48,19 +48,22 @@ impl PairGeometry {
 /// `to`. A homography alone cannot tell a plane point in front of the second
 /// camera from one behind it (both land at finite pixels), so a pixel also
 /// needs its ray to meet the plane in front of `from` and the plane point to
-/// be in front of `to`.
+/// be in front of `to`. With lens distortion the mask is over the pixels of
+/// the images as given (the matcher's), `h` maps ideal pixels (docs/METHOD.md §0.1).
 pub fn overlap_mask(from: &Camera, to: &Camera, h: &Homography, plane_height: f64) -> Mask {
     let (w, hgt) = (from.size.width, from.size.height);
     let data: Vec<bool> = (0..hgt)
         .into_par_iter()
         .flat_map_iter(|y| {
             (0..w).map(move |x| {
-                let p = Pixel::new(x as f64, y as f64);
-                let Some(world) = from.back_project_to_plane(&p, plane_height) else { return false };
+                // The pixel as given, its ideal pixel (what H maps), and H's
+                // image back in b's image as given.
+                let p = from.undistort_pixel(&Pixel::new(x as f64, y as f64));
+                let Some(world) = from.back_project_ideal_to_plane(&p, plane_height) else { return false };
                 if to.depth(&world) <= 0.0 {
                     return false;
                 }
-                h.apply(&p).is_some_and(|q| to.size.contains(&q))
+                h.apply(&p).and_then(|q| to.distort_pixel(&q)).is_some_and(|q| to.size.contains(&q))
             })
         })
         .collect();
