@@ -69,7 +69,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         }
     };
     let run = RunArgs {
-        dataset: DatasetArgs { dataset, dataset_kind: None },
+        dataset: DatasetArgs { dataset, dataset_kind: None, calibration: None },
         pairs: PairsArg::Paper,
         frames: Some(format!("first:{}", args.frames)),
         size: args.size,

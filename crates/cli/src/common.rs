@@ -14,6 +14,15 @@ pub struct DatasetArgs {
     /// Dataset family; detected from the calibration file names when omitted.
     #[arg(long, value_name = "KIND", value_parser = parse_kind)]
     pub dataset_kind: Option<DatasetKind>,
+    /// Calibration to use instead of the dataset's: a cameras.json file (per
+    /// camera K, distortion, rvec or R, t, image size; the unit; see
+    /// docs/METHOD.md §7.2.1), or a folder of intrinsic files in WILDTRACK's
+    /// layout such as DIR/calibrations/intrinsic_original (lens distortion;
+    /// the images are then the original, distorted ones). Default: the
+    /// dataset's calibrations/intrinsic_zero (else intrinsic_original) and
+    /// calibrations/extrinsic.
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<PathBuf>,
 }
 
 fn parse_kind(s: &str) -> Result<DatasetKind, String> {
@@ -22,7 +31,12 @@ fn parse_kind(s: &str) -> Result<DatasetKind, String> {
 
 impl DatasetArgs {
     pub fn open(&self) -> Result<Dataset> {
-        Ok(Dataset::open(&self.dataset, self.dataset_kind)?)
+        if let Some(c) = &self.calibration {
+            if !c.exists() {
+                bail!("{}: --calibration file not found", c.display());
+            }
+        }
+        Ok(Dataset::open_with(&self.dataset, self.dataset_kind, self.calibration.as_deref())?)
     }
 }
 
