@@ -194,9 +194,11 @@ impl BayesArgs {
 pub struct RunArgs {
     #[command(flatten)]
     pub dataset: DatasetArgs,
-    /// Camera pairs: `paper` (the paper's eight), `all`, or a list like 1-4,1-6.
-    #[arg(long, default_value = "paper", value_name = "PAIRS")]
-    pub pairs: PairsArg,
+    /// Camera pairs: `paper` (the paper's eight), `all`, or a list like
+    /// 1-4,1-6. Default: `paper`; for `associate`, every pair of its cameras
+    /// whose views overlap on the ground.
+    #[arg(long, value_name = "PAIRS")]
+    pub pairs: Option<PairsArg>,
     /// Frames: `A-B` (ids A to B inclusive), `0,5,10`, or `first:N`. All when omitted.
     #[arg(long, value_name = "RANGE")]
     pub frames: Option<String>,
@@ -244,8 +246,19 @@ impl RunArgs {
         needs_matches: bool,
         matcher: Option<&dyn mvassoc_matchers::Matcher>,
     ) -> Result<Prepared> {
+        let pairs = self.pairs.clone().unwrap_or(PairsArg::Paper).resolve(ds.num_cameras())?;
+        self.prepare_pairs(ds, pairs, needs_matches, matcher)
+    }
+
+    /// [`Self::prepare_on`] over the given pairs instead of `--pairs`.
+    pub fn prepare_pairs(
+        &self,
+        ds: &mvassoc_datasets::Dataset,
+        pairs: Vec<(mvassoc_datasets::CameraIndex, mvassoc_datasets::CameraIndex)>,
+        needs_matches: bool,
+        matcher: Option<&dyn mvassoc_matchers::Matcher>,
+    ) -> Result<Prepared> {
         anyhow::ensure!(self.plane_height_cm.is_finite(), "--plane-height-cm {} is not a number", self.plane_height_cm);
-        let pairs = self.pairs.resolve(ds.num_cameras())?;
         let frames = match &self.frames {
             Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
             None => ds.frames.clone(),

@@ -70,7 +70,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     };
     let run = RunArgs {
         dataset: DatasetArgs { dataset, dataset_kind: None, calibration: None },
-        pairs: PairsArg::Paper,
+        pairs: Some(PairsArg::Paper),
         frames: Some(format!("first:{}", args.frames)),
         size: args.size,
         plane_height_cm: 100.0,

@@ -3,6 +3,7 @@
 //! progress and output files live here, the methods in the libraries.
 
 mod args;
+mod cmd_associate;
 mod cmd_demo;
 mod cmd_eval;
 mod cmd_geometry;
@@ -54,6 +55,10 @@ enum Command {
     /// calibration at several levels and seeds, evaluate geometric (with and
     /// without refinement), M5 and fused, write the worst and mean F1 and a plot.
     Robustness(cmd_robustness::RobustnessArgs),
+    /// All cameras at once: one identity per person across the views of each
+    /// frame (consistent around every cycle of cameras), kept over time;
+    /// identities.json, MOT files, ground tracks, metrics and figures.
+    Associate(cmd_associate::AssociateArgs),
     /// Correspondences between two images with a learned matcher (XFeat or LoFTR), as JSON.
     Match(cmd_match::MatchArgs),
     /// Pretrained weights: `models fetch xfeat` downloads them and prints the path.
@@ -81,6 +86,7 @@ fn main() -> ExitCode {
         Command::Sweep(a) => cmd_sweep::run(a),
         Command::Robustness(a) => cmd_robustness::run(a),
         Command::Synth(a) => cmd_synth::run(a),
+        Command::Associate(a) => cmd_associate::run(a),
         Command::Match(a) => cmd_match::run(a),
         Command::Models(a) => cmd_models::run(a),
     };

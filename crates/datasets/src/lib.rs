@@ -15,6 +15,7 @@ mod description;
 mod detections;
 mod error;
 pub mod filestorage;
+pub mod identities;
 pub mod io;
 pub mod scene;
 

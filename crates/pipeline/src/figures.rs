@@ -19,7 +19,7 @@ static FONT: Once = Once::new();
 
 /// plotters draws text with ab_glyph from a registered font; DejaVu Sans is
 /// embedded (the `dejavu` crate) so figures need no system fonts.
-fn register_font() {
+pub(crate) fn register_font() {
     FONT.call_once(|| {
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
     });
@@ -177,7 +177,7 @@ fn label(pos: f64, values: &[f64]) -> String {
 }
 
 /// Distinct colours for predicted identities.
-const PALETTE: [[u8; 3]; 10] = [
+pub(crate) const PALETTE: [[u8; 3]; 10] = [
     [31, 119, 180],
     [255, 127, 14],
     [148, 103, 189],
@@ -190,7 +190,7 @@ const PALETTE: [[u8; 3]; 10] = [
     [255, 99, 71],
 ];
 
-fn thick_rect(img: &mut RgbImage, b: &mvassoc_geometry::PixelBox, colour: Rgb<u8>, dx: i32) {
+pub(crate) fn thick_rect(img: &mut RgbImage, b: &mvassoc_geometry::PixelBox, colour: Rgb<u8>, dx: i32) {
     for k in 0..3 {
         let x0 = b.xmin.round() as i32 - k + dx;
         let y0 = b.ymin.round() as i32 - k;

@@ -8,6 +8,8 @@
 //! [`pair`] (homography, masks) -> [`matching`] (cached correspondences) ->
 //! [`method`] (affinity, assignment, metrics) -> [`sweep`] / [`figures`].
 
+pub mod associate;
+pub mod associate_figures;
 pub mod cache;
 pub mod figures;
 pub mod matching;

@@ -363,7 +363,9 @@ impl PreparedPair {
         (a, Some(masses.w))
     }
 
-    fn is_robust(&self, method: Method, cfg: &Config) -> bool {
+    /// Whether `method` uses the robust ground model's scores (fused, and
+    /// geometric with the robust ground model).
+    pub fn is_robust(&self, method: Method, cfg: &Config) -> bool {
         method == Method::Fused || (method == Method::Geometric && cfg.ground_kind == GroundKind::Robust)
     }
 
@@ -387,7 +389,7 @@ impl PreparedPair {
     }
 
     /// [`Self::associate`] with the fused method's evidence weight given.
-    fn associate_with(&self, t: usize, method: Method, cfg: &Config, lambda: Option<f64>) -> Vec<(usize, usize)> {
+    pub fn associate_with(&self, t: usize, method: Method, cfg: &Config, lambda: Option<f64>) -> Vec<(usize, usize)> {
         if self.is_robust(method, cfg) {
             let s = self.scores(t, lambda.map(|l| (l, cfg)));
             let (na, nb) = (s.rows(), s.cols());

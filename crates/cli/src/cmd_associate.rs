@@ -1,0 +1,185 @@
+//! `mvassoc associate`: one identity per person across every camera and over
+//! time (docs/METHOD.md §9), with identities.json, MOTChallenge files per
+//! camera, ground.csv, metrics.json / metrics.md, a bird's-eye map and
+//! mosaics of the views.
+
+use crate::args::{BayesArgs, MethodArg, RunArgs};
+use crate::common::{camera, write_output};
+use anyhow::{Context, Result};
+use mvassoc_assoc::global_tracking::TrackerOptions;
+use mvassoc_datasets::{CameraIndex, Dataset, Detections};
+use mvassoc_pipeline::associate::{associate, ground_csv, metrics_markdown, overlapping_pairs, AssociateOptions, Association};
+use mvassoc_pipeline::method::{Config, Method};
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+/// Associates the boxes of all cameras at once.
+///
+/// Per frame, every box of every camera goes to exactly one person, with at
+/// most one box per camera, by clustering the pairwise scores of all
+/// overlapping camera pairs (so the answer is consistent around every cycle
+/// of cameras); persons are then tracked on the ground plane so each keeps
+/// one id from frame to frame. Writes to --out: identities.json, mot/C1.txt
+/// ... (MOTChallenge, the global ids), ground.csv (frame, id, X, Y), metrics.json
+/// and metrics.md (pooled F1 over all pairs, IPAA, cycle consistency, IDF1
+/// and ID switches, each pair solved alone beside), map.png and mosaic_<frame>.png.
+#[derive(clap::Args, Debug)]
+pub struct AssociateArgs {
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Cameras to associate (1-based, e.g. 1,2,4); all when omitted. The
+    /// evidence comes from every pair of them whose views overlap on the
+    /// ground, or from --pairs when given.
+    #[arg(long, value_name = "LIST")]
+    pub cameras: Option<String>,
+    /// The pairwise method whose scores are combined (`fused` needs the
+    /// images and a matcher; `geometric` only the calibration).
+    #[arg(long, value_enum, default_value_t = MethodArg::Fused)]
+    pub method: MethodArg,
+    /// Confidence threshold theta of the correspondence-based methods.
+    #[arg(long, default_value_t = 0.0)]
+    pub theta: f64,
+    /// Distance coefficient sigma (working pixels) of the correspondence-based methods.
+    #[arg(long, default_value_t = 10.0)]
+    pub sigma: f64,
+    #[command(flatten)]
+    pub bayes: BayesArgs,
+    /// Tracking: gate around a person's predicted ground position, centimetres.
+    #[arg(long, default_value_t = 75.0, value_name = "CM", allow_hyphen_values = true)]
+    pub track_gate_cm: f64,
+    /// Tracking: how far a person may walk per frame of the run, centimetres.
+    #[arg(long, default_value_t = 100.0, value_name = "CM", allow_hyphen_values = true)]
+    pub track_speed_cm: f64,
+    /// Tracking: frames a person may be unseen and keep its id.
+    #[arg(long, default_value_t = 10, value_name = "FRAMES")]
+    pub track_window: usize,
+    /// Frames to draw as mosaics of the views (ids, e.g. 0,50); the first
+    /// frame when omitted, none with `none`.
+    #[arg(long, value_name = "FRAMES")]
+    pub mosaic: Option<String>,
+    /// Output folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Print metrics.json to standard output (instead of metrics.md).
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl AssociateArgs {
+    fn config(&self) -> Config {
+        Config { theta: self.theta, sigma: self.sigma, ..self.bayes.config(&self.run) }
+    }
+}
+
+/// The cameras of `--cameras` (all when omitted), checked against the dataset.
+fn cameras(spec: Option<&str>, ds: &Dataset) -> Result<Vec<CameraIndex>> {
+    let n = ds.num_cameras();
+    let Some(spec) = spec else { return Ok((0..n).map(CameraIndex).collect()) };
+    let mut v = spec
+        .split(',')
+        .map(|x| {
+            let k: usize = x.trim().parse().map_err(|_| anyhow::anyhow!("--cameras '{spec}': '{x}' is not a camera number"))?;
+            camera(k, n)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    v.sort();
+    v.dedup();
+    anyhow::ensure!(v.len() >= 2, "--cameras '{spec}': associating needs at least two cameras");
+    Ok(v)
+}
+
+pub fn run(args: &AssociateArgs) -> Result<()> {
+    let cfg = args.config();
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    for (name, v) in [("--track-gate-cm", args.track_gate_cm), ("--track-speed-cm", args.track_speed_cm)] {
+        anyhow::ensure!(v.is_finite() && v > 0.0, "{name} {v} must be a positive number");
+    }
+    let method = Method::from(args.method);
+    let ds = args.run.dataset.open()?;
+    let cams = cameras(args.cameras.as_deref(), &ds)?;
+    let pairs = match &args.run.pairs {
+        Some(p) => {
+            let v = p.resolve(ds.num_cameras())?;
+            if let Some(&(a, b)) = v.iter().find(|(a, b)| !cams.contains(a) || !cams.contains(b)) {
+                anyhow::bail!("--pairs: pair {},{} is not a pair of the cameras associated (--cameras)", a.one_based(), b.one_based());
+            }
+            v
+        }
+        None => overlapping_pairs(&ds, &cams),
+    };
+    anyhow::ensure!(!pairs.is_empty(), "no two of the cameras {:?} see a common part of the ground", cams.iter().map(|c| c.one_based()).collect::<Vec<_>>());
+    eprintln!("associating cameras {} over {} overlapping pairs", cams.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(" "), pairs.len());
+    let prepared = args.run.prepare_pairs(&ds, pairs, method.needs_matches(), None)?;
+    let opts = AssociateOptions {
+        method,
+        cfg,
+        tracker: TrackerOptions {
+            gate: ds.description.cm(args.track_gate_cm),
+            speed: ds.description.cm(args.track_speed_cm),
+            window: args.track_window,
+        },
+    };
+    let bar = crate::progress::bar(0, "associating");
+    bar.set_message("all cameras");
+    let result = associate(&ds, &prepared, &cams, &opts)?;
+    bar.finish_and_clear();
+    write_outputs(args, &ds, &prepared, &cams, &result)
+}
+
+fn write_outputs(args: &AssociateArgs, ds: &Dataset, prepared: &mvassoc_pipeline::run::Prepared, cams: &[CameraIndex], r: &Association) -> Result<()> {
+    let out = &args.out;
+    r.identities.write(&out.join("identities.json")).context("writing identities")?;
+    // MOTChallenge confidences: the detector's, or 1 for annotation boxes.
+    let conf = confidences(args, ds, prepared, cams, r)?;
+    r.identities
+        .write_mot(&out.join("mot"), |c, f, id| conf.get(&(c, f, id)).copied().unwrap_or(1.0))
+        .context("writing mot/")?;
+    write_output(&out.join("ground.csv"), &ground_csv(&r.identities))?;
+    let json = serde_json::to_string_pretty(&r.metrics)?;
+    let md = metrics_markdown(&r.metrics);
+    write_output(&out.join("metrics.json"), &json)?;
+    write_output(&out.join("metrics.md"), &md)?;
+    mvassoc_pipeline::associate_figures::map(&out.join("map.png"), ds, cams, &r.identities)?;
+    let wanted = match args.mosaic.as_deref() {
+        Some("none") => Vec::new(),
+        Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
+        None => prepared.annotations.first().map(|a| vec![a.frame]).unwrap_or_default(),
+    };
+    for f in wanted {
+        let Some(frame) = r.identities.frames.iter().find(|x| x.frame == f.0) else {
+            anyhow::bail!("--mosaic: frame {} is not among the associated frames", f.0)
+        };
+        let img = mvassoc_pipeline::associate_figures::mosaic(ds, cams, frame)?;
+        mvassoc_pipeline::figures::save_png(&out.join(format!("mosaic_{}.png", f.0)), &img)?;
+    }
+    if args.json {
+        println!("{json}");
+    } else {
+        print!("{md}");
+        eprintln!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+/// (1-based camera, frame, global id) → the detection's confidence, with --boxes.
+fn confidences(
+    args: &AssociateArgs,
+    ds: &Dataset,
+    prepared: &mvassoc_pipeline::run::Prepared,
+    cams: &[CameraIndex],
+    r: &Association,
+) -> Result<HashMap<(usize, u32, u64), f64>> {
+    let mut conf = HashMap::new();
+    let Some(dir) = &args.run.boxes else { return Ok(conf) };
+    let dets = Detections::read_dir(dir, ds.num_cameras(), args.run.min_conf)?;
+    for (t, ann) in prepared.annotations.iter().enumerate() {
+        for (k, &c) in cams.iter().enumerate() {
+            // The labelled boxes of a camera are its detections in input order.
+            for (d, &id) in dets.in_frame(c, ann.frame).iter().zip(&r.ids[t][k]) {
+                conf.insert((c.one_based(), ann.frame.0, id), d.confidence);
+            }
+        }
+    }
+    Ok(conf)
+}
+

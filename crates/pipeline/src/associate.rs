@@ -1,0 +1,430 @@
+//! All cameras at once (docs/METHOD.md §9): from the prepared pairs of every
+//! overlapping camera pair to one identity per person across the views of a
+//! frame (constrained correlation clustering of the pairwise scores), carried
+//! over time by a ground-plane tracker, with the metrics of §9.3 for the
+//! result and for the independent pairwise baseline beside it.
+//!
+//! Data flow: [`crate::run::prepare`] (pairs, boxes, correspondences) ->
+//! per frame and pair the method's scores -> [`mvassoc_assoc::multiview`]
+//! -> fused ground positions -> [`mvassoc_assoc::global_tracking`] ->
+//! [`Identities`] and [`AssociationMetrics`].
+
+use crate::method::{Config, Method, PreparedPair};
+use crate::run::Prepared;
+use anyhow::Result;
+use mvassoc_assoc::eval::{CameraPair, Counts, Scores};
+use mvassoc_assoc::global_eval::{identity_scores, ipaa_sample, pair_counts, pairs_from_ids, IdentityScores, Ipaa, TrackFrame};
+use mvassoc_assoc::global_tracking::{GroundTracker, TrackerOptions};
+use mvassoc_assoc::ground::GroundModel;
+use mvassoc_assoc::multiview::{cluster, cycle_inconsistent, Graph};
+use mvassoc_datasets::identities::{GlobalPerson, IdentityFrame, Identities};
+use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations};
+use mvassoc_geometry::PixelBox;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::{BTreeMap, HashMap};
+
+/// What the all-camera association takes beyond the prepared pairs.
+#[derive(Clone, Copy, Debug)]
+pub struct AssociateOptions {
+    /// The pairwise method whose scores are combined.
+    pub method: Method,
+    /// Its parameters.
+    pub cfg: Config,
+    /// How identities are carried over time.
+    pub tracker: TrackerOptions,
+}
+
+/// The lowest score one camera pair may give a box pair in the clustering,
+/// in units of the gate's maximum score `g²/2` (4.5 at the default gate 3):
+/// one pair's disagreement counts at most half of one pair's full agreement.
+/// This is the log-likelihood ratio of a model in which a pair of the same
+/// person looks like two different people with a probability of about 10 %
+/// (`ln 0.1 ≈ −2.3`: a cut box, a foot hidden behind someone, a pair whose
+/// geometry is off). Without a floor one pair outside the gate (score down
+/// to −10⁶) vetoes a person that five other views agree on. Measured on the
+/// synthetic scenes of seeds 0-2 (12 frames, 20 people, geometric): floors of
+/// 0.5, 1, 2 and 4 gave pooled F1 100/100/99.87, 99.94/100/99.87,
+/// 99.26/99.68/99.87 and 99.26/98.93/99.87 %; docs/METHOD.md §9.1.
+pub const FLOOR_IN_MAX_SCORES: f64 = 0.5;
+
+/// One frame's boxes across the cameras, as the clustering sees them.
+#[derive(Clone, Debug)]
+pub struct FrameBoxes {
+    /// Per node: (position in the run's camera list, index in that camera's boxes).
+    pub nodes: Vec<(usize, usize)>,
+    /// First node of each camera (prefix offsets, one more than cameras).
+    pub offsets: Vec<usize>,
+}
+
+impl FrameBoxes {
+    fn new(ann: &FrameAnnotations, cameras: &[CameraIndex]) -> Self {
+        let mut nodes = Vec::new();
+        let mut offsets = vec![0];
+        for (k, &c) in cameras.iter().enumerate() {
+            let n = ann.boxes_in(c).len();
+            nodes.extend((0..n).map(|i| (k, i)));
+            offsets.push(nodes.len());
+        }
+        Self { nodes, offsets }
+    }
+}
+
+/// The result of [`associate`].
+#[derive(Clone, Debug)]
+pub struct Association {
+    /// The identities, as `identities.json` holds them.
+    pub identities: Identities,
+    /// Per frame, per camera position, the global id of each box (the order
+    /// of the frame's boxes in that camera).
+    pub ids: Vec<Vec<Vec<u64>>>,
+    /// The metrics of docs/METHOD.md §9.3.
+    pub metrics: AssociationMetrics,
+}
+
+/// Counts and scores of one method over the pairs and frames.
+#[derive(Clone, Debug, Serialize)]
+pub struct MethodMetrics {
+    /// Pooled pairwise scores (association-only with detections: false
+    /// negatives over the persons detected in both views).
+    pub pooled: Scores,
+    /// With detections: the pooled end-to-end scores.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pooled_end_to_end: Option<Scores>,
+    /// Per camera pair.
+    pub per_pair: Vec<PairMetrics>,
+    /// IPAA-100/90/80 over (frame, pair) samples.
+    pub ipaa: Ipaa,
+    /// (frame, camera triplet) samples whose three pairwise answers contradict
+    /// each other around the cycle.
+    pub inconsistent_triplets: u64,
+    /// (frame, camera triplet) samples checked.
+    pub triplets: u64,
+}
+
+/// One camera pair's scores.
+#[derive(Clone, Debug, Serialize)]
+pub struct PairMetrics {
+    /// The pair (1-based in JSON).
+    pub pair: CameraPair,
+    /// Pooled over the frames.
+    #[serde(flatten)]
+    pub scores: Scores,
+}
+
+/// What `metrics.json` holds.
+#[derive(Clone, Debug, Serialize)]
+pub struct AssociationMetrics {
+    /// The pairwise method combined.
+    pub method: Method,
+    /// Frames associated.
+    pub frames: usize,
+    /// The camera pairs that contributed (1-based).
+    pub pairs: Vec<CameraPair>,
+    /// The multi-view result.
+    pub multiview: MethodMetrics,
+    /// Each pair solved alone by the same method (the paper's setting).
+    pub pairwise: MethodMetrics,
+    /// IDF1 and ID switches of the global identities per camera.
+    pub identity: Vec<IdentityScores>,
+    /// IDF1 pooled over the cameras (identity counts summed, then divided).
+    pub idf1: f64,
+    /// ID switches summed over the cameras.
+    pub id_switches: u64,
+    /// The tracker's settings.
+    pub tracker: TrackerOptions,
+}
+
+/// The multi-view association of a prepared run over `cameras` (the run's
+/// pairs must be pairs of these cameras; pairs absent from the run give no
+/// evidence).
+pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opts: &AssociateOptions) -> Result<Association> {
+    let pos: HashMap<CameraIndex, usize> = cameras.iter().enumerate().map(|(k, &c)| (c, k)).collect();
+    for p in &prepared.pairs {
+        anyhow::ensure!(pos.contains_key(&p.a) && pos.contains_key(&p.b), "pair ({},{}) is not among the cameras associated", p.a.one_based(), p.b.one_based());
+    }
+    let (method, cfg) = (opts.method, &opts.cfg);
+    // Fitted once per pair (the evidence weight of `fused`).
+    let lambdas: Vec<Option<f64>> = prepared.pairs.par_iter().map(|p| (method == Method::Fused).then(|| p.evidence_weight(cfg))).collect();
+    let frames = &prepared.annotations;
+    let layouts: Vec<FrameBoxes> = frames.iter().map(|a| FrameBoxes::new(a, cameras)).collect();
+    // Per frame: the groups of the multi-view clustering and each pair's own answer.
+    let solved: Vec<(Vec<usize>, Vec<Vec<(usize, usize)>>)> = (0..frames.len())
+        .into_par_iter()
+        .map(|t| {
+            let lay = &layouts[t];
+            let mut g = Graph::new(lay.nodes.iter().map(|n| n.0).collect());
+            let mut pairwise = Vec::with_capacity(prepared.pairs.len());
+            for (p, lambda) in prepared.pairs.iter().zip(&lambdas) {
+                let (oa, ob) = (lay.offsets[pos[&p.a]], lay.offsets[pos[&p.b]]);
+                let s = edge_scores(p, t, method, cfg, *lambda);
+                for i in 0..s.rows() {
+                    for j in 0..s.cols() {
+                        g.add_edge(oa + i, ob + j, s.get(i, j));
+                    }
+                }
+                pairwise.push(p.associate_with(t, method, cfg, *lambda));
+            }
+            (cluster(&g), pairwise)
+        })
+        .collect();
+    // Ground positions of the groups, then ids over time.
+    let model = prepared.pairs.first().map_or_else(GroundModel::default, |p| p.ground.model);
+    let mut tracker = GroundTracker::new(opts.tracker);
+    let mut ids: Vec<Vec<Vec<u64>>> = Vec::with_capacity(frames.len());
+    let mut out_frames = Vec::with_capacity(frames.len());
+    for (t, ann) in frames.iter().enumerate() {
+        let lay = &layouts[t];
+        let labels = &solved[t].0;
+        let groups = labels.iter().copied().max().map_or(0, |m| m + 1);
+        let boxes: Vec<Vec<PixelBox>> = cameras.iter().map(|&c| ann.boxes_in(c).into_iter().map(|(_, b)| b).collect()).collect();
+        let mut members: Vec<Vec<(usize, usize)>> = vec![Vec::new(); groups];
+        for (u, &l) in labels.iter().enumerate() {
+            members[l].push(lay.nodes[u]);
+        }
+        let positions: Vec<Option<[f64; 2]>> =
+            members.iter().map(|m| fused_ground(ds, cameras, &boxes, m, &model)).collect();
+        let track_ids = tracker.step(&positions);
+        let mut frame_ids: Vec<Vec<u64>> = boxes.iter().map(|b| vec![0; b.len()]).collect();
+        let mut people = Vec::with_capacity(groups);
+        for (l, m) in members.iter().enumerate() {
+            let mut bx = BTreeMap::new();
+            for &(k, i) in m {
+                frame_ids[k][i] = track_ids[l];
+                let b = boxes[k][i];
+                bx.insert(cameras[k].one_based().to_string(), [b.xmin, b.ymin, b.xmax, b.ymax]);
+            }
+            people.push(GlobalPerson { id: track_ids[l], ground: positions[l], boxes: bx });
+        }
+        people.sort_by_key(|p| p.id);
+        out_frames.push(IdentityFrame { frame: ann.frame.0, people });
+        ids.push(frame_ids);
+    }
+    let identities = Identities { method: method.to_string(), cameras: cameras.iter().map(|c| c.one_based()).collect(), frames: out_frames };
+    let multiview_pairs: Vec<Vec<Vec<(usize, usize)>>> = (0..frames.len())
+        .map(|t| prepared.pairs.iter().map(|p| pairs_from_ids(&ids[t][pos[&p.a]], &ids[t][pos[&p.b]])).collect())
+        .collect();
+    let pairwise_pairs: Vec<Vec<Vec<(usize, usize)>>> = solved.into_iter().map(|s| s.1).collect();
+    let metrics = AssociationMetrics {
+        method,
+        frames: frames.len(),
+        pairs: prepared.pairs.iter().map(|p| CameraPair::new(p.a, p.b)).collect(),
+        multiview: method_metrics(&prepared.pairs, &multiview_pairs),
+        pairwise: method_metrics(&prepared.pairs, &pairwise_pairs),
+        identity: Vec::new(),
+        idf1: 0.0,
+        id_switches: 0,
+        tracker: opts.tracker,
+    };
+    let mut a = Association { identities, ids, metrics };
+    identity_metrics(prepared, cameras, &mut a);
+    Ok(a)
+}
+
+/// The scores of every box pair of pair `p` at frame `t` for the clustering:
+/// the robust methods' log-likelihood ratios (with fused's evidence), the
+/// paper's affinities as `ln(A / tau)` (so the gate tau is the break-even
+/// point), each bounded below by the floor of [`FLOOR_IN_MAX_SCORES`].
+fn edge_scores(p: &PreparedPair, t: usize, method: Method, cfg: &Config, lambda: Option<f64>) -> mvassoc_assoc::AffinityMatrix {
+    if p.is_robust(method, cfg) {
+        let g = p.final_model().gate;
+        let floor = -FLOOR_IN_MAX_SCORES * 0.5 * g * g;
+        let s = p.scores(t, lambda.map(|l| (l, cfg)));
+        return mvassoc_assoc::AffinityMatrix::from_fn(s.rows(), s.cols(), |i, j| s.get(i, j).max(floor));
+    }
+    let (a, w) = p.affinity(t, method, cfg);
+    let tau = cfg.tau.max(1e-6);
+    let floor = -FLOOR_IN_MAX_SCORES * (1.0 / tau).ln();
+    let nb = a.cols();
+    mvassoc_assoc::AffinityMatrix::from_fn(a.rows(), nb, |i, j| {
+        let gated = w.as_ref().is_some_and(|w| w[i * nb + j] <= 0.0);
+        if gated {
+            floor
+        } else {
+            (a.get(i, j) / tau).ln().max(floor)
+        }
+    })
+}
+
+/// The ground position of a group: the feet of its boxes back-projected to the
+/// ground (Z = 0) by their cameras at native resolution, averaged with
+/// weights `1/σ²`, σ the foot's ground uncertainty under the ground model
+/// (`depth / f` times the pixel standard deviation of docs/METHOD.md §6.1).
+fn fused_ground(ds: &Dataset, cameras: &[CameraIndex], boxes: &[Vec<PixelBox>], members: &[(usize, usize)], model: &GroundModel) -> Option<[f64; 2]> {
+    let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
+    for &(k, i) in members {
+        let cam = &ds.cameras[cameras[k].0];
+        let b = &boxes[k][i];
+        let Some(w) = cam.back_project_to_plane(&b.bottom_centre(), 0.0) else { continue };
+        let f = 0.5 * (cam.k[(0, 0)] + cam.k[(1, 1)]);
+        let h = (b.ymax - b.ymin).max(1.0);
+        let px2 = (f * model.angle_deg.to_radians()).powi(2) + (model.relative * h).powi(2);
+        let var = (cam.depth(&w) / f).powi(2) * px2;
+        if !(var.is_finite() && var > 0.0) {
+            continue;
+        }
+        sx += w.x / var;
+        sy += w.y / var;
+        sw += 1.0 / var;
+    }
+    (sw > 0.0).then(|| [sx / sw, sy / sw])
+}
+
+/// Pooled, per-pair, IPAA and cycle metrics of per-frame, per-pair answers.
+fn method_metrics(pairs: &[PreparedPair], answers: &[Vec<Vec<(usize, usize)>>]) -> MethodMetrics {
+    let mut pooled = Counts::default();
+    let mut pooled_e2e = Counts::default();
+    let has_e2e = pairs.iter().all(|p| p.end_to_end_positives.is_some()) && !pairs.is_empty();
+    let mut per_pair = Vec::with_capacity(pairs.len());
+    let mut ipaa = Vec::new();
+    for (k, p) in pairs.iter().enumerate() {
+        let mut c = Counts::default();
+        for (t, pf) in p.frames.iter().enumerate() {
+            let x = pair_counts(&pf.ids_a, &pf.ids_b, &answers[t][k]);
+            c.add(x);
+            if let Some(pos) = &p.end_to_end_positives {
+                pooled_e2e.add(Counts { fn_: pos[t].saturating_sub(x.tp), ..x });
+            }
+            if let Some(s) = ipaa_sample(&pf.ids_a, &pf.ids_b, &answers[t][k]) {
+                ipaa.push(s);
+            }
+        }
+        pooled.add(c);
+        per_pair.push(PairMetrics { pair: CameraPair::new(p.a, p.b), scores: Scores::of(p.frames.len(), c) });
+    }
+    let frames = answers.len();
+    // Cycle consistency over every camera triplet whose three pairs are in the run.
+    let index: HashMap<(CameraIndex, CameraIndex), usize> = pairs.iter().enumerate().map(|(k, p)| ((p.a, p.b), k)).collect();
+    let mut cams: Vec<CameraIndex> = pairs.iter().flat_map(|p| [p.a, p.b]).collect();
+    cams.sort();
+    cams.dedup();
+    // Pairs as (a < b) with the answer oriented from the lower camera.
+    let oriented = |t: usize, x: CameraIndex, y: CameraIndex| -> Option<Vec<(usize, usize)>> {
+        if let Some(&k) = index.get(&(x, y)) {
+            Some(answers[t][k].clone())
+        } else {
+            index.get(&(y, x)).map(|&k| answers[t][k].iter().map(|&(i, j)| (j, i)).collect())
+        }
+    };
+    let (mut triplets, mut inconsistent) = (0u64, 0u64);
+    for (ia, &a) in cams.iter().enumerate() {
+        for (ib, &b) in cams.iter().enumerate().skip(ia + 1) {
+            for &c in cams.iter().skip(ib + 1) {
+                for t in 0..frames {
+                    let (Some(ab), Some(bc), Some(ac)) = (oriented(t, a, b), oriented(t, b, c), oriented(t, a, c)) else { continue };
+                    triplets += 1;
+                    if cycle_inconsistent(&ab, &bc, &ac) {
+                        inconsistent += 1;
+                    }
+                }
+            }
+        }
+    }
+    MethodMetrics {
+        pooled: Scores::of(frames, pooled),
+        pooled_end_to_end: has_e2e.then(|| Scores::of(frames, pooled_e2e)),
+        per_pair,
+        ipaa: Ipaa::of(&ipaa),
+        inconsistent_triplets: inconsistent,
+        triplets,
+    }
+}
+
+/// IDF1 and ID switches per camera against the ground truth.
+fn identity_metrics(prepared: &Prepared, cameras: &[CameraIndex], a: &mut Association) {
+    let truth = prepared.ground_truth.as_ref().unwrap_or(&prepared.annotations);
+    let mut per_camera = Vec::with_capacity(cameras.len());
+    for (k, &c) in cameras.iter().enumerate() {
+        let frames: Vec<TrackFrame> = truth
+            .iter()
+            .zip(&prepared.annotations)
+            .enumerate()
+            .map(|(t, (gt, ann))| TrackFrame {
+                truth: gt.boxes_in(c).into_iter().map(|(p, b)| (gt.persons[p].person_id, b)).collect(),
+                predicted: ann.boxes_in(c).into_iter().zip(&a.ids[t][k]).map(|((_, b), &id)| (id, b)).collect(),
+            })
+            .collect();
+        per_camera.push(identity_scores(c.one_based(), &frames));
+    }
+    let (tp, n): (u64, u64) = per_camera.iter().fold((0, 0), |(tp, n), s| (tp + s.idtp, n + s.gt_boxes + s.predicted_boxes));
+    a.metrics.idf1 = if n == 0 { 0.0 } else { 2.0 * tp as f64 / n as f64 };
+    a.metrics.id_switches = per_camera.iter().map(|s| s.id_switches).sum();
+    a.metrics.identity = per_camera;
+}
+
+/// `metrics.md`: the multi-view result beside the pairwise baseline.
+pub fn metrics_markdown(m: &AssociationMetrics) -> String {
+    let mut s = format!(
+        "## All-camera association ({}, {} frames, {} camera pairs)\n\n| | pooled P % | pooled R % | pooled F1 % |{} IPAA-100 % | IPAA-90 % | IPAA-80 % | cycle-inconsistent triplets |\n|---|---|---|---|{}---|---|---|---|\n",
+        m.method,
+        m.frames,
+        m.pairs.len(),
+        if m.multiview.pooled_end_to_end.is_some() { " end-to-end F1 % |" } else { "" },
+        if m.multiview.pooled_end_to_end.is_some() { "---|" } else { "" },
+    );
+    for (name, r) in [("multi-view", &m.multiview), ("pairwise (each pair alone)", &m.pairwise)] {
+        s.push_str(&format!(
+            "| {name} | {:.2} | {:.2} | {:.2} |{} {:.1} | {:.1} | {:.1} | {} of {} |\n",
+            100.0 * r.pooled.precision,
+            100.0 * r.pooled.recall,
+            100.0 * r.pooled.f1,
+            r.pooled_end_to_end.map_or(String::new(), |e| format!(" {:.2} |", 100.0 * e.f1)),
+            100.0 * r.ipaa.ipaa_100,
+            100.0 * r.ipaa.ipaa_90,
+            100.0 * r.ipaa.ipaa_80,
+            r.inconsistent_triplets,
+            r.triplets
+        ));
+    }
+    s.push_str(&format!("\nOver time: IDF1 {:.2} %, {} ID switches (summed over the cameras).\n\n| camera | IDF1 % | IDP % | IDR % | ID switches |\n|---|---|---|---|---|\n", 100.0 * m.idf1, m.id_switches));
+    for c in &m.identity {
+        s.push_str(&format!("| C{} | {:.2} | {:.2} | {:.2} | {} |\n", c.camera, 100.0 * c.idf1, 100.0 * c.idp, 100.0 * c.idr, c.id_switches));
+    }
+    s.push_str("\n| pair | multi-view F1 % | pairwise F1 % |\n|---|---|---|\n");
+    for (a, b) in m.multiview.per_pair.iter().zip(&m.pairwise.per_pair) {
+        s.push_str(&format!("| {} | {:.2} | {:.2} |\n", a.pair, 100.0 * a.scores.f1, 100.0 * b.scores.f1));
+    }
+    s
+}
+
+/// `ground.csv`: `frame,id,X,Y` per person with a ground position.
+pub fn ground_csv(ids: &Identities) -> String {
+    let mut s = String::from("frame,id,X,Y\n");
+    for f in &ids.frames {
+        for p in &f.people {
+            if let Some([x, y]) = p.ground {
+                s.push_str(&format!("{},{},{x:.2},{y:.2}\n", f.frame, p.id));
+            }
+        }
+    }
+    s
+}
+
+/// Ground-grid points two views must both see for their pair to count as
+/// overlapping (a homography needs 4; more keeps out pairs that share only a
+/// sliver at the edge of the grid).
+pub const MIN_SHARED_GRID_POINTS: usize = 16;
+
+/// Every pair of `cameras` (lower camera first) whose views share at least
+/// [`MIN_SHARED_GRID_POINTS`] points of the dataset's ground grid, in front
+/// of both cameras and inside both images.
+pub fn overlapping_pairs(ds: &Dataset, cameras: &[CameraIndex]) -> Vec<(CameraIndex, CameraIndex)> {
+    let grid = ds.description.grid_points();
+    let seen: Vec<Vec<bool>> = cameras
+        .iter()
+        .map(|&c| {
+            let cam = &ds.cameras[c.0];
+            grid.iter().map(|w| cam.depth(w) > 0.0 && cam.project(w).is_some_and(|p| cam.size.contains(&p))).collect()
+        })
+        .collect();
+    let mut out = Vec::new();
+    for i in 0..cameras.len() {
+        for j in i + 1..cameras.len() {
+            let shared = seen[i].iter().zip(&seen[j]).filter(|(a, b)| **a && **b).count();
+            if shared >= MIN_SHARED_GRID_POINTS {
+                out.push((cameras[i], cameras[j]));
+            }
+        }
+    }
+    out
+}
