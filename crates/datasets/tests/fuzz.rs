@@ -7,7 +7,10 @@
 //! `mvassoc-synth.json` metadata and `Dataset::open` (with every annotation
 //! and image read back) on a mutated copy of `fixtures/wildtrack-mini`, and
 //! the value parsers the command line hands to the library
-//! (`Dataset::select_frames`, `ImageSize`, `CalibrationError`, `DatasetKind`).
+//! (`Dataset::select_frames`, `ImageSize`, `CalibrationError`, `DatasetKind`),
+//! the MOTChallenge detections, and the calibrations with lens distortion
+//! (issue 11.4): `read_intrinsics` on FileStorage XML and YAML, YAML
+//! extrinsics, and `cameras.json` (`read_cameras_json`, and `Dataset::open_with`).
 //!
 //! `cargo test` runs a fixed-seed slice; the long run is
 //! `MVASSOC_FUZZ_CASES=10000 cargo test --release -p mvassoc-datasets --test fuzz`
@@ -17,7 +20,9 @@
 mod fuzz_support;
 
 use fuzz_support::{fuzz, input, mutation, names_file, value_string, Input, Mutation, Outcome, JSON, XML};
-use mvassoc_datasets::{parse_annotations, parse_extrinsics, parse_intrinsics, CameraIndex, Dataset, DatasetKind, FrameId};
+use mvassoc_datasets::{
+    parse_annotations, parse_extrinsics, parse_intrinsics, read_cameras_json, read_intrinsics, CameraIndex, Dataset, DatasetKind, FrameId,
+};
 use mvassoc_geometry::{CalibrationError, ImageSize};
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
@@ -563,6 +568,160 @@ fn fuzz_mot() {
                 Ok(Outcome::Valid)
             }
             Err(e) => names_file(&e.to_string(), &path),
+        }
+    });
+}
+
+// ---------------------------------------------------------------------------
+// Calibrations with lens distortion (issue 11.4): FileStorage XML and YAML, cameras.json
+
+/// FileStorage YAML's structure: what the mutations insert.
+const YAML: fuzz_support::Grammar = fuzz_support::Grammar {
+    json: true,
+    tokens: &[
+        "%YAML:1.0", "%YAML 1.0", "---", "...", "!!opencv-matrix", "!<tag:yaml.org,2002:opencv-matrix>", "rows: 3", "cols: 3",
+        "dt: d", "data: [", "]", "[", ",", ":", "\n", "\n   ", "   ", "#", "\"", "camera_matrix:", "distortion_coefficients:",
+        "rvec:", "tvec:", "data:", "rows: 99999999999999999999", "cols: 0", "{", "}", "\t", "\r\n", "\u{feff}", "\0", "é",
+        "- 1", "&a", "*a", "!!binary", "nan", "1e999",
+    ],
+    nests: &[("[", "]"), ("{a: ", "}"), ("data: [", "]")],
+};
+
+const YAML_INTRINSICS: &str = "%YAML:1.0\n---\ncalibration_time: \"Mon Jan  1 10:00:00 2024\"\nimage_width: 1920\nimage_height: 1080\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1.7434478759765625e+03, 0., 9.3452020263671875e+02, 0.,\n       1.7351566162109375e+03, 4.4439877319335938e+02, 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ -2.6000000000000001e-01, 8.0000000000000002e-02,\n       1.1999999999999999e-03, -6.9999999999999999e-04, -1.0e-02 ]\n";
+const YAML_INTRINSICS_8: &str = "%YAML:1.0\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1000., 0., 960., 0., 1000., 540., 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 8\n   cols: 1\n   dt: d\n   data: [ -0.3, 0.1, 0., 0., 0., 0., 0., 0. ]\n";
+const YAML_EXTRINSICS: &str = "%YAML:1.0\n---\nrvec: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [ 1.7590990066528320e+00, 4.6710100769996643e-01,\n       -3.3169901371002197e-01 ]\ntvec: [ -5.2589416503906250e+02, 4.5407634735107422e+01, 9.8672351074218750e+02 ]\n";
+
+fn yaml_seeds() -> &'static Vec<Vec<u8>> {
+    static S: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
+    S.get_or_init(|| [YAML_INTRINSICS, YAML_INTRINSICS_8, YAML_EXTRINSICS].map(|s| s.as_bytes().to_vec()).to_vec())
+}
+
+/// Accepted intrinsics must make a usable camera: finite, non-singular K and
+/// finite distortion coefficients.
+fn check_intrinsics(i: &mvassoc_datasets::Intrinsics) -> Result<Outcome, String> {
+    let k = i.k;
+    if !finite(k.as_slice()) || k.determinant().abs() < 1e-9 || k[(2, 2)] == 0.0 || !finite(&i.distortion.coefficients()) {
+        return Err(format!("accepted unusable intrinsics {i:?}"));
+    }
+    Ok(Outcome::Valid)
+}
+
+#[test]
+fn fuzz_intrinsics_with_distortion() {
+    let path = scratch().join("intrinsic_original").join("intr_CVLab1.xml");
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    fuzz("intrinsics_distortion", 400, input(), |inp: &Input| {
+        std::fs::write(&path, inp.bytes(&XML, intrinsic_seeds())).unwrap();
+        match read_intrinsics(&path) {
+            Ok(i) => check_intrinsics(&i),
+            Err(e) => names_file(&e.to_string(), &path),
+        }
+    });
+}
+
+#[test]
+fn fuzz_filestorage_yaml() {
+    let intr = scratch().join("yaml").join("intr_CVLab1.yml");
+    let extr = scratch().join("yaml").join("extr_CVLab1.yml");
+    std::fs::create_dir_all(intr.parent().unwrap()).unwrap();
+    fuzz("filestorage_yaml", 500, input(), |inp: &Input| {
+        let bytes = inp.bytes(&YAML, yaml_seeds());
+        std::fs::write(&intr, &bytes).unwrap();
+        std::fs::write(&extr, &bytes).unwrap();
+        let a = match read_intrinsics(&intr) {
+            Ok(i) => check_intrinsics(&i)?,
+            Err(e) => names_file(&e.to_string(), &intr)?,
+        };
+        let b = match parse_extrinsics(&extr) {
+            Ok((r, t)) if !finite(r.as_slice()) || !finite(t.as_slice()) => return Err(format!("accepted non-finite rvec/tvec {r:?} {t:?}")),
+            Ok(_) => Outcome::Valid,
+            Err(e) => names_file(&e.to_string(), &extr)?,
+        };
+        Ok(if a == Outcome::Valid { b } else { a })
+    });
+}
+
+fn cameras_json_seeds() -> &'static Vec<Vec<u8>> {
+    static S: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
+    S.get_or_init(|| {
+        let ds = Dataset::open(&mini(), None).unwrap();
+        let names: Vec<String> = (1..=7).map(|i| format!("C{i}")).collect();
+        let d = mvassoc_geometry::Distortion::new([-0.26, 0.08, 0.0012, -0.0007, -0.01]).unwrap();
+        let cams: Vec<_> = ds.cameras.iter().map(|c| c.clone().with_distortion(d).unwrap()).collect();
+        let p = scratch().join("cameras-seed.json");
+        mvassoc_datasets::write_cameras_json(&p, "cm", &names, &cams, None).unwrap();
+        let with_grid = scratch().join("cameras-seed-grid.json");
+        let grid = mvassoc_datasets::GroundGrid { origin: (-3.0, -9.0), cell: 0.025, cols: 480, rows: 1440 };
+        mvassoc_datasets::write_cameras_json(&with_grid, "m", &names[..2], &ds.cameras[..2], Some(grid)).unwrap();
+        vec![
+            std::fs::read(p).unwrap(),
+            std::fs::read(with_grid).unwrap(),
+            br#"{"unit": "cm", "cameras": [{"name": "a", "image_size": [640, 360], "K": [[500, 0, 320], [0, 500, 180], [0, 0, 1]], "R": [[1, 0, 0], [0, 0, -1], [0, 1, 0]], "t": [0, 300, 1000], "distortion": [-0.1, 0.01, 0, 0]}]}"#.to_vec(),
+        ]
+    })
+}
+
+#[test]
+fn fuzz_cameras_json() {
+    let path = scratch().join("rig").join("cameras.json");
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    fuzz("cameras_json", 500, input(), |inp: &Input| {
+        std::fs::write(&path, inp.bytes(&JSON, cameras_json_seeds())).unwrap();
+        match read_cameras_json(&path) {
+            Ok(rig) => {
+                if rig.cameras.is_empty() || rig.names.len() != rig.cameras.len() {
+                    return Err(format!("{} names for {} cameras", rig.names.len(), rig.cameras.len()));
+                }
+                for c in &rig.cameras {
+                    let ok = finite(c.k.as_slice())
+                        && finite(c.r.as_slice())
+                        && finite(c.t.as_slice())
+                        && c.k[(0, 0)] > 0.0
+                        && c.k[(1, 1)] > 0.0
+                        && (c.r.transpose() * c.r - nalgebra::Matrix3::identity()).norm() < 1e-5
+                        && c.size.width > 0
+                        && c.size.height > 0;
+                    if !ok {
+                        return Err(format!("accepted an unusable camera {c:?}"));
+                    }
+                    // The camera's geometry must not panic either.
+                    let p = mvassoc_geometry::Pixel::new(c.size.width as f64 / 2.0, c.size.height as f64);
+                    let q = c.undistort_pixel(&p);
+                    if !(q.x.is_finite() && q.y.is_finite()) {
+                        return Err(format!("undistort_pixel({p}) = {q} for {c:?}"));
+                    }
+                    let _ = c.back_project_to_plane(&p, 0.0);
+                }
+                Ok(Outcome::Valid)
+            }
+            Err(e) => names_file(&e.to_string(), &path),
+        }
+    });
+}
+
+#[test]
+fn fuzz_dataset_open_with_cameras_json() {
+    // The mini dataset's annotations, no calibrations/: the rig comes from the file.
+    let root = scratch().join("json-ds");
+    let files: Vec<_> = mini_files().iter().filter(|(r, _)| r.starts_with("annotations_positions")).cloned().collect();
+    write_tree(&root, &files);
+    let path = scratch().join("json-ds-cameras.json");
+    fuzz("dataset_open_cameras_json", 150, input(), |inp: &Input| {
+        std::fs::write(&path, inp.bytes(&JSON, cameras_json_seeds())).unwrap();
+        match Dataset::open_with(&root, None, Some(&path)) {
+            Ok(ds) => {
+                if ds.cameras.is_empty() || ds.cameras.iter().any(|c| c.size != ds.description.native_size) {
+                    return Err("opened a dataset whose cameras do not have its native size".into());
+                }
+                read_everything(&ds)?;
+                Ok(Outcome::Valid)
+            }
+            Err(e) => {
+                if e.path != path && !e.path.starts_with(&root) {
+                    return Err(format!("the error names {}: {e}", e.path.display()));
+                }
+                names_file(&e.to_string(), &e.path)
+            }
         }
     });
 }
