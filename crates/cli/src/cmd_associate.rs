@@ -7,11 +7,11 @@ use crate::args::{BayesArgs, MethodArg, RunArgs};
 use crate::common::{camera, write_output};
 use anyhow::{Context, Result};
 use mvassoc_assoc::global_tracking::TrackerOptions;
-use mvassoc_datasets::{CameraIndex, Dataset, Detections};
+use mvassoc_datasets::{CameraIndex, Dataset, Detections, FrameId};
 use mvassoc_pipeline::associate::{associate, ground_csv, metrics_markdown, overlapping_pairs, AssociateOptions, Association};
 use mvassoc_pipeline::method::{Config, Method};
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Associates the boxes of all cameras at once.
 ///
@@ -119,59 +119,71 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
             window: args.track_window,
         },
     };
-    let bar = crate::progress::bar(0, "associating");
-    bar.set_message("all cameras");
-    let result = associate(&ds, &prepared, &cams, &opts)?;
-    bar.finish_and_clear();
-    write_outputs(args, &ds, &prepared, &cams, &result)
-}
-
-fn write_outputs(args: &AssociateArgs, ds: &Dataset, prepared: &mvassoc_pipeline::run::Prepared, cams: &[CameraIndex], r: &Association) -> Result<()> {
-    let out = &args.out;
-    r.identities.write(&out.join("identities.json")).context("writing identities")?;
-    // MOTChallenge confidences: the detector's, or 1 for annotation boxes.
-    let conf = confidences(args, ds, prepared, cams, r)?;
-    r.identities
-        .write_mot(&out.join("mot"), |c, f, id| conf.get(&(c, f, id)).copied().unwrap_or(1.0))
-        .context("writing mot/")?;
-    write_output(&out.join("ground.csv"), &ground_csv(&r.identities))?;
-    let json = serde_json::to_string_pretty(&r.metrics)?;
-    let md = metrics_markdown(&r.metrics);
-    write_output(&out.join("metrics.json"), &json)?;
-    write_output(&out.join("metrics.md"), &md)?;
-    mvassoc_pipeline::associate_figures::map(&out.join("map.png"), ds, cams, &r.identities)?;
-    let wanted = match args.mosaic.as_deref() {
+    let mosaic = match args.mosaic.as_deref() {
         Some("none") => Vec::new(),
         Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
         None => prepared.annotations.first().map(|a| vec![a.frame]).unwrap_or_default(),
     };
-    for f in wanted {
+    let boxes = args.run.boxes.as_deref().map(|d| (d, args.run.min_conf));
+    let r = associate_and_write(&ds, &prepared, &cams, &opts, &args.out, &mosaic, boxes)?;
+    let json = serde_json::to_string_pretty(&r.metrics)?;
+    if args.json {
+        println!("{json}");
+    } else {
+        print!("{}", metrics_markdown(&r.metrics));
+        eprintln!("wrote {}", args.out.display());
+    }
+    Ok(())
+}
+
+/// Associates a prepared run and writes every output into `out`:
+/// identities.json, mot/, ground.csv, metrics.json, metrics.md, map.png and
+/// a mosaic per frame of `mosaic`. `boxes`: the detections folder and
+/// --min-conf the run read, for the MOT files' confidences.
+pub fn associate_and_write(
+    ds: &Dataset,
+    prepared: &mvassoc_pipeline::run::Prepared,
+    cams: &[CameraIndex],
+    opts: &AssociateOptions,
+    out: &Path,
+    mosaic: &[FrameId],
+    boxes: Option<(&Path, f64)>,
+) -> Result<Association> {
+    let bar = crate::progress::bar(0, "associating");
+    bar.set_message("all cameras");
+    let r = associate(ds, prepared, cams, opts)?;
+    bar.finish_and_clear();
+    r.identities.write(&out.join("identities.json")).context("writing identities")?;
+    // MOTChallenge confidences: the detector's, or 1 for annotation boxes.
+    let conf = confidences(boxes, ds, prepared, cams, &r)?;
+    r.identities
+        .write_mot(&out.join("mot"), |c, f, id| conf.get(&(c, f, id)).copied().unwrap_or(1.0))
+        .context("writing mot/")?;
+    write_output(&out.join("ground.csv"), &ground_csv(&r.identities))?;
+    write_output(&out.join("metrics.json"), &serde_json::to_string_pretty(&r.metrics)?)?;
+    write_output(&out.join("metrics.md"), &metrics_markdown(&r.metrics))?;
+    mvassoc_pipeline::associate_figures::map(&out.join("map.png"), ds, cams, &r.identities)?;
+    for f in mosaic {
         let Some(frame) = r.identities.frames.iter().find(|x| x.frame == f.0) else {
             anyhow::bail!("--mosaic: frame {} is not among the associated frames", f.0)
         };
         let img = mvassoc_pipeline::associate_figures::mosaic(ds, cams, frame)?;
         mvassoc_pipeline::figures::save_png(&out.join(format!("mosaic_{}.png", f.0)), &img)?;
     }
-    if args.json {
-        println!("{json}");
-    } else {
-        print!("{md}");
-        eprintln!("wrote {}", out.display());
-    }
-    Ok(())
+    Ok(r)
 }
 
 /// (1-based camera, frame, global id) → the detection's confidence, with --boxes.
 fn confidences(
-    args: &AssociateArgs,
+    boxes: Option<(&Path, f64)>,
     ds: &Dataset,
     prepared: &mvassoc_pipeline::run::Prepared,
     cams: &[CameraIndex],
     r: &Association,
 ) -> Result<HashMap<(usize, u32, u64), f64>> {
     let mut conf = HashMap::new();
-    let Some(dir) = &args.run.boxes else { return Ok(conf) };
-    let dets = Detections::read_dir(dir, ds.num_cameras(), args.run.min_conf)?;
+    let Some((dir, min_conf)) = boxes else { return Ok(conf) };
+    let dets = Detections::read_dir(dir, ds.num_cameras(), min_conf)?;
     for (t, ann) in prepared.annotations.iter().enumerate() {
         for (k, &c) in cams.iter().enumerate() {
             // The labelled boxes of a camera are its detections in input order.

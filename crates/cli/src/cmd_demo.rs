@@ -126,10 +126,30 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         robustness.push('\n');
         robustness.push_str(&md);
     }
-    write_output(&report.join("index.html"), &index_html(&title, &best, &comparison, &robustness, &figures, &report))?;
+    // All cameras at once: every overlapping pair (21), one identity per person.
+    eprintln!("all cameras at once (fused over every overlapping pair) ...");
+    let cams: Vec<mvassoc_datasets::CameraIndex> = (0..ds.num_cameras()).map(mvassoc_datasets::CameraIndex).collect();
+    let all_pairs = mvassoc_pipeline::associate::overlapping_pairs(&ds, &cams);
+    let prepared_all = run.prepare_pairs(&ds, all_pairs, true, Some(matcher.as_ref()))?;
+    let opts = mvassoc_pipeline::associate::AssociateOptions {
+        method: Method::Fused,
+        cfg,
+        tracker: mvassoc_assoc::global_tracking::TrackerOptions::for_units(ds.description.units_per_cm),
+    };
+    let first_frame = prepared_all.annotations[0].frame;
+    let assoc = crate::cmd_associate::associate_and_write(&ds, &prepared_all, &cams, &opts, &report.join("associate"), &[first_frame], None)?;
+    let assoc_md = mvassoc_pipeline::associate::metrics_markdown(&assoc.metrics);
+    let assoc_html = format!(
+        "{}<img src=\"associate/map.png\" alt=\"bird's-eye map of the identities\">\n<img src=\"associate/mosaic_{}.png\" alt=\"the views of frame {} with global ids\">\n<p>Files: <a href=\"associate/identities.json\">identities.json</a>, <a href=\"associate/metrics.json\">metrics.json</a>, <a href=\"associate/ground.csv\">ground.csv</a>, associate/mot/C1.txt ...</p>\n",
+        md_table_to_html(&assoc_md),
+        first_frame.0,
+        first_frame.0
+    );
+    write_output(&report.join("index.html"), &index_html(&title, &best, &comparison, &robustness, &assoc_html, &figures, &report))?;
     println!("{}", std::fs::read_to_string(report.join("table2.md"))?);
     println!("{comparison}");
     println!("{robustness}");
+    println!("{assoc_md}");
     println!("report: {}", report.join("index.html").display());
     eprintln!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
     Ok(())
@@ -219,7 +239,7 @@ fn rel(p: &Path, base: &Path) -> String {
     p.strip_prefix(base).unwrap_or(p).display().to_string()
 }
 
-fn index_html(title: &str, best: &[GridRow], comparison: &str, robustness: &str, figures: &[PathBuf], report: &Path) -> String {
+fn index_html(title: &str, best: &[GridRow], comparison: &str, robustness: &str, associate: &str, figures: &[PathBuf], report: &Path) -> String {
     let table2 = std::fs::read_to_string(report.join("table2.md")).unwrap_or_default();
     let mut h = String::from(
         "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>mvassoc report</title>\n<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}th{background:#eee}img{max-width:100%;margin:4px 0}.grid{display:grid;grid-template-columns:1fr 1fr;gap:8px}</style></head><body>\n",
@@ -229,6 +249,7 @@ fn index_html(title: &str, best: &[GridRow], comparison: &str, robustness: &str,
     h.push_str(&md_table_to_html(comparison));
     h.push_str(&md_table_to_html(robustness));
     h.push_str("<img src=\"robustness.png\" alt=\"F1 against calibration error\">\n");
+    h.push_str(associate);
     h.push_str("<h2>F1 over theta x sigma (best outlined in red)</h2>\n<div class=\"grid\">\n");
     for r in best {
         for m in ["M4", "M5"] {

@@ -1,5 +1,5 @@
 //! Global identities across the cameras, as `mvassoc associate` writes them
-//! (docs/METHOD.md §7.6): `identities.json` and one MOTChallenge file per
+//! (docs/METHOD.md §9.4): `identities.json` and one MOTChallenge file per
 //! camera. Boxes are in native pixels exactly as they were read, so each can
 //! be traced to its input; camera keys are the 1-based camera numbers.
 //!
