@@ -194,8 +194,8 @@ fn local_search(g: &Graph, labels: &mut [usize], passes: usize) {
     let n = g.len();
     // groups[label][camera] = node, kept in step with labels.
     let mut groups: HashMap<usize, HashMap<usize, usize>> = HashMap::new();
-    for u in 0..n {
-        groups.entry(labels[u]).or_default().insert(g.camera[u], u);
+    for (u, &l) in labels.iter().enumerate() {
+        groups.entry(l).or_default().insert(g.camera[u], u);
     }
     let mut next_label = labels.iter().copied().max().map_or(0, |m| m + 1);
     // Score of node u with the members of group `l`, leaving out `skip`.
@@ -394,13 +394,13 @@ mod tests {
         let (mut optimal, mut total_gap) = (0, 0.0);
         let cases = 300;
         for _ in 0..cases {
-            let n = rng.gen_range(2..=8);
-            let cams: Vec<usize> = (0..n).map(|_| rng.gen_range(0..4)).collect();
+            let n = rng.random_range(2..=8);
+            let cams: Vec<usize> = (0..n).map(|_| rng.random_range(0..4)).collect();
             let mut g = Graph::new(cams.clone());
             for u in 0..n {
                 for v in u + 1..n {
-                    if cams[u] != cams[v] && rng.gen_bool(0.8) {
-                        g.add_edge(u, v, rng.gen_range(-6.0..5.0));
+                    if cams[u] != cams[v] && rng.random_bool(0.8) {
+                        g.add_edge(u, v, rng.random_range(-6.0..5.0));
                     }
                 }
             }

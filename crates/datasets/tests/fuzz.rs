@@ -725,3 +725,44 @@ fn fuzz_dataset_open_with_cameras_json() {
         }
     });
 }
+
+// ---------------------------------------------------------------------------
+// identities.json read-back (issue 12's output, docs/METHOD.md §9.4)
+
+fn identities_seeds() -> &'static Vec<Vec<u8>> {
+    static S: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
+    S.get_or_init(|| {
+        vec![
+            br#"{"method": "fused", "cameras": [1, 2, 3], "frames": [{"frame": 0, "people": [{"id": 3, "ground": [120.5, 410.0], "boxes": {"1": [10, 20, 60.5, 180], "3": [400, 30, 440, 150.25]}}, {"id": 4, "ground": null, "boxes": {"2": [0, 0, 1, 1]}}]}, {"frame": 5, "people": []}]}"#.to_vec(),
+            br#"{"method": "geometric", "cameras": [4, 7], "frames": [{"frame": 10, "people": [{"id": 1, "ground": [-3.5, 1e3], "boxes": {"4": [1.5, 2.5, 3.5, 4.5], "7": [100, 200, 300, 400]}}]}]}"#.to_vec(),
+        ]
+    })
+}
+
+#[test]
+fn fuzz_identities() {
+    use mvassoc_datasets::identities::Identities;
+    let path = scratch().join("assoc").join("identities.json");
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    fuzz("identities", 400, input(), |inp: &Input| {
+        std::fs::write(&path, inp.bytes(&JSON, identities_seeds())).unwrap();
+        match Identities::read(&path) {
+            Ok(v) => {
+                // What read-back promises: 1-based cameras listed once, frames
+                // increasing, ids unique in a frame, boxes finite and ordered on
+                // cameras that are listed; and it writes back to itself.
+                v.validate().map_err(|e| format!("read accepted what validate refuses: {e}"))?;
+                let again = scratch().join("assoc").join("identities-again.json");
+                v.write(&again).map_err(|e| e.to_string())?;
+                if Identities::read(&again).map_err(|e| e.to_string())? != v {
+                    return Err("write then read changed the identities".into());
+                }
+                for c in &v.cameras {
+                    let _ = v.mot_text(*c, |_, _| 1.0);
+                }
+                Ok(Outcome::Valid)
+            }
+            Err(e) => names_file(&e.to_string(), &path),
+        }
+    });
+}
