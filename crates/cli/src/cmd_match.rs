@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 pub struct MatchArgs {
     #[command(flatten)]
     pub matcher: MatcherArgs,
-    /// First image (any format the image crate reads; converted to grayscale).
+    /// First image (any format the image crate reads; the matcher makes its own grayscale
+    /// from the colours, as its reference does).
     #[arg(long, value_name = "FILE")]
     pub image_a: PathBuf,
     /// Second image.
@@ -49,7 +50,7 @@ pub fn matches_json(m: &[Correspondence]) -> String {
     .to_string()
 }
 
-fn size_of(img: &image::GrayImage) -> ImageSize {
+fn size_of(img: &image::RgbImage) -> ImageSize {
     ImageSize::new(img.width(), img.height())
 }
 
@@ -62,7 +63,7 @@ fn back(p: [f32; 2], r: &Resize) -> [f32; 2] {
 pub fn run(args: &MatchArgs) -> Result<()> {
     let ia = read_image(&args.image_a, "image A")?;
     let ib = read_image(&args.image_b, "image B")?;
-    let (ga, gb) = (ia.to_luma8(), ib.to_luma8());
+    let (ga, gb) = (ia.to_rgb8(), ib.to_rgb8());
     let (wa, wb) = match args.size {
         Some(s) => {
             let f = image::imageops::FilterType::Triangle;
@@ -74,7 +75,7 @@ pub fn run(args: &MatchArgs) -> Result<()> {
         bail!("images must be at least 32x32 pixels (got {}x{} and {}x{})", wa.width(), wa.height(), wb.width(), wb.height());
     }
     let matcher = args.matcher.load()?;
-    let mut m = matcher.match_pair(&wa, &wb, None)?;
+    let mut m = matcher.match_pair(&matcher.input(&wa), &matcher.input(&wb), None)?;
     let (ra, rb) = (Resize::new(size_of(&wa), size_of(&ga)), Resize::new(size_of(&wb), size_of(&gb)));
     for c in &mut m {
         c.pa = back(c.pa, &ra);
@@ -89,7 +90,7 @@ pub fn run(args: &MatchArgs) -> Result<()> {
         None => println!("{json}"),
     }
     if let Some(p) = &args.draw {
-        let pic = mvassoc_matchers::draw::draw_matches(&ia.to_rgb8(), &ib.to_rgb8(), &m);
+        let pic = mvassoc_matchers::draw::draw_matches(&ga, &gb, &m);
         let ext = p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase());
         let fmt = match ext.as_deref() {
             Some("jpg") | Some("jpeg") => image::ImageFormat::Jpeg,

@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use candle_core::Device;
 use mvassoc_matchers::loftr::{Loftr, LoftrConfig};
-use mvassoc_matchers::{Mask, Matcher, PixelBox};
+use mvassoc_matchers::{Mask, Matcher, MatcherImage, PixelBox};
 
 fn mask(p: &Path) -> Mask {
     let g = image::open(p).unwrap().to_luma8();
@@ -66,8 +66,9 @@ fn main() {
         cfg.match_coarse.thr = t.parse().unwrap();
     }
     let model = Loftr::load(&weights, cfg, &Device::Cpu).unwrap();
-    let a = image::open(dir.join(format!("a_{size}.png"))).unwrap().to_luma8();
-    let b = image::open(dir.join(format!("b_{size}.png"))).unwrap().to_luma8();
+    // grayscale PNGs (tools/loftr_bench.py feeds kornia the same `uint8 / 255`)
+    let a = MatcherImage::from_gray(&image::open(dir.join(format!("a_{size}.png"))).unwrap().to_luma8());
+    let b = MatcherImage::from_gray(&image::open(dir.join(format!("b_{size}.png"))).unwrap().to_luma8());
     let ma = mask(&dir.join(format!("mask_a_{size}.png")));
     let mb = mask(&dir.join(format!("mask_b_{size}.png")));
     // `[x0, y0, x1, y1]` lists, as tools/loftr_bench.py writes them

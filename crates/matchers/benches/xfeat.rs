@@ -9,10 +9,10 @@ use candle_core::Device;
 use criterion::{criterion_group, criterion_main, Criterion};
 use mvassoc_matchers::xfeat::{XFeat, XFeatConfig, XFeatMode};
 
-fn image(name: &str) -> image::GrayImage {
+fn image(name: &str) -> mvassoc_matchers::MatcherImage {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/matchers/xfeat").join(name);
     let g = image::open(p).expect("fixture").to_luma8();
-    image::imageops::resize(&g, 1280, 720, image::imageops::FilterType::Triangle)
+    mvassoc_matchers::MatcherImage::from_gray(&image::imageops::resize(&g, 1280, 720, image::imageops::FilterType::Triangle))
 }
 
 fn bench(c: &mut Criterion) {

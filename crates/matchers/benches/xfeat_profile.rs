@@ -17,10 +17,10 @@ fn cpu_time() -> f64 {
     (ticks(11) + ticks(12)) / 100.0
 }
 
-fn image(name: &str) -> image::GrayImage {
+fn image(name: &str) -> mvassoc_matchers::MatcherImage {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/matchers/xfeat").join(name);
     let g = image::open(p).expect("fixture").to_luma8();
-    image::imageops::resize(&g, 1280, 720, image::imageops::FilterType::Triangle)
+    mvassoc_matchers::MatcherImage::from_gray(&image::imageops::resize(&g, 1280, 720, image::imageops::FilterType::Triangle))
 }
 
 fn time(label: &str, iters: usize, mut f: impl FnMut() -> usize) {

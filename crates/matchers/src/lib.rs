@@ -1,5 +1,6 @@
-//! Learned two-view matchers: grayscale images (and optional overlap masks) in,
-//! pixel correspondences with a confidence in [0, 1] out.
+//! Learned two-view matchers: one-channel float images (each matcher's own conversion of
+//! the colour image, [`Matcher::input`]) and optional overlap masks in, pixel
+//! correspondences with a confidence in [0, 1] out.
 //!
 //! Coordinates everywhere in this crate are pixels of the images passed in,
 //! OpenCV convention: the centre of the top-left pixel is (0, 0).
@@ -16,8 +17,8 @@ pub mod weights;
 pub mod xfeat;
 
 pub use mvassoc_correspondence::{
-    filter_for_boxes, in_any_box, BoxesAB, Correspondence, GrayImage, Mask, MatchError, Matcher,
-    PixelBox,
+    filter_for_boxes, in_any_box, BoxesAB, Correspondence, GrayImage, Grayscale, Mask, MatchError,
+    Matcher, MatcherImage, PixelBox, RgbImage,
 };
 
 /// A candle error as a [`MatchError`], at the edge of the functions that return one.

@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 
 use candle_core::{Device, IndexOp, Tensor};
 use mvassoc_matchers::loftr::{coarse_matching, position_encoding, Loftr, LoftrConfig, LoftrOutput, Trace};
-use mvassoc_matchers::{Mask, Matcher, PixelBox};
+use mvassoc_matchers::{Mask, Matcher, MatcherImage, PixelBox};
 
 fn red_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/matchers/loftr")
@@ -81,8 +81,8 @@ fn load_mask(p: &Path) -> Mask {
 struct Fx {
     dir: PathBuf,
     model: Loftr,
-    a: image::GrayImage,
-    b: image::GrayImage,
+    a: MatcherImage,
+    b: MatcherImage,
     m0: Mask,
     m1: Mask,
 }
@@ -90,8 +90,9 @@ struct Fx {
 fn fixture(dir: PathBuf, weights: &str) -> Fx {
     let cfg = LoftrConfig::from_json_file(&dir.join("config.json")).unwrap();
     let model = Loftr::load(&dir.join(weights), cfg, &Device::Cpu).unwrap();
-    let a = load_gray(&dir.join("img0.png"));
-    let b = load_gray(&dir.join("img1.png"));
+    // grayscale PNGs, fed to kornia as `img / 255`
+    let a = MatcherImage::from_gray(&load_gray(&dir.join("img0.png")));
+    let b = MatcherImage::from_gray(&load_gray(&dir.join("img1.png")));
     let m0 = load_mask(&dir.join("mask0.png"));
     let m1 = load_mask(&dir.join("mask1.png"));
     Fx { dir, model, a, b, m0, m1 }
@@ -383,8 +384,8 @@ fn sizes_not_multiple_of_8_and_box_path() {
     // kornia 0.9 accepts any size (ceil-sized maps, FPN upsampling cropped); no kornia fixture
     // here, only the box-restricted path against the full one and the keypoint bounds.
     let fx = fixture(red_dir(), "loftr_random.pt");
-    let a = image::imageops::crop_imm(&fx.a, 3, 5, 251, 189).to_image();
-    let b = image::imageops::crop_imm(&fx.b, 0, 2, 246, 197).to_image();
+    let a = fx.a.crop(3, 5, 251, 189);
+    let b = fx.b.crop(0, 2, 246, 197);
     let full = fx.model.match_pair(&a, &b, None).unwrap();
     assert!(!full.is_empty());
     for c in &full {

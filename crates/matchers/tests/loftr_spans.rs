@@ -46,7 +46,7 @@ fn masked_backbone_equals_the_whole_image_on_the_needed_cells() {
                     .collect(),
             },
         };
-        let x = model.image_tensor(&g).unwrap();
+        let x = model.image_tensor(&mvassoc_matchers::MatcherImage::from_gray(&g)).unwrap();
         let (hc, wc) = (loftr::coarse_len(g.height() as usize), loftr::coarse_len(g.width() as usize));
         let cm = Loftr::coarse_mask(&m);
         let need = loftr::coarse_need(&cm, None, hc, wc);

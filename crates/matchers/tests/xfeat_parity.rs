@@ -116,7 +116,7 @@ fn sparse_keypoints_match_reference_when_resizing() {
     let xf = model("sparse_keypoints_match_reference_when_resizing", XFeatMode::Sparse);
     let r = reference();
     let b = load_image("astronaut_b.png");
-    let crop = image::imageops::crop_imm(&b, 0, 0, 620, 470).to_image();
+    let crop = b.crop(0, 0, 620, 470);
     let f = xf.detect_and_compute(&crop, 4096, None).unwrap();
     let want = points(&r["crop_b_620x470"]["keypoints"]);
     let fr = fraction_found(&want, &f.keypoints, 1.0);

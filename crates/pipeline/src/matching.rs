@@ -6,12 +6,12 @@
 
 use crate::cache::{file_stamp, hex, CacheKey, CorrespondenceCache, Lookup};
 use crate::pair::PairGeometry;
-use crate::views::{boxes_at, load_view, View};
+use crate::views::{boxes_at, load_view};
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
 use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations, FrameId};
 use mvassoc_geometry::{ImageSize, PixelBox, Resize};
-use mvassoc_correspondence::{BoxesAB, Correspondence, Matcher};
+use mvassoc_correspondence::{BoxesAB, Correspondence, Matcher, MatcherImage};
 use rayon::prelude::*;
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -79,7 +79,9 @@ pub fn match_all(
     if let Some(a) = annotations {
         anyhow::ensure!(a.len() == frames.len(), "{} annotation frames for {} frames", a.len(), frames.len());
     }
-    let fingerprint = matcher.fingerprint();
+    // The matcher's own fingerprint and the conversion that makes its input from the colour
+    // image (docs/METHOD.md §1.4, §7.4).
+    let fingerprint = format!("{};input={}", matcher.fingerprint(), matcher.grayscale().name());
     let stamps: Vec<String> = pairs.iter().map(|g| geometry_stamp(g, opts.size)).collect();
     let (computed, reused, invalid) = (AtomicUsize::new(0), AtomicUsize::new(0), AtomicUsize::new(0));
     let per_frame: Vec<Vec<Vec<Correspondence>>> = frames
@@ -124,7 +126,8 @@ pub fn match_all(
             // The missing entries, each computed under its lock (docs/METHOD.md §7.4): a
             // first pass takes the entries no other process is computing, a second waits
             // for the others' locks and then reads what their holders wrote.
-            let mut views: BTreeMap<CameraIndex, View> = BTreeMap::new();
+            // each view's matcher input, made once per frame and shared by its pairs
+            let mut views: BTreeMap<CameraIndex, MatcherImage> = BTreeMap::new();
             let mut pending: Vec<usize> = (0..pairs.len()).filter(|&k| out[k].is_none()).collect();
             let mut wait = false;
             while !pending.is_empty() {
@@ -152,14 +155,14 @@ pub fn match_all(
                     let g = &pairs[k];
                     for c in [g.a, g.b] {
                         if let std::collections::btree_map::Entry::Vacant(e) = views.entry(c) {
-                            e.insert(load_view(ds, c, f, opts.size)?);
+                            e.insert(matcher.input(&load_view(ds, c, f, opts.size)?.rgb));
                         }
                     }
                     let (va, vb) = (&views[&g.a], &views[&g.b]);
                     let masks = Some((&g.mask_a, &g.mask_b));
                     let corrs = match &boxes[k] {
-                        Some((a, b)) => matcher.match_pair_for_boxes(&va.gray, &vb.gray, masks, BoxesAB { a, b }),
-                        None => matcher.match_pair(&va.gray, &vb.gray, masks),
+                        Some((a, b)) => matcher.match_pair_for_boxes(va, vb, masks, BoxesAB { a, b }),
+                        None => matcher.match_pair(va, vb, masks),
                     }
                     .with_context(|| format!("matching pair ({}) on frame {f}", g.label()))?;
                     if let Some(cache) = &opts.cache {

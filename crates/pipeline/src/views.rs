@@ -1,9 +1,9 @@
-//! Frames at working resolution: colour image resized from native, its
-//! grayscale for matching, and the annotated boxes scaled by the same
-//! factors (docs/METHOD.md §1.1).
+//! Frames at working resolution: colour image resized from native (each matcher makes its
+//! own one-channel input from it, `Matcher::input`, docs/METHOD.md §1.4), and the annotated
+//! boxes scaled by the same factors (docs/METHOD.md §1.1).
 
 use anyhow::Result;
-use image::{imageops, GrayImage, RgbImage};
+use image::{imageops, RgbImage};
 use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations, FrameId};
 use mvassoc_geometry::{ImageSize, PixelBox, Resize};
 
@@ -11,7 +11,6 @@ use mvassoc_geometry::{ImageSize, PixelBox, Resize};
 #[derive(Clone, Debug)]
 pub struct View {
     pub rgb: RgbImage,
-    pub gray: GrayImage,
 }
 
 /// Loads a camera's frame and resizes it to `size` (bilinear, i.e. a
@@ -23,8 +22,7 @@ pub fn load_view(ds: &Dataset, c: CameraIndex, f: FrameId, size: ImageSize) -> R
     } else {
         imageops::resize(&native, size.width, size.height, imageops::FilterType::Triangle)
     };
-    let gray = image::DynamicImage::ImageRgb8(rgb.clone()).to_luma8();
-    Ok(View { rgb, gray })
+    Ok(View { rgb })
 }
 
 /// The boxes of a view at working resolution, with the personID of each

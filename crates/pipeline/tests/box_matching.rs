@@ -5,7 +5,7 @@
 use indicatif::ProgressBar;
 use mvassoc_datasets::{CameraIndex, Dataset};
 use mvassoc_geometry::{ImageSize, Resize};
-use mvassoc_correspondence::{Correspondence, GrayImage, MatchError, Mask, Matcher};
+use mvassoc_correspondence::{Correspondence, Grayscale, MatchError, Mask, Matcher, MatcherImage};
 use mvassoc_pipeline::cache::CorrespondenceCache;
 use mvassoc_pipeline::matching::{match_all, MatchingOptions};
 use mvassoc_pipeline::method::PreparedPair;
@@ -22,7 +22,10 @@ impl Matcher for Grid {
     fn fingerprint(&self) -> String {
         "grid-v1".into()
     }
-    fn match_pair(&self, a: &GrayImage, _b: &GrayImage, _m: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+    fn grayscale(&self) -> Grayscale {
+        Grayscale::Luma8
+    }
+    fn match_pair(&self, a: &MatcherImage, _b: &MatcherImage, _m: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
         let (w, h) = (a.width() as f32, a.height() as f32);
         let mut v = vec![];
         for y in (0..a.height()).step_by(3) {

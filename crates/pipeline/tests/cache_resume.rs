@@ -4,7 +4,7 @@
 use indicatif::ProgressBar;
 use mvassoc_datasets::{CameraIndex, Dataset};
 use mvassoc_geometry::ImageSize;
-use mvassoc_correspondence::{Correspondence, GrayImage, MatchError, Mask, Matcher};
+use mvassoc_correspondence::{Correspondence, Grayscale, MatchError, Mask, Matcher, MatcherImage};
 use mvassoc_pipeline::cache::CorrespondenceCache;
 use mvassoc_pipeline::matching::{match_all, MatchingOptions};
 use mvassoc_pipeline::pair::PairGeometry;
@@ -23,12 +23,15 @@ impl Matcher for Flaky {
     fn fingerprint(&self) -> String {
         "flaky-v1".into()
     }
-    fn match_pair(&self, a: &GrayImage, _b: &GrayImage, _m: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+    fn grayscale(&self) -> Grayscale {
+        Grayscale::Luma8
+    }
+    fn match_pair(&self, a: &MatcherImage, _b: &MatcherImage, _m: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
         let n = self.calls.fetch_add(1, Ordering::SeqCst);
         if n >= self.budget {
             return Err(MatchError::Model("interrupted".into()));
         }
-        let x = a.get_pixel(5, 5).0[0] as f32;
+        let x = a.get(5, 5) * 255.0;
         Ok(vec![Correspondence { pa: [x, 1.0], pb: [2.0, 3.0], confidence: 0.5 }])
     }
 }

@@ -8,7 +8,7 @@
 //! its process, so the parent can tell who computed each entry.
 
 use indicatif::ProgressBar;
-use mvassoc_correspondence::{Correspondence, GrayImage, MatchError, Mask, Matcher};
+use mvassoc_correspondence::{Correspondence, Grayscale, MatchError, Mask, Matcher, MatcherImage};
 use mvassoc_datasets::{CameraIndex, Dataset};
 use mvassoc_geometry::ImageSize;
 use mvassoc_pipeline::cache::CorrespondenceCache;
@@ -40,10 +40,13 @@ impl Matcher for Tagged {
         // The same for every process: they share the entries.
         "tagged-v1".into()
     }
-    fn match_pair(&self, a: &GrayImage, b: &GrayImage, _m: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+    fn grayscale(&self) -> Grayscale {
+        Grayscale::Luma8
+    }
+    fn match_pair(&self, a: &MatcherImage, b: &MatcherImage, _m: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
         self.calls.fetch_add(1, Ordering::SeqCst);
         std::thread::sleep(self.sleep);
-        let (pa, pb) = (a.get_pixel(100, 90).0[0] as f32, b.get_pixel(200, 60).0[0] as f32);
+        let (pa, pb) = (a.get(100, 90) * 255.0, b.get(200, 60) * 255.0);
         Ok(vec![Correspondence { pa: [pa, 1.0], pb: [pb, 2.0], confidence: self.tag }])
     }
 }

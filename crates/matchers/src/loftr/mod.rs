@@ -74,7 +74,7 @@ use candle_nn::VarBuilder;
 
 pub use config::LoftrConfig;
 
-use crate::{filter_for_boxes, in_any_box, model_err, BoxesAB, Correspondence, GrayImage, Mask, MatchError, Matcher, PixelBox};
+use crate::{filter_for_boxes, in_any_box, model_err, BoxesAB, Correspondence, Grayscale, Mask, MatchError, Matcher, MatcherImage, PixelBox};
 use crate::conv;
 use backbone::{CoarseOut, ResNetFpn82};
 use coarse_matching::CoarseMatch;
@@ -364,11 +364,12 @@ impl Loftr {
         &self.device
     }
 
-    /// `(1, 1, H, W)` image in [0, 1] (kornia's input: `img / 255`).
-    pub fn image_tensor(&self, img: &GrayImage) -> Result<Tensor, MatchError> {
+    /// `(1, 1, H, W)` image in [0, 1] (kornia's input: a grayscale float tensor, from a colour
+    /// image by kornia's `rgb_to_grayscale`: [`Grayscale::Kornia`], which [`Matcher::input`]
+    /// applies).
+    pub fn image_tensor(&self, img: &MatcherImage) -> Result<Tensor, MatchError> {
         let (w, h) = img.dimensions();
-        let v: Vec<f32> = img.as_raw().iter().map(|&p| p as f32 / 255.0).collect();
-        Tensor::from_vec(v, (1, 1, h as usize, w as usize), &self.device).map_err(model_err)
+        Tensor::from_slice(img.as_slice(), (1, 1, h as usize, w as usize), &self.device).map_err(model_err)
     }
 
     /// Coarse cells kept by a pixel mask: kornia's `mask[..., ::8, ::8]`.
@@ -574,7 +575,7 @@ impl Loftr {
         (self.cfg.fine_window_size / 2) as f32 * self.cfg.resolution[1] as f32
     }
 
-    fn check_inputs(a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<(), MatchError> {
+    fn check_inputs(a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<(), MatchError> {
         if let Some((m0, m1)) = masks {
             if (m0.width, m0.height) != a.dimensions() || (m1.width, m1.height) != b.dimensions() {
                 return Err(MatchError::Size(format!(
@@ -612,8 +613,8 @@ impl Loftr {
     /// stage only for those. Identical to filtering the full call's output.
     pub fn match_pair_in_boxes(
         &self,
-        a: &GrayImage,
-        b: &GrayImage,
+        a: &MatcherImage,
+        b: &MatcherImage,
         masks: Option<(&Mask, &Mask)>,
         boxes_a: &[PixelBox],
     ) -> Result<Vec<Correspondence>, MatchError> {
@@ -641,7 +642,10 @@ impl Matcher for Loftr {
     fn fingerprint(&self) -> String {
         self.fingerprint.clone()
     }
-    fn match_pair(&self, a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+    fn grayscale(&self) -> Grayscale {
+        Grayscale::Kornia
+    }
+    fn match_pair(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
         Self::check_inputs(a, b, masks)?;
         let o = self.run(&self.image_tensor(a)?, &self.image_tensor(b)?, masks, None, None)?;
         Ok(Self::to_correspondences(&o))
@@ -650,8 +654,8 @@ impl Matcher for Loftr {
     /// equal to filtering [`Matcher::match_pair`]'s output (tests/loftr_parity.rs).
     fn match_pair_for_boxes(
         &self,
-        a: &GrayImage,
-        b: &GrayImage,
+        a: &MatcherImage,
+        b: &MatcherImage,
         masks: Option<(&Mask, &Mask)>,
         boxes: BoxesAB,
     ) -> Result<Vec<Correspondence>, MatchError> {

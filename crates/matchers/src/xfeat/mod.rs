@@ -35,7 +35,7 @@ use std::path::Path;
 
 use candle_core::{Device, Tensor};
 
-use crate::{model_err, Correspondence, GrayImage, Mask, MatchError, Matcher};
+use crate::{model_err, Correspondence, Grayscale, Mask, MatchError, MatcherImage, Matcher};
 use net::XFeatNet;
 use ops::Planes;
 
@@ -144,10 +144,14 @@ pub struct XFeat {
     name: String,
 }
 
-/// Grayscale image to a plane of values in [0, 1] (`parse_input`: `/ 255`).
-pub fn image_to_plane(img: &GrayImage) -> Planes {
+/// The input image as one plane of values in [0, 1]. The reference averages the colour
+/// channels in float (`parse_input`'s `/ 255`, then `x.mean(dim=1)` in `XFeatModel.forward`):
+/// [`Grayscale::MeanRgb`], which [`Matcher::input`] applies. (The reference resizes the three
+/// channels before averaging them; both steps are linear, so the order only changes
+/// rounding.)
+pub fn image_to_plane(img: &MatcherImage) -> Planes {
     let (w, h) = img.dimensions();
-    Planes::new(1, h as usize, w as usize, img.as_raw().iter().map(|&v| v as f32 / 255.0).collect())
+    Planes::new(1, h as usize, w as usize, img.as_slice().to_vec())
 }
 
 /// `XFeat.preprocess_tensor`: resize (bilinear) to sides rounded down to
@@ -316,7 +320,7 @@ impl XFeat {
 
     /// Network outputs for an image whose sides are multiples of 32 after
     /// pre-processing (`XFeatModel.forward` on `preprocess_tensor`'s output).
-    pub fn forward_maps(&self, img: &GrayImage) -> Result<Maps, MatchError> {
+    pub fn forward_maps(&self, img: &MatcherImage) -> Result<Maps, MatchError> {
         let (x, _, _) = preprocess(&image_to_plane(img))?;
         let out = self.net.forward(&x).map_err(model_err)?;
         Ok(Maps { feats: to_planes(&out.feats)?, keypoint_logits: to_planes(&out.keypoint_logits)?, heatmap: to_planes(&out.heatmap)? })
@@ -324,7 +328,7 @@ impl XFeat {
 
     /// `XFeat.detectAndCompute` for one image, `top_k` features; keypoints
     /// outside `mask` are dropped before the top-k selection.
-    pub fn detect_and_compute(&self, img: &GrayImage, top_k: usize, mask: Option<&Mask>) -> Result<Features, MatchError> {
+    pub fn detect_and_compute(&self, img: &MatcherImage, top_k: usize, mask: Option<&Mask>) -> Result<Features, MatchError> {
         let (x, rh, rw) = preprocess(&image_to_plane(img))?;
         let out = self.net.forward(&x).map_err(model_err)?;
         let mut feats = to_planes(&out.feats)?;
@@ -400,7 +404,7 @@ impl XFeat {
 
     /// `XFeat.detectAndComputeDense` (`extract_dualscale`, scales 0.6 and 1.3,
     /// 20% / 80% of `top_k`).
-    pub fn detect_and_compute_dense(&self, img: &GrayImage, top_k: usize, mask: Option<&Mask>) -> Result<DenseFeatures, MatchError> {
+    pub fn detect_and_compute_dense(&self, img: &MatcherImage, top_k: usize, mask: Option<&Mask>) -> Result<DenseFeatures, MatchError> {
         let x = image_to_plane(img);
         let mut out = DenseFeatures::default();
         for (s, frac) in [(0.6f64, 0.20f64), (1.3, 0.80)] {
@@ -469,13 +473,13 @@ impl XFeat {
     /// [`Self::detect_and_compute`] of two images, run concurrently (both
     /// passes share the thread pool, which keeps two cores busier than the
     /// layer-level parallelism alone).
-    pub fn detect_and_compute_pair(&self, a: &GrayImage, b: &GrayImage, top_k: usize, masks: Option<(&Mask, &Mask)>) -> Result<(Features, Features), MatchError> {
+    pub fn detect_and_compute_pair(&self, a: &MatcherImage, b: &MatcherImage, top_k: usize, masks: Option<(&Mask, &Mask)>) -> Result<(Features, Features), MatchError> {
         let (f0, f1) = rayon::join(|| self.detect_and_compute(a, top_k, masks.map(|m| m.0)), || self.detect_and_compute(b, top_k, masks.map(|m| m.1)));
         Ok((f0?, f1?))
     }
 
     /// Sparse matching of two images (`match_xfeat` with `min_cossim`).
-    pub fn match_sparse(&self, a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+    pub fn match_sparse(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
         let _run = tracing::info_span!("xfeat", mode = "sparse").entered();
         let stage = tracing::info_span!("detect").entered();
         let (f0, f1) = self.detect_and_compute_pair(a, b, self.cfg.top_k, masks)?;
@@ -489,7 +493,7 @@ impl XFeat {
     }
 
     /// Semi-dense XFeat* matching of two images (`match_xfeat_star`).
-    pub fn match_semidense(&self, a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+    pub fn match_semidense(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
         let _run = tracing::info_span!("xfeat", mode = "semidense").entered();
         let stage = tracing::info_span!("detect").entered();
         let (d0, d1) = rayon::join(
@@ -526,7 +530,11 @@ impl Matcher for XFeat {
         )
     }
 
-    fn match_pair(&self, a: &GrayImage, b: &GrayImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+    fn grayscale(&self) -> Grayscale {
+        Grayscale::MeanRgb
+    }
+
+    fn match_pair(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
         if let Some((ma, mb)) = masks {
             if (ma.width, ma.height) != a.dimensions() || (mb.width, mb.height) != b.dimensions() {
                 return Err(MatchError::Size(format!(

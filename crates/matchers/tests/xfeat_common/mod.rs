@@ -11,8 +11,9 @@ pub fn fixtures_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/matchers/xfeat")
 }
 
-pub fn load_image(name: &str) -> image::GrayImage {
-    image::open(fixtures_dir().join(name)).expect("fixture image").to_luma8()
+/// A grayscale fixture image as the reference reads it (`uint8 / 255`).
+pub fn load_image(name: &str) -> mvassoc_matchers::MatcherImage {
+    mvassoc_matchers::MatcherImage::from_gray(&image::open(fixtures_dir().join(name)).expect("fixture image").to_luma8())
 }
 
 pub fn reference() -> Value {

@@ -1,0 +1,63 @@
+//! The matching stage hands each matcher its own conversion of the colour view
+//! (`Matcher::input`, docs/METHOD.md §1.4), and that conversion is part of the cache key
+//! (§7.4): an entry made from another conversion is never reused.
+
+use indicatif::ProgressBar;
+use mvassoc_correspondence::{Correspondence, Grayscale, MatchError, Mask, Matcher, MatcherImage};
+use mvassoc_datasets::{CameraIndex, Dataset};
+use mvassoc_geometry::ImageSize;
+use mvassoc_pipeline::cache::CorrespondenceCache;
+use mvassoc_pipeline::matching::{match_all, MatchingOptions};
+use mvassoc_pipeline::pair::PairGeometry;
+use mvassoc_pipeline::views::load_view;
+
+const SIZE: ImageSize = ImageSize { width: 320, height: 180 };
+
+/// One correspondence whose confidence is the sum of image a's values: it tells which
+/// input the matcher was given. The fingerprint does not name the conversion.
+struct Probe(Grayscale);
+
+impl Matcher for Probe {
+    fn name(&self) -> &str {
+        "probe"
+    }
+    fn fingerprint(&self) -> String {
+        "probe-v1".into()
+    }
+    fn grayscale(&self) -> Grayscale {
+        self.0
+    }
+    fn match_pair(&self, a: &MatcherImage, _b: &MatcherImage, _m: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+        let sum: f64 = a.as_slice().iter().map(|&v| f64::from(v)).sum();
+        Ok(vec![Correspondence { pa: [1.0, 2.0], pb: [3.0, 4.0], confidence: sum as f32 }])
+    }
+}
+
+#[test]
+fn each_matcher_gets_its_conversion_and_the_cache_keeps_them_apart() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("ds");
+    let mut cfg = mvassoc_synth::SynthConfig::new(root.clone(), 1);
+    cfg.size = SIZE;
+    cfg.people = 6;
+    mvassoc_synth::render_dataset(&cfg, |_, _| {}).unwrap();
+    let ds = Dataset::open(&root, None).unwrap();
+    let pairs = vec![PairGeometry::new(&ds, CameraIndex(0), CameraIndex(3), SIZE, 0.0).unwrap()];
+    let frames = ds.frames.clone();
+    let opts = MatchingOptions { size: SIZE, cache: Some(CorrespondenceCache::new(tmp.path().join("cache"))) };
+    let pb = ProgressBar::hidden();
+    let rgb = load_view(&ds, CameraIndex(0), frames[0], SIZE).unwrap().rgb;
+    let mut seen = vec![];
+    for g in [Grayscale::Luma8, Grayscale::MeanRgb, Grayscale::Kornia] {
+        let (c, s) = match_all(&ds, &pairs, &frames, None, &Probe(g), &opts, &pb).unwrap();
+        assert_eq!((s.computed, s.reused), (1, 0), "{g}: computed, not taken from another conversion's entry");
+        let want: f64 = g.convert(&rgb).as_slice().iter().map(|&v| f64::from(v)).sum();
+        assert_eq!(c[0][0][0].confidence, want as f32, "{g}: the matcher read its own conversion of the view");
+        let (again, s) = match_all(&ds, &pairs, &frames, None, &Probe(g), &opts, &pb).unwrap();
+        assert_eq!((s.computed, s.reused), (0, 1), "{g}: its own entry is reused");
+        assert_eq!(again, c);
+        seen.push(c[0][0][0].confidence);
+    }
+    // the synthetic views are coloured: the three conversions differ
+    assert!(seen[0] != seen[1] && seen[1] != seen[2] && seen[0] != seen[2], "{seen:?}");
+}
