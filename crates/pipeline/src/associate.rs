@@ -48,6 +48,10 @@ pub struct AssociateOptions {
 /// 99.26/99.68/99.87 and 99.26/98.93/99.87 %; docs/METHOD.md §9.1.
 pub const FLOOR_IN_MAX_SCORES: f64 = 0.5;
 
+/// One frame's answers: the multi-view group of every box, and each pair's
+/// own assignment (pairs of box indices), in the run's pair order.
+type Solved = (Vec<usize>, Vec<Vec<(usize, usize)>>);
+
 /// One frame's boxes across the cameras, as the clustering sees them.
 #[derive(Clone, Debug)]
 pub struct FrameBoxes {
@@ -149,7 +153,7 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
     let frames = &prepared.annotations;
     let layouts: Vec<FrameBoxes> = frames.iter().map(|a| FrameBoxes::new(a, cameras)).collect();
     // Per frame: the groups of the multi-view clustering and each pair's own answer.
-    let solved: Vec<(Vec<usize>, Vec<Vec<(usize, usize)>>)> = (0..frames.len())
+    let solved: Vec<Solved> = (0..frames.len())
         .into_par_iter()
         .map(|t| {
             let lay = &layouts[t];
