@@ -12,6 +12,7 @@
 pub mod conv;
 pub mod draw;
 pub mod knobs;
+pub mod lightglue;
 pub mod loftr;
 pub mod weights;
 pub mod xfeat;
