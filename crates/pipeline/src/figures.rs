@@ -302,7 +302,7 @@ pub fn draw_pair_frame(
     let assoc = dir.join(format!("assoc_{tag}.png"));
     let warp = dir.join(format!("warp_{tag}.png"));
     save_png(&assoc, &half(&association_figure(&va.rgb, &vb.rgb, &prep.frames[t], &pairs)))?;
-    save_png(&warp, &half(&warp_blend(&va.rgb, &vb.rgb, &geom.cam_a, &geom.cam_b, &geom.h_ba, &geom.mask_b)))?;
+    save_png(&warp, &half(&warp_blend(&va.rgb, &vb.rgb, &geom.cam_a, &geom.cam_b, &geom.h_ba, geom.masks().1)))?;
     Ok([assoc, warp])
 }
 

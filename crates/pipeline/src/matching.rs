@@ -159,7 +159,7 @@ pub fn match_all(
                         }
                     }
                     let (va, vb) = (&views[&g.a], &views[&g.b]);
-                    let masks = Some((&g.mask_a, &g.mask_b));
+                    let masks = Some(g.masks());
                     let corrs = match &boxes[k] {
                         Some((a, b)) => matcher.match_pair_for_boxes(va, vb, masks, BoxesAB { a, b }),
                         None => matcher.match_pair(va, vb, masks),

@@ -7,6 +7,7 @@ use mvassoc_datasets::{CameraIndex, Dataset};
 use mvassoc_geometry::{paper_homography, Camera, Homography, ImageSize, Pixel};
 use mvassoc_correspondence::Mask;
 use rayon::prelude::*;
+use std::sync::OnceLock;
 
 /// A camera pair (a, b) at working resolution.
 #[derive(Clone, Debug)]
@@ -18,8 +19,10 @@ pub struct PairGeometry {
     /// Maps pixels of a to b for the plane Z = h (RANSAC fit on the grid).
     pub h_ab: Homography,
     pub h_ba: Homography,
-    pub mask_a: Mask,
-    pub mask_b: Mask,
+    /// The overlap masks of a and b, computed on first use ([`Self::masks`]):
+    /// only matching needs them, and they are most of a pair's set-up time
+    /// (two back-projections per working pixel).
+    masks: OnceLock<(Mask, Mask)>,
     /// Plane height in world units.
     pub plane_height: f64,
 }
@@ -33,9 +36,18 @@ impl PairGeometry {
             .with_context(|| format!("pair ({},{})", a.one_based(), b.one_based()))?;
         let h_ab = fit.homography;
         let h_ba = h_ab.inverse().context("the pair's homography is not invertible")?;
-        let mask_a = overlap_mask(&cam_a, &cam_b, &h_ab, h);
-        let mask_b = overlap_mask(&cam_b, &cam_a, &h_ba, h);
-        Ok(Self { a, b, cam_a, cam_b, h_ab, h_ba, mask_a, mask_b, plane_height: h })
+        Ok(Self { a, b, cam_a, cam_b, h_ab, h_ba, masks: OnceLock::new(), plane_height: h })
+    }
+
+    /// The overlap masks of views a and b (docs/METHOD.md §1.3), computed once.
+    pub fn masks(&self) -> (&Mask, &Mask) {
+        let (a, b) = self.masks.get_or_init(|| {
+            (
+                overlap_mask(&self.cam_a, &self.cam_b, &self.h_ab, self.plane_height),
+                overlap_mask(&self.cam_b, &self.cam_a, &self.h_ba, self.plane_height),
+            )
+        });
+        (a, b)
     }
 
     /// 1-based pair as the user writes it.
