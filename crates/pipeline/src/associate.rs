@@ -161,13 +161,13 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
             let mut pairwise = Vec::with_capacity(prepared.pairs.len());
             for (p, lambda) in prepared.pairs.iter().zip(&lambdas) {
                 let (oa, ob) = (lay.offsets[pos[&p.a]], lay.offsets[pos[&p.b]]);
-                let s = edge_scores(p, t, method, cfg, *lambda);
+                let (s, alone) = edge_scores(p, t, method, cfg, *lambda);
                 for i in 0..s.rows() {
                     for j in 0..s.cols() {
                         g.add_edge(oa + i, ob + j, s.get(i, j));
                     }
                 }
-                pairwise.push(p.associate_with(t, method, cfg, *lambda));
+                pairwise.push(alone);
             }
             (cluster(&g), pairwise)
         })
@@ -228,26 +228,41 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
 /// The scores of every box pair of pair `p` at frame `t` for the clustering:
 /// the robust methods' log-likelihood ratios (with fused's evidence), the
 /// paper's affinities as `ln(A / tau)` (so the gate tau is the break-even
-/// point), each bounded below by the floor of [`FLOOR_IN_MAX_SCORES`].
-fn edge_scores(p: &PreparedPair, t: usize, method: Method, cfg: &Config, lambda: Option<f64>) -> mvassoc_assoc::AffinityMatrix {
+/// point), each bounded below by the floor of [`FLOOR_IN_MAX_SCORES`]; and
+/// the pair's own assignment (the pairwise baseline), from the same scores.
+fn edge_scores(
+    p: &PreparedPair,
+    t: usize,
+    method: Method,
+    cfg: &Config,
+    lambda: Option<f64>,
+) -> (mvassoc_assoc::AffinityMatrix, Vec<(usize, usize)>) {
     if p.is_robust(method, cfg) {
         let g = p.final_model().gate;
         let floor = -FLOOR_IN_MAX_SCORES * 0.5 * g * g;
         let s = p.scores(t, lambda.map(|l| (l, cfg)));
-        return mvassoc_assoc::AffinityMatrix::from_fn(s.rows(), s.cols(), |i, j| s.get(i, j).max(floor));
+        // What PreparedPair::associate_with does with these scores, without computing them twice.
+        let alone = mvassoc_assoc::assign_with_unmatched(&s, &vec![0.0; s.rows()], &vec![0.0; s.cols()])
+            .expect("scores are finite")
+            .into_iter()
+            .map(|x| (x.i, x.j))
+            .collect();
+        return (mvassoc_assoc::AffinityMatrix::from_fn(s.rows(), s.cols(), |i, j| s.get(i, j).max(floor)), alone);
     }
+    let alone = p.associate_with(t, method, cfg, lambda);
     let (a, w) = p.affinity(t, method, cfg);
     let tau = cfg.tau.max(1e-6);
     let floor = -FLOOR_IN_MAX_SCORES * (1.0 / tau).ln();
     let nb = a.cols();
-    mvassoc_assoc::AffinityMatrix::from_fn(a.rows(), nb, |i, j| {
+    let s = mvassoc_assoc::AffinityMatrix::from_fn(a.rows(), nb, |i, j| {
         let gated = w.as_ref().is_some_and(|w| w[i * nb + j] <= 0.0);
         if gated {
             floor
         } else {
             (a.get(i, j) / tau).ln().max(floor)
         }
-    })
+    });
+    (s, alone)
 }
 
 /// The ground position of a group: the feet of its boxes back-projected to the
