@@ -16,7 +16,7 @@
 
 mod direct;
 mod epilogue;
-mod gemm;
+pub(crate) mod gemm;
 mod host;
 mod im2col;
 mod simd;

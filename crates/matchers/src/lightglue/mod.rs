@@ -25,7 +25,7 @@ pub mod xfeat_lighterglue;
 
 use std::path::Path;
 
-use candle_core::{DType, Device, Module, Tensor, D};
+use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
 
 use crate::{model_err, MatchError};
@@ -138,11 +138,62 @@ fn merge_heads(t: &Tensor) -> candle_core::Result<Tensor> {
     t.transpose(0, 1)?.contiguous()?.reshape((n, h * dh))
 }
 
-/// `scaled_dot_product_attention` without a mask: `softmax(q k^T / sqrt(dh)) v`, per head.
+/// `scaled_dot_product_attention` without a mask: `softmax(q k^T / sqrt(dh)) v`, per head;
+/// `q` `(h, n, dh)`, `k` and `v` `(h, m, dh)`. On the CPU a fused pass ([`attention_cpu`]),
+/// elsewhere candle's ops.
 fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
-    let dh = q.dim(D::Minus1)?;
-    let sim = (q.matmul(&k.t()?)? * (1.0 / (dh as f64).sqrt()))?;
-    candle_nn::ops::softmax_last_dim(&sim)?.matmul(v)
+    let (h, n, dh) = q.dims3()?;
+    let scale = 1.0 / (dh as f64).sqrt();
+    if !q.device().is_cpu() {
+        let sim = (q.matmul(&k.t()?)? * scale)?;
+        return candle_nn::ops::softmax_last_dim(&sim)?.matmul(v);
+    }
+    let m = k.dim(1)?;
+    let (qv, kv, vv) = (q.flatten_all()?.to_vec1::<f32>()?, k.flatten_all()?.to_vec1::<f32>()?, v.flatten_all()?.to_vec1::<f32>()?);
+    let mut out = Vec::with_capacity(h * n * dh);
+    for hi in 0..h {
+        let (qs, ks, vs) = (&qv[hi * n * dh..(hi + 1) * n * dh], &kv[hi * m * dh..(hi + 1) * m * dh], &vv[hi * m * dh..(hi + 1) * m * dh]);
+        out.extend(attention_cpu(qs, ks, vs, n, m, dh, scale as f32));
+    }
+    Tensor::from_vec(out, (h, n, dh), q.device())
+}
+
+/// Query rows per job of [`attention_cpu`] (a `RB x m` block of scores, 2 MiB at m = 4096).
+const RB: usize = 128;
+
+/// One head of attention on row-major slices, `q` `(n, dh)`, `k` and `v` `(m, dh)`: per block of
+/// query rows, the scores by GEMM, `exp((s - max) * scale)` per row, the weighted sum of `v` by
+/// GEMM, divided by the row's sum. Never holds the whole `n x m` matrix; blocks run in parallel.
+fn attention_cpu(q: &[f32], k: &[f32], v: &[f32], n: usize, m: usize, dh: usize, scale: f32) -> Vec<f32> {
+    use rayon::prelude::*;
+    let mut out = vec![0f32; n * dh];
+    if n == 0 || m == 0 {
+        return out;
+    }
+    out.par_chunks_mut(RB * dh).enumerate().for_each(|(bi, o)| {
+        let r0 = bi * RB;
+        let rn = o.len() / dh;
+        let mut s = vec![0f32; rn * m];
+        // SAFETY: s is rn x m; q's rows r0..r0 + rn of dh; k read as its transpose (dh x m: row
+        // stride 1, column stride dh) within its m x dh values; o is rn x dh; v is m x dh.
+        unsafe {
+            crate::conv::gemm::gemm_strided(rn, m, dh, s.as_mut_ptr(), m, (q[r0 * dh..].as_ptr(), dh, 1), (k.as_ptr(), 1, dh), false);
+        }
+        let mut sums = vec![0f32; rn];
+        for (row, sum) in s.chunks_exact_mut(m).zip(&mut sums) {
+            let mx = lane_max(row);
+            row.iter_mut().for_each(|x| *x = crate::loftr::coarse_matching::fast_exp((*x - mx) * scale));
+            *sum = lane_sum(row);
+        }
+        unsafe {
+            crate::conv::gemm::gemm_strided(rn, dh, m, o.as_mut_ptr(), dh, (s.as_ptr(), m, 1), (v.as_ptr(), dh, 1), false);
+        }
+        for (orow, &sum) in o.chunks_exact_mut(dh).zip(&sums) {
+            let inv = 1.0 / sum;
+            orow.iter_mut().for_each(|x| *x *= inv);
+        }
+    });
+    out
 }
 
 /// The rotary encoding of one image's points: `(cos, sin)`, each `(n, head_dim)` with every
@@ -223,6 +274,58 @@ impl Assignment {
     fn matchability(&self, desc: &Tensor) -> candle_core::Result<Vec<f32>> {
         candle_nn::ops::sigmoid(&self.matchability.forward(desc)?)?.flatten_all()?.to_vec1()
     }
+}
+
+/// Lanes of the reductions below: independent accumulators, so that they vectorise.
+const LANES: usize = 16;
+
+/// The maximum of `x` (`-inf` when empty).
+fn lane_max(x: &[f32]) -> f32 {
+    let mut m = [f32::NEG_INFINITY; LANES];
+    let mut it = x.chunks_exact(LANES);
+    for c in &mut it {
+        for (a, &b) in m.iter_mut().zip(c) {
+            *a = a.max(b);
+        }
+    }
+    it.remainder().iter().chain(&m).fold(f32::NEG_INFINITY, |a, &b| a.max(b))
+}
+
+/// The sum of `x`, in `LANES` partial sums.
+fn lane_sum(x: &[f32]) -> f32 {
+    let mut s = [0f32; LANES];
+    let mut it = x.chunks_exact(LANES);
+    for c in &mut it {
+        for (a, &b) in s.iter_mut().zip(c) {
+            *a += b;
+        }
+    }
+    s.iter().sum::<f32>() + it.remainder().iter().sum::<f32>()
+}
+
+/// The log-sum-exp of every row and every column of the row-major `m x n` matrix `x`.
+fn log_sum_exps(x: &[f32], m: usize, n: usize) -> (Vec<f32>, Vec<f32>) {
+    use crate::loftr::coarse_matching::fast_exp;
+    let mut row_max = vec![f32::NEG_INFINITY; m];
+    let mut col_max = vec![f32::NEG_INFINITY; n];
+    for (r, row) in x.chunks_exact(n).enumerate() {
+        for (c, &v) in row.iter().enumerate() {
+            row_max[r] = row_max[r].max(v);
+            col_max[c] = col_max[c].max(v);
+        }
+    }
+    let mut row_sum = vec![0f32; m];
+    let mut col_sum = vec![0f32; n];
+    for (r, row) in x.chunks_exact(n).enumerate() {
+        let mut acc = 0f32;
+        for (c, &v) in row.iter().enumerate() {
+            acc += fast_exp(v - row_max[r]);
+            col_sum[c] += fast_exp(v - col_max[c]);
+        }
+        row_sum[r] = acc;
+    }
+    let lse = |mx: Vec<f32>, s: Vec<f32>| mx.iter().zip(&s).map(|(m, s)| m + s.ln()).collect::<Vec<f32>>();
+    (lse(row_max, row_sum), lse(col_max, col_sum))
 }
 
 /// `log(sigmoid(x))` as torch's `logsigmoid`: `min(x, 0) - log1p(exp(-|x|))`.
@@ -428,10 +531,10 @@ impl LightGlue {
         let scale = 1.0 / (cfg.descriptor_dim as f64).powf(0.25);
         let md0 = (a.final_proj.forward(&desc0)? * scale)?;
         let md1 = (a.final_proj.forward(&desc1)? * scale)?;
-        let sim = md0.matmul(&md1.t()?)?;
-        let s0 = candle_nn::ops::log_softmax(&sim, 1)?;
-        let s1 = candle_nn::ops::log_softmax(&sim, 0)?;
-        let scores = (s0 + s1)?.flatten_all()?.to_vec1::<f32>()?;
+        let sim = md0.matmul(&md1.t()?)?.flatten_all()?.to_vec1::<f32>()?;
+        // log_softmax over rows and over columns: each value minus its row's (column's)
+        // log-sum-exp
+        let (row_lse, col_lse) = log_sum_exps(&sim, mm, nn);
         let z0: Vec<f32> = a.matchability.forward(&desc0)?.flatten_all()?.to_vec1()?;
         let z1: Vec<f32> = a.matchability.forward(&desc1)?.flatten_all()?.to_vec1()?;
         let (l0, l1): (Vec<f32>, Vec<f32>) = (z0.iter().map(|&z| log_sigmoid(z)).collect(), z1.iter().map(|&z| log_sigmoid(z)).collect());
@@ -440,7 +543,8 @@ impl LightGlue {
         let mut col = vec![(f32::NEG_INFINITY, 0usize); nn];
         for (r, best) in row.iter_mut().enumerate() {
             for (c, cb) in col.iter_mut().enumerate() {
-                let v = scores[r * nn + c] + l0[r] + l1[c];
+                let x = sim[r * nn + c];
+                let v = (x - row_lse[r]) + (x - col_lse[c]) + l0[r] + l1[c];
                 if v > best.0 {
                     *best = (v, c);
                 }
@@ -463,6 +567,31 @@ impl LightGlue {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lane_reductions_and_fused_attention() {
+        let x: Vec<f32> = (0..37).map(|i| ((i * 7919) % 101) as f32 / 10.0 - 3.0).collect();
+        assert_eq!(lane_max(&x), x.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)));
+        assert!((lane_sum(&x) - x.iter().sum::<f32>()).abs() < 1e-4);
+        assert_eq!(lane_max(&[]), f32::NEG_INFINITY);
+        // the fused pass against a plain softmax(q k^T s) v, with more rows than a block
+        let (n, m, dh) = (RB + 5, 23, 6);
+        let val = |i: usize| ((i * 2654435761usize) % 1000) as f32 / 500.0 - 1.0;
+        let q: Vec<f32> = (0..n * dh).map(val).collect();
+        let k: Vec<f32> = (0..m * dh).map(|i| val(i + 7)).collect();
+        let v: Vec<f32> = (0..m * dh).map(|i| val(i + 13)).collect();
+        let got = attention_cpu(&q, &k, &v, n, m, dh, 0.4);
+        for i in 0..n {
+            let s: Vec<f64> = (0..m).map(|j| (0..dh).map(|d| (q[i * dh + d] * k[j * dh + d]) as f64).sum::<f64>() * 0.4).collect();
+            let mx = s.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let e: Vec<f64> = s.iter().map(|x| (x - mx).exp()).collect();
+            let z: f64 = e.iter().sum();
+            for d in 0..dh {
+                let want = (0..m).map(|j| e[j] * v[j * dh + d] as f64).sum::<f64>() / z;
+                assert!((got[i * dh + d] as f64 - want).abs() < 1e-5, "{i} {d}");
+            }
+        }
+    }
 
     #[test]
     fn log_sigmoid_is_stable_and_right() {
