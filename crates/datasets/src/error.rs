@@ -13,7 +13,11 @@ pub struct DatasetError {
 
 impl DatasetError {
     /// An error about `path`.
+    /// Control characters in the message (a key or value quoted from a broken
+    /// file may hold a newline) are escaped, so the error stays one line.
     pub fn new(path: impl AsRef<Path>, message: impl Into<String>) -> Self {
-        Self { path: path.as_ref().to_path_buf(), message: message.into() }
+        let message: String = message.into();
+        let message = if message.chars().any(char::is_control) { message.escape_debug().to_string() } else { message };
+        Self { path: path.as_ref().to_path_buf(), message }
     }
 }

@@ -61,8 +61,13 @@ impl fmt::Debug for Camera {
     }
 }
 
+/// The largest magnitude an entry of K may have (pixels): a focal length of
+/// ten million pixels is a 0.1 arc-second per pixel telescope.
+pub const MAX_INTRINSIC: f64 = 1e7;
+
 impl Camera {
-    /// Builds a camera, rejecting non-finite numbers and singular intrinsics.
+    /// Builds a camera, rejecting non-finite numbers, singular intrinsics and
+    /// entries of K beyond [`MAX_INTRINSIC`].
     pub fn new(
         k: Matrix3<f64>,
         r: Matrix3<f64>,
@@ -74,6 +79,12 @@ impl Camera {
         }
         if k.determinant().abs() < 1e-12 {
             return Err(GeometryError::Degenerate("camera matrix K is singular".into()));
+        }
+        // Beyond this every product of pixels and K overflows or loses all
+        // precision (a fuzzed focal length of 1e308 made undistortion NaN); no
+        // real camera comes near it.
+        if let Some(v) = k.iter().find(|v| v.abs() > MAX_INTRINSIC) {
+            return Err(GeometryError::Degenerate(format!("camera matrix K has an entry {v}, beyond the {MAX_INTRINSIC:e} pixels a camera can have")));
         }
         if (r.determinant() - 1.0).abs() > 1e-6 || (r.transpose() * r - Matrix3::identity()).norm() > 1e-6 {
             return Err(GeometryError::Degenerate("R is not a rotation".into()));
