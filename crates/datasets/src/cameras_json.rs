@@ -19,7 +19,7 @@
 //! Camera order is C1, C2, ... The model is `x ~ K D(R X + t)` with `D`
 //! OpenCV's distortion (docs/METHOD.md §0.1) and `R` given either as `R` (3x3,
 //! world to camera) or as a Rodrigues vector `rvec` (exactly one of the two).
-//! Checks: finite numbers, K upper triangular with K[2] = [0, 0, 1] and positive
+//! Checks: finite numbers, K upper triangular with last row `[0, 0, 1]` and positive
 //! focal lengths, R orthonormal within 1e-6 with determinant +1, positive image
 //! sizes, distortion as OpenCV's vectors (0, 4, 5, 8, 12 or 14 numbers, only
 //! k1, k2, p1, p2, k3 non-zero), unique names, a known unit. Unknown keys are
