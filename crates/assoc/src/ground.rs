@@ -167,12 +167,22 @@ impl GroundTransfer {
     }
 
     /// The two parts of [`Self::d2`]: the mean squared Mahalanobis distance
-    /// and the mean log-determinant term.
+    /// and the mean log-determinant term (left at 0 when the Mahalanobis part
+    /// alone is more than 16 beyond `g²`: nothing that uses `d²` tells such
+    /// pairs apart).
     pub fn terms(&self, fa: &Feet, i: usize, fb: &Feet, j: usize, m: &GroundModel) -> (f64, f64) {
         let (va, vb) = (fa.variance(i, m), fb.variance(j, m));
-        let (m_ab, l_ab) = one_way(&self.h_ab, &fa.points[i], va, &fb.points[j], vb);
-        let (m_ba, l_ba) = one_way(&self.h_ba, &fb.points[j], vb, &fa.points[i], va);
-        (0.5 * (m_ab + m_ba), 0.5 * (l_ab + l_ba))
+        let (m_ab, r_ab) = one_way(&self.h_ab, &fa.points[i], va, &fb.points[j], vb);
+        let (m_ba, r_ba) = one_way(&self.h_ba, &fb.points[j], vb, &fa.points[i], va);
+        let maha = 0.5 * (m_ab + m_ba);
+        // The logarithms are most of the cost of a frame's pairs, and a pair
+        // this far outside the gate is decided without them: every use of d²
+        // compares it with at most g² + 12.5 (fused's evidence bound and the
+        // clustering floor) or clips its score at 0, and d² ≥ the Mahalanobis part.
+        if maha > m.gate * m.gate + LOGDET_SKIP_MARGIN || !maha.is_finite() {
+            return (maha, if maha.is_finite() { 0.0 } else { f64::INFINITY });
+        }
+        (maha, 0.5 * (r_ab.ln().max(0.0) + r_ba.ln().max(0.0)))
     }
 
     /// `d²` for every pair of boxes of one frame, row-major `n_a x n_b`.
@@ -193,8 +203,13 @@ impl GroundTransfer {
     }
 }
 
+/// How far beyond the gate's `g²` the Mahalanobis part of `d²` may be before
+/// [`GroundTransfer::terms`] leaves out the log-determinant (which is ≥ 0).
+const LOGDET_SKIP_MARGIN: f64 = 16.0;
+
 /// For the transfer of `p` (variance `va` per axis) by `h` onto `q`
-/// (variance `vb`): `eᵀ S⁻¹ e` and `ln(det S / vb²)` with `S = J va Jᵀ + vb I`.
+/// (variance `vb`): `eᵀ S⁻¹ e` and `det S / vb²` (whose logarithm is the
+/// log-determinant term) with `S = J va Jᵀ + vb I`.
 fn one_way(h: &Homography, p: &Pixel, va: f64, q: &Pixel, vb: f64) -> (f64, f64) {
     const NONE: (f64, f64) = (f64::INFINITY, f64::INFINITY);
     let Some(t) = h.apply_in_front(p) else { return NONE };
@@ -207,7 +222,7 @@ fn one_way(h: &Homography, p: &Pixel, va: f64, q: &Pixel, vb: f64) -> (f64, f64)
         return NONE;
     }
     let maha = (s[(1, 1)] * e.x * e.x - (s[(0, 1)] + s[(1, 0)]) * e.x * e.y + s[(0, 0)] * e.y * e.y) / det;
-    (maha, (det / (vb * vb)).ln().max(0.0))
+    (maha, det / (vb * vb))
 }
 
 /// The assignment score of a pair at distance `d²` under gate `g`:

@@ -156,8 +156,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
 }
 
 impl DemoArgs {
+    /// The matcher as the command line names it (e.g. `xfeat-lighterglue`).
     fn matcher_label(&self) -> String {
-        format!("{:?}", self.matcher.matcher).to_lowercase()
+        use clap::ValueEnum;
+        self.matcher.matcher.to_possible_value().map_or_else(|| format!("{:?}", self.matcher.matcher), |v| v.get_name().to_string())
     }
 }
 
