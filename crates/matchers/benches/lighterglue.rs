@@ -6,40 +6,17 @@
 //! (folder: `$MVASSOC_LIGHTERGLUE_BENCH_DIR`, else `target/lighterglue-bench`; needs both
 //! cached weights, `mvassoc models fetch xfeat` and `... xfeat-lighterglue`).
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use candle_core::Device;
+
+#[path = "timing/mod.rs"]
+mod timing;
+use timing::time;
 use mvassoc_matchers::lightglue::xfeat_lighterglue::{XFeatLighterGlue, XFeatLighterGlueConfig};
 use mvassoc_matchers::lightglue::{LightGlueConfig, Points};
 use mvassoc_matchers::Matcher;
 
-/// Process CPU time (all threads), seconds, from /proc/self/stat (Linux).
-fn cpu_time() -> f64 {
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let rest = s.rsplit(')').next().unwrap_or("");
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-    (ticks(11) + ticks(12)) / 100.0
-}
 
-fn time(label: &str, iters: usize, mut f: impl FnMut() -> usize) {
-    let n = f(); // warm-up
-    let mut walls = vec![];
-    let c0 = cpu_time();
-    for _ in 0..iters {
-        let t = Instant::now();
-        f();
-        walls.push(t.elapsed().as_secs_f64());
-    }
-    let cpu = (cpu_time() - c0) / iters as f64;
-    walls.sort_by(|a, b| a.total_cmp(b));
-    println!(
-        "{label}: median {:.1} ms, min {:.1} ms, cpu {:.1} ms/iter over {iters} ({n} outputs)",
-        walls[iters / 2] * 1e3,
-        walls[0] * 1e3,
-        cpu * 1e3
-    );
-}
 
 fn bench_dir() -> PathBuf {
     match std::env::var_os("MVASSOC_LIGHTERGLUE_BENCH_DIR").filter(|v| !v.is_empty()) {

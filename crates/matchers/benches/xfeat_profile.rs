@@ -3,19 +3,14 @@
 //! times of the forward pass. Usage:
 //! `cargo bench -p mvassoc-matchers --bench xfeat_profile -- [sparse|semidense|all|layers] [iters]`
 use std::path::PathBuf;
-use std::time::Instant;
 
 use candle_core::Device;
+
+#[path = "timing/mod.rs"]
+mod timing;
+use timing::time;
 use mvassoc_matchers::xfeat::{net, ops::Planes, XFeat, XFeatConfig, XFeatMode};
 
-/// Process CPU time (all threads), seconds, from /proc/self/stat (Linux).
-fn cpu_time() -> f64 {
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let rest = s.rsplit(')').next().unwrap_or("");
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-    (ticks(11) + ticks(12)) / 100.0
-}
 
 fn image(name: &str) -> mvassoc_matchers::MatcherImage {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/matchers/xfeat").join(name);
@@ -23,24 +18,6 @@ fn image(name: &str) -> mvassoc_matchers::MatcherImage {
     mvassoc_matchers::MatcherImage::from_gray(&image::imageops::resize(&g, 1280, 720, image::imageops::FilterType::Triangle))
 }
 
-fn time(label: &str, iters: usize, mut f: impl FnMut() -> usize) {
-    let n = f(); // warm-up
-    let mut walls = vec![];
-    let c0 = cpu_time();
-    for _ in 0..iters {
-        let t = Instant::now();
-        f();
-        walls.push(t.elapsed().as_secs_f64());
-    }
-    let cpu = (cpu_time() - c0) / iters as f64;
-    walls.sort_by(|a, b| a.total_cmp(b));
-    println!(
-        "{label}: median {:.1} ms, min {:.1} ms, cpu {:.1} ms/iter over {iters} ({n} outputs)",
-        walls[iters / 2] * 1e3,
-        walls[0] * 1e3,
-        cpu * 1e3
-    );
-}
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
