@@ -194,6 +194,27 @@ pub enum MatchError {
     Model(String),
 }
 
+/// Checks that each mask has its image's size (every matcher that takes masks
+/// needs this before indexing them).
+pub fn check_mask_sizes(a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<(), MatchError> {
+    if let Some((ma, mb)) = masks {
+        if (ma.width, ma.height) != a.dimensions() || (mb.width, mb.height) != b.dimensions() {
+            return Err(MatchError::Size(format!(
+                "masks {}x{} / {}x{} for images {}x{} / {}x{}",
+                ma.width,
+                ma.height,
+                mb.width,
+                mb.height,
+                a.width(),
+                a.height(),
+                b.width(),
+                b.height()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// A two-view matcher.
 pub trait Matcher: Send + Sync {
     /// Short name, e.g. `xfeat-sparse`.

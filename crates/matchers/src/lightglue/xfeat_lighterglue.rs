@@ -111,14 +111,7 @@ impl Matcher for XFeatLighterGlue {
     }
 
     fn match_pair(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
-        if let Some((ma, mb)) = masks {
-            if (ma.width, ma.height) != a.dimensions() || (mb.width, mb.height) != b.dimensions() {
-                return Err(MatchError::Size(format!(
-                    "masks {}x{} / {}x{} for images {}x{} / {}x{}",
-                    ma.width, ma.height, mb.width, mb.height, a.width(), a.height(), b.width(), b.height()
-                )));
-            }
-        }
+        mvassoc_correspondence::check_mask_sizes(a, b, masks)?;
         let _run = tracing::info_span!("xfeat", mode = "lighterglue").entered();
         let stage = tracing::info_span!("detect").entered();
         let (f0, f1) = self.xfeat.detect_and_compute_pair(a, b, self.cfg.top_k, masks)?;

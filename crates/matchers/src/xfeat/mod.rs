@@ -535,14 +535,7 @@ impl Matcher for XFeat {
     }
 
     fn match_pair(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
-        if let Some((ma, mb)) = masks {
-            if (ma.width, ma.height) != a.dimensions() || (mb.width, mb.height) != b.dimensions() {
-                return Err(MatchError::Size(format!(
-                    "masks {}x{} / {}x{} for images {}x{} / {}x{}",
-                    ma.width, ma.height, mb.width, mb.height, a.width(), a.height(), b.width(), b.height()
-                )));
-            }
-        }
+        mvassoc_correspondence::check_mask_sizes(a, b, masks)?;
         match self.cfg.mode {
             XFeatMode::Sparse => self.match_sparse(a, b, masks),
             XFeatMode::SemiDense => self.match_semidense(a, b, masks),
