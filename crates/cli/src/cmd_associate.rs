@@ -7,7 +7,7 @@ use crate::args::{BayesArgs, MethodArg, RunArgs};
 use crate::common::{camera, write_output};
 use anyhow::{Context, Result};
 use mvassoc_assoc::global_tracking::TrackerOptions;
-use mvassoc_datasets::{CameraIndex, Dataset, Detections, FrameId};
+use mvassoc_datasets::{CameraIndex, Dataset, FrameId};
 use mvassoc_pipeline::associate::{associate, ground_csv, metrics_markdown, overlapping_pairs, AssociateOptions, Association};
 use mvassoc_pipeline::method::{Config, Method};
 use std::collections::HashMap;
@@ -124,8 +124,7 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
         Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
         None => prepared.annotations.first().map(|a| vec![a.frame]).unwrap_or_default(),
     };
-    let boxes = args.run.boxes.as_deref().map(|d| (d, args.run.min_conf));
-    let r = associate_and_write(&ds, &prepared, &cams, &opts, &args.out, &mosaic, boxes)?;
+    let r = associate_and_write(&ds, &prepared, &cams, &opts, &args.out, &mosaic)?;
     let json = serde_json::to_string_pretty(&r.metrics)?;
     if args.json {
         println!("{json}");
@@ -138,8 +137,7 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
 
 /// Associates a prepared run and writes every output into `out`:
 /// identities.json, mot/, ground.csv, metrics.json, metrics.md, map.png and
-/// a mosaic per frame of `mosaic`. `boxes`: the detections folder and
-/// --min-conf the run read, for the MOT files' confidences.
+/// a mosaic per frame of `mosaic`.
 pub fn associate_and_write(
     ds: &Dataset,
     prepared: &mvassoc_pipeline::run::Prepared,
@@ -147,7 +145,6 @@ pub fn associate_and_write(
     opts: &AssociateOptions,
     out: &Path,
     mosaic: &[FrameId],
-    boxes: Option<(&Path, f64)>,
 ) -> Result<Association> {
     let bar = crate::progress::bar(0, "associating");
     bar.set_message("all cameras");
@@ -155,7 +152,7 @@ pub fn associate_and_write(
     bar.finish_and_clear();
     r.identities.write(&out.join("identities.json")).context("writing identities")?;
     // MOTChallenge confidences: the detector's, or 1 for annotation boxes.
-    let conf = confidences(boxes, ds, prepared, cams, &r)?;
+    let conf = confidences(prepared, cams, &r);
     r.identities
         .write_mot(&out.join("mot"), |c, f, id| conf.get(&(c, f, id)).copied().unwrap_or(1.0))
         .context("writing mot/")?;
@@ -174,24 +171,15 @@ pub fn associate_and_write(
 }
 
 /// (1-based camera, frame, global id) → the detection's confidence, with --boxes.
-fn confidences(
-    boxes: Option<(&Path, f64)>,
-    ds: &Dataset,
-    prepared: &mvassoc_pipeline::run::Prepared,
-    cams: &[CameraIndex],
-    r: &Association,
-) -> Result<HashMap<(usize, u32, u64), f64>> {
+fn confidences(prepared: &mvassoc_pipeline::run::Prepared, cams: &[CameraIndex], r: &Association) -> HashMap<(usize, u32, u64), f64> {
     let mut conf = HashMap::new();
-    let Some((dir, min_conf)) = boxes else { return Ok(conf) };
-    let dets = Detections::read_dir(dir, ds.num_cameras(), min_conf)?;
+    let Some(per_frame) = &prepared.confidences else { return conf };
     for (t, ann) in prepared.annotations.iter().enumerate() {
         for (k, &c) in cams.iter().enumerate() {
-            // The labelled boxes of a camera are its detections in input order.
-            for (d, &id) in dets.in_frame(c, ann.frame).iter().zip(&r.ids[t][k]) {
-                conf.insert((c.one_based(), ann.frame.0, id), d.confidence);
+            for (&d, &id) in per_frame[t][c.0].iter().zip(&r.ids[t][k]) {
+                conf.insert((c.one_based(), ann.frame.0, id), d);
             }
         }
     }
-    Ok(conf)
+    conf
 }
-

@@ -137,7 +137,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         tracker: mvassoc_assoc::global_tracking::TrackerOptions::for_units(ds.description.units_per_cm),
     };
     let first_frame = prepared_all.annotations[0].frame;
-    let assoc = crate::cmd_associate::associate_and_write(&ds, &prepared_all, &cams, &opts, &report.join("associate"), &[first_frame], None)?;
+    let assoc = crate::cmd_associate::associate_and_write(&ds, &prepared_all, &cams, &opts, &report.join("associate"), &[first_frame])?;
     let assoc_md = mvassoc_pipeline::associate::metrics_markdown(&assoc.metrics);
     let assoc_html = format!(
         "{}<img src=\"associate/map.png\" alt=\"bird's-eye map of the identities\">\n<img src=\"associate/mosaic_{}.png\" alt=\"the views of frame {} with global ids\">\n<p>Files: <a href=\"associate/identities.json\">identities.json</a>, <a href=\"associate/metrics.json\">metrics.json</a>, <a href=\"associate/ground.csv\">ground.csv</a>, associate/mot/C1.txt ...</p>\n",

@@ -43,6 +43,9 @@ pub struct Prepared {
     /// With detections: the detector's counts per camera (0-based), pooled
     /// over the frames.
     pub detector: Option<Vec<Counts>>,
+    /// With detections: per frame and camera (0-based), each box's confidence,
+    /// in the order of that camera's boxes in `annotations`.
+    pub confidences: Option<Vec<Vec<Vec<f64>>>>,
     pub stats: MatchStats,
 }
 
@@ -68,6 +71,12 @@ pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
             truth.iter().map(|gt| (0..n).map(|c| dets.in_frame(CameraIndex(c), gt.frame).len()).collect()).collect();
         check_boxes_per_view(&spec.pairs, &counts, |t| format!("--boxes: the detections of frame {}", truth[t].frame))?;
     }
+    let confidences = spec.detections.map(|dets| {
+        truth
+            .iter()
+            .map(|gt| (0..n).map(|c| dets.in_frame(CameraIndex(c), gt.frame).iter().map(|d| d.confidence).collect()).collect())
+            .collect()
+    });
     let (annotations, ground_truth, detector) = match spec.detections {
         None => (truth, None, None),
         Some(dets) => {
@@ -109,7 +118,7 @@ pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
             Ok(p)
         })
         .collect::<Result<Vec<_>>>()?;
-    Ok(Prepared { geometries, pairs, annotations, ground_truth, detector, stats })
+    Ok(Prepared { geometries, pairs, annotations, ground_truth, detector, confidences, stats })
 }
 
 /// At most this many boxes in one view of one frame (of the views a run
