@@ -280,6 +280,60 @@ pub trait Matcher: Send + Sync {
     ) -> Result<Vec<Correspondence>, MatchError> {
         Ok(filter_for_boxes(self.match_pair(a, b, masks)?, boxes))
     }
+    /// The work on one view that does not depend on the other view or the masks (a network's
+    /// forward pass, keypoint detection), done once per view and frame and shared by every
+    /// pair the view belongs to: with seven cameras each view is in six pairs. The default
+    /// keeps only the image.
+    fn prepare(&self, image: MatcherImage) -> Result<PreparedView, MatchError> {
+        Ok(PreparedView::new(image))
+    }
+    /// [`Self::match_pair`] (`boxes` `None`) or [`Self::match_pair_for_boxes`] on views made by
+    /// [`Self::prepare`]; the result must be the same as theirs on the views' images. The
+    /// default calls them.
+    fn match_prepared(
+        &self,
+        a: &PreparedView,
+        b: &PreparedView,
+        masks: Option<(&Mask, &Mask)>,
+        boxes: Option<BoxesAB>,
+    ) -> Result<Vec<Correspondence>, MatchError> {
+        match boxes {
+            Some(boxes) => self.match_pair_for_boxes(a.image(), b.image(), masks, boxes),
+            None => self.match_pair(a.image(), b.image(), masks),
+        }
+    }
+}
+
+/// One view as [`Matcher::prepare`] leaves it: the matcher's input image and whatever the
+/// matcher computed from it alone.
+pub struct PreparedView {
+    image: MatcherImage,
+    features: Option<Box<dyn std::any::Any + Send + Sync>>,
+}
+
+impl PreparedView {
+    /// A view with nothing computed yet.
+    pub fn new(image: MatcherImage) -> Self {
+        Self { image, features: None }
+    }
+    /// A view with a matcher's per-view results.
+    pub fn with_features<T: std::any::Any + Send + Sync>(image: MatcherImage, features: T) -> Self {
+        Self { image, features: Some(Box::new(features)) }
+    }
+    /// The matcher's input image.
+    pub fn image(&self) -> &MatcherImage {
+        &self.image
+    }
+    /// The per-view results, when they are of type `T` (what the matcher that made them stored).
+    pub fn features<T: std::any::Any>(&self) -> Option<&T> {
+        self.features.as_ref()?.downcast_ref::<T>()
+    }
+}
+
+impl fmt::Debug for PreparedView {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("PreparedView").field("size", &self.image.dimensions()).field("features", &self.features.is_some()).finish()
+    }
 }
 
 impl fmt::Debug for dyn Matcher {

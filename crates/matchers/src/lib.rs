@@ -19,7 +19,7 @@ pub mod xfeat;
 
 pub use mvassoc_correspondence::{
     filter_for_boxes, in_any_box, BoxesAB, Correspondence, GrayImage, Grayscale, Mask, MatchError,
-    Matcher, MatcherImage, PixelBox, RgbImage,
+    Matcher, MatcherImage, PixelBox, PreparedView, RgbImage,
 };
 
 /// A candle error as a [`MatchError`], at the edge of the functions that return one.
