@@ -2,7 +2,9 @@
 //! cache when a valid entry exists, else computed at working resolution
 //! inside the pair's overlap masks (docs/METHOD.md §1.3-§1.4) and stored. Given the
 //! frames' annotations, only the correspondences that can carry box mass are
-//! kept (and a matcher may skip the work for the others: LoFTR's fine stage).
+//! kept (and a matcher may skip the work for the others: LoFTR's fine stage, XFeat's
+//! similarities). Each view of a frame is prepared once (`Matcher::prepare`) for all the
+//! pairs it belongs to.
 
 use crate::cache::{file_stamp, hex, CacheKey, CorrespondenceCache, Lookup};
 use crate::pair::PairGeometry;
@@ -11,7 +13,7 @@ use anyhow::{Context, Result};
 use indicatif::ProgressBar;
 use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations, FrameId};
 use mvassoc_geometry::{ImageSize, PixelBox, Resize};
-use mvassoc_correspondence::{BoxesAB, Correspondence, Matcher, MatcherImage};
+use mvassoc_correspondence::{BoxesAB, Correspondence, Matcher, PreparedView};
 use rayon::prelude::*;
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -126,8 +128,9 @@ pub fn match_all(
             // The missing entries, each computed under its lock (docs/METHOD.md §7.4): a
             // first pass takes the entries no other process is computing, a second waits
             // for the others' locks and then reads what their holders wrote.
-            // each view's matcher input, made once per frame and shared by its pairs
-            let mut views: BTreeMap<CameraIndex, MatcherImage> = BTreeMap::new();
+            // each view's matcher input and per-view work (`Matcher::prepare`: XFeat's forward
+            // pass and keypoints), made once per frame and shared by its pairs
+            let mut views: BTreeMap<CameraIndex, PreparedView> = BTreeMap::new();
             let mut pending: Vec<usize> = (0..pairs.len()).filter(|&k| out[k].is_none()).collect();
             let mut wait = false;
             while !pending.is_empty() {
@@ -155,16 +158,17 @@ pub fn match_all(
                     let g = &pairs[k];
                     for c in [g.a, g.b] {
                         if let std::collections::btree_map::Entry::Vacant(e) = views.entry(c) {
-                            e.insert(matcher.input(&load_view(ds, c, f, opts.size)?.rgb));
+                            let input = matcher.input(&load_view(ds, c, f, opts.size)?.rgb);
+                            let view = matcher.prepare(input).with_context(|| format!("preparing view {c} of frame {f}"))?;
+                            e.insert(view);
                         }
                     }
                     let (va, vb) = (&views[&g.a], &views[&g.b]);
                     let masks = Some(g.masks());
-                    let corrs = match &boxes[k] {
-                        Some((a, b)) => matcher.match_pair_for_boxes(va, vb, masks, BoxesAB { a, b }),
-                        None => matcher.match_pair(va, vb, masks),
-                    }
-                    .with_context(|| format!("matching pair ({}) on frame {f}", g.label()))?;
+                    let bx = boxes[k].as_ref().map(|(a, b)| BoxesAB { a, b });
+                    let corrs = matcher
+                        .match_prepared(va, vb, masks, bx)
+                        .with_context(|| format!("matching pair ({}) on frame {f}", g.label()))?;
                     if let Some(cache) = &opts.cache {
                         cache.put(&keys[k], &corrs)?;
                     }

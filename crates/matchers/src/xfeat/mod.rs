@@ -28,6 +28,7 @@
 //! falls outside the mask are dropped before the top-k selection, so the budget
 //! of `top_k` features is spent inside the masks.
 
+pub mod mnn;
 pub mod net;
 pub mod ops;
 
@@ -35,7 +36,7 @@ use std::path::Path;
 
 use candle_core::{Device, Tensor};
 
-use crate::{model_err, Correspondence, Grayscale, Mask, MatchError, MatcherImage, Matcher};
+use crate::{filter_for_boxes, in_any_box, model_err, BoxesAB, Correspondence, Grayscale, Mask, MatchError, MatcherImage, Matcher, PreparedView};
 use net::XFeatNet;
 use ops::Planes;
 
@@ -207,29 +208,26 @@ fn kpts_heatmap(logits: &Planes) -> Planes {
 }
 
 /// Mutual nearest neighbours on the similarity matrix `f0 f1^T`
-/// (`XFeat.match` / `XFeat.batch_match`): `(idx0, idx1, similarity)`.
+/// (`XFeat.match` / `XFeat.batch_match`): `(idx0, idx1, similarity)`. On the CPU without
+/// the matrix ([`mnn`]); elsewhere candle's matmul and arg-max.
 fn mutual_nn(dev: &Device, f0: &[f32], n0: usize, f1: &[f32], n1: usize, min_sim: f32) -> Result<Vec<(usize, usize, f32)>, MatchError> {
     if n0 == 0 || n1 == 0 {
         return Ok(Vec::new());
     }
-    let a = Tensor::from_slice(f0, (n0, 64), dev).map_err(model_err)?;
-    let b = Tensor::from_slice(f1, (n1, 64), dev).map_err(model_err)?;
-    let sim = a.matmul(&b.t().map_err(model_err)?).map_err(model_err)?;
-    let (m12, best, m21) = if dev.is_cpu() {
-        // One parallel pass over the similarity matrix for the row and column
-        // maxima (first index on ties, like torch.max / argmax).
-        let sim = sim.flatten_all().and_then(|t| t.to_vec1::<f32>()).map_err(model_err)?;
-        row_col_argmax(&sim, n0, n1)
-    } else {
-        let run = || -> candle_core::Result<_> {
-            Ok((
-                sim.argmax(1)?.to_vec1::<u32>()?.into_iter().map(|v| v as usize).collect::<Vec<_>>(),
-                sim.max(1)?.to_vec1::<f32>()?,
-                sim.argmax(0)?.to_vec1::<u32>()?.into_iter().map(|v| v as usize).collect::<Vec<_>>(),
-            ))
-        };
-        run().map_err(model_err)?
+    if dev.is_cpu() {
+        return Ok(mnn::mutual_nn(f0, n0, f1, n1, min_sim));
+    }
+    let run = || -> candle_core::Result<_> {
+        let a = Tensor::from_slice(f0, (n0, 64), dev)?;
+        let b = Tensor::from_slice(f1, (n1, 64), dev)?;
+        let sim = a.matmul(&b.t()?)?;
+        Ok((
+            sim.argmax(1)?.to_vec1::<u32>()?.into_iter().map(|v| v as usize).collect::<Vec<_>>(),
+            sim.max(1)?.to_vec1::<f32>()?,
+            sim.argmax(0)?.to_vec1::<u32>()?.into_iter().map(|v| v as usize).collect::<Vec<_>>(),
+        ))
     };
+    let (m12, best, m21) = run().map_err(model_err)?;
     Ok((0..n0)
         .filter_map(|i| {
             let j = m12[i];
@@ -239,56 +237,64 @@ fn mutual_nn(dev: &Device, f0: &[f32], n0: usize, f1: &[f32], n1: usize, min_sim
         .collect())
 }
 
-/// Row argmax, row max and column argmax of a row-major `n0 x n1` matrix.
-fn row_col_argmax(sim: &[f32], n0: usize, n1: usize) -> (Vec<usize>, Vec<f32>, Vec<usize>) {
-    use rayon::prelude::*;
-    let chunk = n0.div_ceil(rayon::current_num_threads().max(1) * 4).max(1);
-    // per chunk of rows: row arg-max, row max, column max, column arg-max
-    type Part = (Vec<usize>, Vec<f32>, Vec<f32>, Vec<usize>);
-    let parts: Vec<Part> = sim
-        .par_chunks(chunk * n1)
-        .enumerate()
-        .map(|(ci, rows)| {
-            let r0 = ci * chunk;
-            let nr = rows.len() / n1;
-            let mut am = Vec::with_capacity(nr);
-            let mut mx = Vec::with_capacity(nr);
-            let mut cbest = vec![f32::NEG_INFINITY; n1];
-            let mut carg = vec![0usize; n1];
-            for r in 0..nr {
-                let row = &rows[r * n1..(r + 1) * n1];
-                let (mut bj, mut bv) = (0usize, f32::NEG_INFINITY);
-                for (j, &v) in row.iter().enumerate() {
-                    if v > bv {
-                        bv = v;
-                        bj = j;
-                    }
-                    if v > cbest[j] {
-                        cbest[j] = v;
-                        carg[j] = r0 + r;
-                    }
-                }
-                am.push(bj);
-                mx.push(bv);
-            }
-            (am, mx, cbest, carg)
-        })
-        .collect();
-    let mut m12 = Vec::with_capacity(n0);
-    let mut best = Vec::with_capacity(n0);
-    let mut cbest = vec![f32::NEG_INFINITY; n1];
-    let mut m21 = vec![0usize; n1];
-    for (am, mx, cb, ca) in parts {
-        m12.extend(am);
-        best.extend(mx);
-        for j in 0..n1 {
-            if cb[j] > cbest[j] {
-                cbest[j] = cb[j];
-                m21[j] = ca[j];
-            }
+/// What XFeat computes from one image alone, for [`Matcher::prepare`]: the network's
+/// output reduced to every feature the masks may choose from, best first. Choosing
+/// ([`Self::select`]) is what depends on the pair.
+#[derive(Clone, Debug)]
+pub enum ViewFeatures {
+    /// Sparse mode: every keypoint candidate of the NMS, sorted by score (descending, ties in
+    /// raster order as the reference's `argsort`), with its descriptor; nothing cut yet.
+    Sparse(Features),
+    /// Semi-dense mode: at each of the two scales every coarse feature, most reliable first.
+    SemiDense([DenseFeatures; 2]),
+}
+
+/// The semi-dense scales (`extract_dualscale`) and the share of `top_k` each gets.
+const DENSE_SCALES: [(f64, f64); 2] = [(0.6, 0.20), (1.3, 0.80)];
+
+impl ViewFeatures {
+    fn sparse(&self) -> Option<&Features> {
+        match self {
+            ViewFeatures::Sparse(f) => Some(f),
+            ViewFeatures::SemiDense(_) => None,
         }
     }
-    (m12, best, m21)
+    fn dense(&self) -> Option<&[DenseFeatures; 2]> {
+        match self {
+            ViewFeatures::SemiDense(d) => Some(d),
+            ViewFeatures::Sparse(_) => None,
+        }
+    }
+}
+
+impl Features {
+    /// `detectAndCompute`'s cut on sorted candidates: the first `top_k` inside `mask`, then
+    /// those with a positive score.
+    pub fn select(&self, top_k: usize, mask: Option<&Mask>) -> Features {
+        let mut f = Features::default();
+        let chosen = (0..self.keypoints.len())
+            .filter(|&i| mask.is_none_or(|m| m.contains(self.keypoints[i][0], self.keypoints[i][1])))
+            .take(top_k)
+            .filter(|&i| self.scores[i] > 0.0);
+        for i in chosen {
+            f.keypoints.push(self.keypoints[i]);
+            f.scores.push(self.scores[i]);
+            f.descriptors.extend_from_slice(&self.descriptors[i * 64..(i + 1) * 64]);
+        }
+        f
+    }
+}
+
+impl DenseFeatures {
+    /// `extractDense`'s cut on sorted features: the first `k` inside `mask`.
+    fn select_into(&self, k: usize, mask: Option<&Mask>, out: &mut DenseFeatures) {
+        let chosen = (0..self.keypoints.len()).filter(|&i| mask.is_none_or(|m| m.contains(self.keypoints[i][0], self.keypoints[i][1]))).take(k);
+        for i in chosen {
+            out.keypoints.push(self.keypoints[i]);
+            out.scales.push(self.scales[i]);
+            out.descriptors.extend_from_slice(&self.descriptors[i * 64..(i + 1) * 64]);
+        }
+    }
 }
 
 impl XFeat {
@@ -329,6 +335,12 @@ impl XFeat {
     /// `XFeat.detectAndCompute` for one image, `top_k` features; keypoints
     /// outside `mask` are dropped before the top-k selection.
     pub fn detect_and_compute(&self, img: &MatcherImage, top_k: usize, mask: Option<&Mask>) -> Result<Features, MatchError> {
+        Ok(self.candidates(img)?.select(top_k, mask))
+    }
+
+    /// Every keypoint candidate of `detectAndCompute` before its cut ([`Features::select`]):
+    /// the NMS positions sorted by score, with their descriptors.
+    pub fn candidates(&self, img: &MatcherImage) -> Result<Features, MatchError> {
         let (x, rh, rw) = preprocess(&image_to_plane(img))?;
         let out = self.net.forward(&x).map_err(model_err)?;
         let mut feats = to_planes(&out.feats)?;
@@ -358,38 +370,35 @@ impl XFeat {
                 (s, [fx, fy])
             })
             .collect();
-        if let Some(m) = mask {
-            cand.retain(|(_, p)| m.contains(p[0] * rw, p[1] * rh));
-        }
-        // argsort(-scores), keep top_k with score > 0.
+        // argsort(-scores) (a stable sort: cutting by a mask before or after it keeps the
+        // same order); the cut to top_k with score > 0 is `select`'s. Descriptors only for
+        // the candidates that can be chosen.
         cand.sort_by(|a, b| b.0.total_cmp(&a.0));
-        cand.truncate(top_k);
-        cand.retain(|c| c.0 > 0.0);
         let mut f = Features { keypoints: Vec::with_capacity(cand.len()), scores: Vec::with_capacity(cand.len()), descriptors: vec![0f32; cand.len() * 64] };
         for (i, (s, p)) in cand.iter().enumerate() {
-            let d = &mut f.descriptors[i * 64..(i + 1) * 64];
-            ops::sample_bicubic_all(&feats, p[0], p[1], w1, h1, d);
-            ops::l2_normalize(d);
+            if *s > 0.0 {
+                let d = &mut f.descriptors[i * 64..(i + 1) * 64];
+                ops::sample_bicubic_all(&feats, p[0], p[1], w1, h1, d);
+                ops::l2_normalize(d);
+            }
             f.keypoints.push([p[0] * rw, p[1] * rh]);
             f.scores.push(*s);
         }
         Ok(f)
     }
 
-    /// `XFeat.extractDense` on an already scaled image: the `top_k` most reliable
-    /// cells; keypoints `(x, y) * 8 * (rw, rh)` then divided by `inv_scale`'s
-    /// inverse by the caller. `keep(x, y)` filters by position (masks).
-    fn extract_dense(&self, x: &Planes, top_k: usize, keep: &dyn Fn(f32, f32) -> bool) -> Result<(Vec<[f32; 2]>, Vec<f32>), MatchError> {
+    /// `XFeat.extractDense` on an already scaled image, before its cut: every coarse cell,
+    /// most reliable first (`torch.topk(H1, k)`'s order; a stable sort, so cutting by a
+    /// mask before or after it keeps the same order); keypoints `(x, y) * 8 * (rw, rh)`.
+    fn extract_dense(&self, x: &Planes) -> Result<(Vec<[f32; 2]>, Vec<f32>), MatchError> {
         let (x, rh, rw) = preprocess(x)?;
         let out = self.net.forward(&x).map_err(model_err)?;
         let feats = to_planes(&out.feats)?;
         let heat = to_planes(&out.heatmap)?;
         let (h8, w8) = (feats.h, feats.w);
         let xy = |i: usize| [((i % w8) * 8) as f32 * rw, ((i / w8) * 8) as f32 * rh];
-        let mut idx: Vec<usize> = (0..h8 * w8).filter(|&i| { let p = xy(i); keep(p[0], p[1]) }).collect();
-        // torch.topk(H1, k): descending reliability.
+        let mut idx: Vec<usize> = (0..h8 * w8).collect();
         idx.sort_by(|&a, &b| heat.data[b].total_cmp(&heat.data[a]));
-        idx.truncate(top_k);
         let hw = h8 * w8;
         let mut desc = vec![0f32; idx.len() * 64];
         let mut kps = Vec::with_capacity(idx.len());
@@ -402,24 +411,38 @@ impl XFeat {
         Ok((kps, desc))
     }
 
-    /// `XFeat.detectAndComputeDense` (`extract_dualscale`, scales 0.6 and 1.3,
-    /// 20% / 80% of `top_k`).
-    pub fn detect_and_compute_dense(&self, img: &MatcherImage, top_k: usize, mask: Option<&Mask>) -> Result<DenseFeatures, MatchError> {
+    /// Every coarse feature of `detectAndComputeDense` at its two scales before the cut
+    /// ([`ViewFeatures::SemiDense`]); keypoints in pixels of `img`.
+    fn dense_candidates(&self, img: &MatcherImage) -> Result<[DenseFeatures; 2], MatchError> {
         let x = image_to_plane(img);
-        let mut out = DenseFeatures::default();
-        for (s, frac) in [(0.6f64, 0.20f64), (1.3, 0.80)] {
+        let scale = |(s, _): (f64, f64)| -> Result<DenseFeatures, MatchError> {
             let oh = (x.h as f64 * s).floor() as usize;
             let ow = (x.w as f64 * s).floor() as usize;
             let inv = (1.0 / s) as f32;
             let xs = ops::resize_bilinear(&x, oh, ow, inv, inv);
             let sf = s as f32;
-            let keep = |px: f32, py: f32| mask.is_none_or(|m| m.contains(px / sf, py / sf));
-            let (kps, desc) = self.extract_dense(&xs, (top_k as f64 * frac) as usize, &keep)?;
-            out.keypoints.extend(kps.iter().map(|p| [p[0] / sf, p[1] / sf]));
-            out.scales.extend(std::iter::repeat_n(inv, kps.len()));
-            out.descriptors.extend_from_slice(&desc);
+            let (kps, desc) = self.extract_dense(&xs)?;
+            let n = kps.len();
+            Ok(DenseFeatures { keypoints: kps.iter().map(|p| [p[0] / sf, p[1] / sf]).collect(), scales: vec![inv; n], descriptors: desc })
+        };
+        Ok([scale(DENSE_SCALES[0])?, scale(DENSE_SCALES[1])?])
+    }
+
+    /// `XFeat.detectAndComputeDense` (`extract_dualscale`, scales 0.6 and 1.3,
+    /// 20% / 80% of `top_k`).
+    pub fn detect_and_compute_dense(&self, img: &MatcherImage, top_k: usize, mask: Option<&Mask>) -> Result<DenseFeatures, MatchError> {
+        Ok(Self::select_dense(&self.dense_candidates(img)?, top_k, mask))
+    }
+
+    /// The cut of `detectAndComputeDense` on [`Self::dense_candidates`]: keypoints inside
+    /// `mask` (tested at the position in `img`'s pixels, as the reference's `keep`), the first
+    /// `top_k * share` of each scale.
+    fn select_dense(d: &[DenseFeatures; 2], top_k: usize, mask: Option<&Mask>) -> DenseFeatures {
+        let mut out = DenseFeatures::default();
+        for (feats, (_, frac)) in d.iter().zip(DENSE_SCALES) {
+            feats.select_into((top_k as f64 * frac) as usize, mask, &mut out);
         }
-        Ok(out)
+        out
     }
 
     /// `XFeat.match`: mutual nearest neighbours, cosine > `min_cossim`
@@ -480,35 +503,75 @@ impl XFeat {
 
     /// Sparse matching of two images (`match_xfeat` with `min_cossim`).
     pub fn match_sparse(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
-        let _run = tracing::info_span!("xfeat", mode = "sparse").entered();
-        let stage = tracing::info_span!("detect").entered();
-        let (f0, f1) = self.detect_and_compute_pair(a, b, self.cfg.top_k, masks)?;
-        drop(stage);
-        let _stage = tracing::info_span!("match").entered();
-        let mm = self.match_features(&f0, &f1, self.cfg.min_cossim)?;
-        Ok(mm
-            .into_iter()
-            .map(|(i, j, c)| Correspondence { pa: f0.keypoints[i], pb: f1.keypoints[j], confidence: c.clamp(0.0, 1.0) })
-            .collect())
+        let (va, vb) = self.prepare_pair(a, b, XFeatMode::Sparse)?;
+        self.match_views(&va, &vb, masks, None)
     }
 
     /// Semi-dense XFeat* matching of two images (`match_xfeat_star`).
     pub fn match_semidense(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
-        let _run = tracing::info_span!("xfeat", mode = "semidense").entered();
-        let stage = tracing::info_span!("detect").entered();
-        let (d0, d1) = rayon::join(
-            || self.detect_and_compute_dense(a, self.cfg.top_k, masks.map(|m| m.0)),
-            || self.detect_and_compute_dense(b, self.cfg.top_k, masks.map(|m| m.1)),
-        );
-        let (d0, d1) = (d0?, d1?);
-        drop(stage);
+        let (va, vb) = self.prepare_pair(a, b, XFeatMode::SemiDense)?;
+        self.match_views(&va, &vb, masks, None)
+    }
+
+    /// The per-view part of `mode` ([`Matcher::prepare`]).
+    pub fn view_features(&self, img: &MatcherImage, mode: XFeatMode) -> Result<ViewFeatures, MatchError> {
+        let _stage = tracing::info_span!("detect").entered();
+        Ok(match mode {
+            XFeatMode::Sparse => ViewFeatures::Sparse(self.candidates(img)?),
+            XFeatMode::SemiDense => ViewFeatures::SemiDense(self.dense_candidates(img)?),
+        })
+    }
+
+    /// [`Self::view_features`] of two images, concurrently (both passes share the thread pool,
+    /// which keeps two cores busier than the layer-level parallelism alone).
+    fn prepare_pair(&self, a: &MatcherImage, b: &MatcherImage, mode: XFeatMode) -> Result<(ViewFeatures, ViewFeatures), MatchError> {
+        let (va, vb) = rayon::join(|| self.view_features(a, mode), || self.view_features(b, mode));
+        Ok((va?, vb?))
+    }
+
+    /// The pair-dependent part of matching: each view's cut by its mask, mutual nearest
+    /// neighbours (and XFeat*'s refinement), and with `boxes` only the correspondences with
+    /// `pa` in a box of view a or `pb` in a box of view b ([`crate::filter_for_boxes`]); in
+    /// sparse mode on the CPU only the similarities that decide those are computed
+    /// ([`mnn::mutual_nn_kept`]), with the same result.
+    fn match_views(&self, va: &ViewFeatures, vb: &ViewFeatures, masks: Option<(&Mask, &Mask)>, boxes: Option<BoxesAB>) -> Result<Vec<Correspondence>, MatchError> {
+        let mode = self.cfg.mode;
+        let _run = tracing::info_span!("xfeat", mode = mode.as_str()).entered();
         let _stage = tracing::info_span!("match").entered();
-        let rm = self.match_dense(&d0, &d1)?;
-        Ok(rm
-            .into_iter()
-            .filter(|m| m.conf > self.cfg.fine_conf)
-            .map(|m| Correspondence { pa: m.pa, pb: m.pb, confidence: m.conf.clamp(0.0, 1.0) })
-            .collect())
+        let wrong = || MatchError::Model(format!("views prepared for another XFeat mode than {}", mode.as_str()));
+        let out = match mode {
+            XFeatMode::Sparse => {
+                let (ca, cb) = (va.sparse().ok_or_else(wrong)?, vb.sparse().ok_or_else(wrong)?);
+                let f0 = ca.select(self.cfg.top_k, masks.map(|m| m.0));
+                let f1 = cb.select(self.cfg.top_k, masks.map(|m| m.1));
+                let (n0, n1) = (f0.keypoints.len(), f1.keypoints.len());
+                let mm = match boxes {
+                    Some(bx) if self.device().is_cpu() => {
+                        let keep0: Vec<bool> = f0.keypoints.iter().map(|&p| in_any_box(p, bx.a)).collect();
+                        let keep1: Vec<bool> = f1.keypoints.iter().map(|&p| in_any_box(p, bx.b)).collect();
+                        mnn::mutual_nn_kept(&f0.descriptors, n0, &keep0, &f1.descriptors, n1, &keep1, self.cfg.min_cossim)
+                    }
+                    _ => self.match_features(&f0, &f1, self.cfg.min_cossim)?,
+                };
+                mm.into_iter()
+                    .map(|(i, j, c)| Correspondence { pa: f0.keypoints[i], pb: f1.keypoints[j], confidence: c.clamp(0.0, 1.0) })
+                    .collect()
+            }
+            XFeatMode::SemiDense => {
+                let (da, db) = (va.dense().ok_or_else(wrong)?, vb.dense().ok_or_else(wrong)?);
+                let d0 = Self::select_dense(da, self.cfg.top_k, masks.map(|m| m.0));
+                let d1 = Self::select_dense(db, self.cfg.top_k, masks.map(|m| m.1));
+                self.match_dense(&d0, &d1)?
+                    .into_iter()
+                    .filter(|m| m.conf > self.cfg.fine_conf)
+                    .map(|m| Correspondence { pa: m.pa, pb: m.pb, confidence: m.conf.clamp(0.0, 1.0) })
+                    .collect()
+            }
+        };
+        Ok(match boxes {
+            Some(bx) => filter_for_boxes(out, bx),
+            None => out,
+        })
     }
 }
 
@@ -536,9 +599,30 @@ impl Matcher for XFeat {
 
     fn match_pair(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
         mvassoc_correspondence::check_mask_sizes(a, b, masks)?;
-        match self.cfg.mode {
-            XFeatMode::Sparse => self.match_sparse(a, b, masks),
-            XFeatMode::SemiDense => self.match_semidense(a, b, masks),
+        let (va, vb) = self.prepare_pair(a, b, self.cfg.mode)?;
+        self.match_views(&va, &vb, masks, None)
+    }
+
+    fn match_pair_for_boxes(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>, boxes: BoxesAB) -> Result<Vec<Correspondence>, MatchError> {
+        mvassoc_correspondence::check_mask_sizes(a, b, masks)?;
+        let (va, vb) = self.prepare_pair(a, b, self.cfg.mode)?;
+        self.match_views(&va, &vb, masks, Some(boxes))
+    }
+
+    fn prepare(&self, image: MatcherImage) -> Result<PreparedView, MatchError> {
+        let f = self.view_features(&image, self.cfg.mode)?;
+        Ok(PreparedView::with_features(image, f))
+    }
+
+    fn match_prepared(&self, a: &PreparedView, b: &PreparedView, masks: Option<(&Mask, &Mask)>, boxes: Option<BoxesAB>) -> Result<Vec<Correspondence>, MatchError> {
+        mvassoc_correspondence::check_mask_sizes(a.image(), b.image(), masks)?;
+        match (a.features::<ViewFeatures>(), b.features::<ViewFeatures>()) {
+            (Some(va), Some(vb)) => self.match_views(va, vb, masks, boxes),
+            // views another matcher prepared: from their images
+            _ => match boxes {
+                Some(bx) => self.match_pair_for_boxes(a.image(), b.image(), masks, bx),
+                None => self.match_pair(a.image(), b.image(), masks),
+            },
         }
     }
 }
