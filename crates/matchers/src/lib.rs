@@ -6,9 +6,11 @@
 //! OpenCV convention: the centre of the top-left pixel is (0, 0).
 //!
 //! Stage timings are `tracing` spans (`loftr` > `backbone`, `coarse_transformer`,
-//! `coarse_matching`, `fine`; `xfeat` > `detect`, `match`): free without a subscriber; the
+//! `coarse_matching`, `fine`; `xfeat` > `detect`, `match`; `aliked_lightglue` > `aliked`
+//! (> `dense`, `keypoints`, `descriptors`), `lightglue`): free without a subscriber; the
 //! `mvassoc` binary prints them when `MVASSOC_TRACE` is set. Tuning knobs: [`knobs`].
 
+pub mod aliked;
 pub mod conv;
 pub mod draw;
 pub mod knobs;

@@ -10,6 +10,23 @@ pub enum Act {
     Relu,
     /// LeakyReLU with this negative slope.
     Leaky(f32),
+    /// SELU (`torch.nn.SELU`, ALIKED's gate).
+    Selu,
+}
+
+/// SELU's constants, as `torch.nn.functional.selu`.
+pub const SELU_ALPHA: f32 = 1.673_263_2;
+pub const SELU_SCALE: f32 = 1.050_701;
+
+/// `torch.selu` of one value: `scale * x` above 0, `scale * alpha * (exp(x) - 1)` otherwise
+/// (ATen's ELU kernel with SELU's coefficients).
+#[inline(always)]
+pub fn selu(x: f32) -> f32 {
+    if x > 0.0 {
+        x * SELU_SCALE
+    } else {
+        x.exp_m1() * (SELU_ALPHA * SELU_SCALE)
+    }
 }
 
 /// What follows the convolution, fused into its output pass (same arithmetic order as
@@ -44,5 +61,6 @@ pub(super) fn epilogue(seg: &mut [f32], bn: Option<(f32, f32)>, res: Option<&[f3
                 *v *= s
             }
         }),
+        Act::Selu => seg.iter_mut().for_each(|v| *v = selu(*v)),
     }
 }

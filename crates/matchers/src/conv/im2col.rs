@@ -121,6 +121,12 @@ pub fn conv2d_candle(x: &Tensor, w: &Tensor, padding: usize, stride: usize, ep: 
         Act::None => Ok(y),
         Act::Relu => y.relu(),
         Act::Leaky(s) => candle_nn::ops::leaky_relu(&y, s as f64),
+        Act::Selu => {
+            let a = f64::from(super::epilogue::SELU_ALPHA * super::epilogue::SELU_SCALE);
+            let pos = (y.relu()? * f64::from(super::epilogue::SELU_SCALE))?;
+            let neg = ((y.minimum(0.0)?.exp()? - 1.0)? * a)?;
+            pos + neg
+        }
     }
 }
 

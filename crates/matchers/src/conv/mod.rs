@@ -25,7 +25,7 @@ mod upsample;
 mod winograd;
 
 pub(crate) use direct::{conv3x3_direct, direct_layout};
-pub use epilogue::{Act, Epilogue};
+pub use epilogue::{selu, Act, Epilogue};
 pub(crate) use gemm::{gemm_rowmajor, gemm_strided};
 pub(crate) use host::{with_cpu_slice, with_slice, SendPtr};
 pub use im2col::{conv2d, conv2d_candle, conv2d_fused, conv2d_fused_spans};
