@@ -86,31 +86,38 @@ fn block<const R: usize>(q: [&[f32]; R], tt: &[f32], n: usize, j0: usize) -> [[f
     acc
 }
 
+/// Each target's best query so far, as two arrays (the vectorised updates need them apart).
+struct ColBest<'a> {
+    sim: &'a mut [f32],
+    index: &'a mut [u32],
+}
+
 /// Best target of each of `R` queries, and (when `cols` is given) each target's best query
-/// among them: `cols[j]` is updated with the queries' indices `i0..i0 + R`.
+/// among them: `cols` is updated with the queries' indices `i0..i0 + R`.
 #[inline(always)]
-fn scan<const R: usize>(q: [&[f32]; R], i0: usize, tt: &[f32], n: usize, mut cols: Option<&mut [Best]>) -> [Best; R] {
+fn scan<const R: usize>(q: [&[f32]; R], i0: usize, tt: &[f32], n: usize, mut cols: Option<&mut ColBest>) -> [Best; R] {
     let mut lane_best = [[f32::NEG_INFINITY; LANES]; R];
-    let mut lane_arg = [[usize::MAX; LANES]; R];
+    let mut lane_arg = [[u32::MAX; LANES]; R];
     let full = n / LANES * LANES;
     for j0 in (0..full).step_by(LANES) {
         let s = block(q, tt, n, j0);
         for r in 0..R {
             for l in 0..LANES {
-                if s[r][l] > lane_best[r][l] {
-                    lane_best[r][l] = s[r][l];
-                    lane_arg[r][l] = j0 + l;
-                }
+                let better = s[r][l] > lane_best[r][l];
+                lane_best[r][l] = if better { s[r][l] } else { lane_best[r][l] };
+                lane_arg[r][l] = if better { (j0 + l) as u32 } else { lane_arg[r][l] };
             }
         }
         if let Some(c) = cols.as_deref_mut() {
-            let c = &mut c[j0..j0 + LANES];
+            let cs: &mut [f32; LANES] = (&mut c.sim[j0..j0 + LANES]).try_into().expect("block inside");
+            let ci: &mut [u32; LANES] = (&mut c.index[j0..j0 + LANES]).try_into().expect("block inside");
             for r in 0..R {
+                let row = (i0 + r) as u32;
                 for l in 0..LANES {
                     // rows in increasing order and a strict comparison: the first row on ties
-                    if s[r][l] > c[l].sim {
-                        c[l] = Best { index: i0 + r, sim: s[r][l] };
-                    }
+                    let better = s[r][l] > cs[l];
+                    cs[l] = if better { s[r][l] } else { cs[l] };
+                    ci[l] = if better { row } else { ci[l] };
                 }
             }
         }
@@ -118,16 +125,17 @@ fn scan<const R: usize>(q: [&[f32]; R], i0: usize, tt: &[f32], n: usize, mut col
     let mut best = [Best::NONE; R];
     for r in 0..R {
         for l in 0..LANES {
-            if lane_arg[r][l] != usize::MAX {
-                best[r] = best[r].or(Best { index: lane_arg[r][l], sim: lane_best[r][l] });
+            if lane_arg[r][l] != u32::MAX {
+                best[r] = best[r].or(Best { index: lane_arg[r][l] as usize, sim: lane_best[r][l] });
             }
         }
         for j in full..n {
             let s = dot(q[r], tt, n, j);
             best[r] = best[r].or(Best { index: j, sim: s });
             if let Some(c) = cols.as_deref_mut() {
-                if s > c[j].sim {
-                    c[j] = Best { index: i0 + r, sim: s };
+                if s > c.sim[j] {
+                    c.sim[j] = s;
+                    c.index[j] = (i0 + r) as u32;
                 }
             }
         }
@@ -137,7 +145,7 @@ fn scan<const R: usize>(q: [&[f32]; R], i0: usize, tt: &[f32], n: usize, mut col
 
 /// [`scan`] over consecutive queries (rows `i0..` of `queries`), in blocks of [`ROWS`].
 #[inline(always)]
-fn scan_rows(queries: &[f32], i0: usize, tt: &[f32], n: usize, out: &mut [Best], mut cols: Option<&mut [Best]>) {
+fn scan_rows(queries: &[f32], i0: usize, tt: &[f32], n: usize, out: &mut [Best], mut cols: Option<&mut ColBest>) {
     let m = queries.len() / DIM;
     let row = |i: usize| &queries[i * DIM..(i + 1) * DIM];
     let mut i = 0;
@@ -179,21 +187,23 @@ pub fn best_both(a: &[f32], n0: usize, b_t: &[f32], n1: usize) -> (Vec<Best>, Ve
     // Each job reduces its rows and keeps its own column maxima; the jobs' column maxima are
     // merged in row order (ties to the lower row, as within a job).
     let job_rows = n0.div_ceil(rayon::current_num_threads().max(1) * 4).max(ROWS);
-    let cols_parts: Vec<(usize, Vec<Best>)> = rows
+    let cols_parts: Vec<(Vec<f32>, Vec<u32>)> = rows
         .par_chunks_mut(job_rows)
         .zip(a.par_chunks(job_rows * DIM))
         .enumerate()
         .map(|(ji, (o, q))| {
-            let mut cols = vec![Best::NONE; n1];
-            let i0 = ji * job_rows;
-            simd_dispatch!(scan_rows(q, i0, b_t, n1, o, Some(&mut cols)));
-            (ji, cols)
+            let (mut sim, mut index) = (vec![f32::NEG_INFINITY; n1], vec![u32::MAX; n1]);
+            let mut cols = ColBest { sim: &mut sim, index: &mut index };
+            simd_dispatch!(scan_rows(q, ji * job_rows, b_t, n1, o, Some(&mut cols)));
+            (sim, index)
         })
         .collect();
     let mut cols = vec![Best::NONE; n1];
-    for (_, part) in cols_parts {
-        for (c, p) in cols.iter_mut().zip(part) {
-            *c = c.or(p);
+    for (sim, index) in cols_parts {
+        for ((c, s), i) in cols.iter_mut().zip(sim).zip(index) {
+            if i != u32::MAX {
+                *c = c.or(Best { index: i as usize, sim: s });
+            }
         }
     }
     (rows, cols)
