@@ -114,5 +114,19 @@ fn lighterglue_matches_match_reference() {
     let got: Vec<_> = via_trait.iter().map(|c| (c.pa, c.pb, c.confidence)).collect();
     assert_eq!(got, default_matches);
     assert!(via_trait.iter().all(|c| (0.0..=1.0).contains(&c.confidence)));
+    // Views prepared once (XFeat's candidates) give the same matches, with and without masks
+    // and with the box filter.
+    let (va, vb) = (m.prepare(a.clone()).unwrap(), m.prepare(b.clone()).unwrap());
+    assert_eq!(m.match_prepared(&va, &vb, None, None).unwrap(), via_trait);
+    let (w, h) = a.dimensions();
+    let mut ma = mvassoc_matchers::Mask::full(w, h);
+    ma.data.iter_mut().enumerate().for_each(|(i, v)| *v = (i as u32 % w) < w * 2 / 3);
+    let mb = mvassoc_matchers::Mask::full(w, h);
+    let masked = m.match_pair(&a, &b, Some((&ma, &mb))).unwrap();
+    assert!(!masked.is_empty() && masked.len() < via_trait.len());
+    assert_eq!(m.match_prepared(&va, &vb, Some((&ma, &mb)), None).unwrap(), masked);
+    let bx = [mvassoc_matchers::PixelBox { xmin: 0.0, ymin: 0.0, xmax: w as f64 / 2.0, ymax: h as f64 / 2.0 }];
+    let boxes = mvassoc_matchers::BoxesAB { a: &bx, b: &[] };
+    assert_eq!(m.match_prepared(&va, &vb, None, Some(boxes)).unwrap(), mvassoc_matchers::filter_for_boxes(via_trait.clone(), boxes));
     assert!(m.fingerprint().contains(weights::LIGHTERGLUE_SHA256) && m.fingerprint().contains("width_confidence=0.95"));
 }

@@ -11,8 +11,8 @@ use std::path::Path;
 use candle_core::Device;
 
 use super::{LightGlue, LightGlueConfig, Points};
-use crate::xfeat::{XFeat, XFeatConfig, XFeatMode};
-use crate::{Correspondence, Grayscale, Mask, MatchError, Matcher, MatcherImage};
+use crate::xfeat::{Features, XFeat, XFeatConfig, XFeatMode};
+use crate::{filter_for_boxes, BoxesAB, Correspondence, Grayscale, Mask, MatchError, Matcher, MatcherImage, PreparedView};
 
 /// The configuration of both stages.
 #[derive(Clone, Debug, PartialEq)]
@@ -112,14 +112,49 @@ impl Matcher for XFeatLighterGlue {
 
     fn match_pair(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
         mvassoc_correspondence::check_mask_sizes(a, b, masks)?;
+        let (ca, cb) = rayon::join(|| self.candidates(a), || self.candidates(b));
+        self.match_candidates(&ca?, a.dimensions(), &cb?, b.dimensions(), masks)
+    }
+
+    /// XFeat's keypoint candidates of the view (its forward pass), once for all the pairs the
+    /// view belongs to.
+    fn prepare(&self, image: MatcherImage) -> Result<PreparedView, MatchError> {
+        let c = self.candidates(&image)?;
+        Ok(PreparedView::with_features(image, LighterGlueView(c)))
+    }
+
+    fn match_prepared(&self, a: &PreparedView, b: &PreparedView, masks: Option<(&Mask, &Mask)>, boxes: Option<BoxesAB>) -> Result<Vec<Correspondence>, MatchError> {
+        mvassoc_correspondence::check_mask_sizes(a.image(), b.image(), masks)?;
+        let out = match (a.features::<LighterGlueView>(), b.features::<LighterGlueView>()) {
+            (Some(ca), Some(cb)) => self.match_candidates(&ca.0, a.image().dimensions(), &cb.0, b.image().dimensions(), masks)?,
+            _ => self.match_pair(a.image(), b.image(), masks)?,
+        };
+        Ok(match boxes {
+            Some(bx) => filter_for_boxes(out, bx),
+            None => out,
+        })
+    }
+}
+
+/// What [`XFeatLighterGlue`] prepares per view: XFeat's sorted keypoint candidates.
+struct LighterGlueView(Features);
+
+impl XFeatLighterGlue {
+    fn candidates(&self, img: &MatcherImage) -> Result<Features, MatchError> {
         let _run = tracing::info_span!("xfeat", mode = "lighterglue").entered();
-        let stage = tracing::info_span!("detect").entered();
-        let (f0, f1) = self.xfeat.detect_and_compute_pair(a, b, self.cfg.top_k, masks)?;
-        drop(stage);
+        let _stage = tracing::info_span!("detect").entered();
+        self.xfeat.candidates(img)
+    }
+
+    /// Each view's top-k candidates inside its mask, matched by LighterGlue.
+    fn match_candidates(&self, ca: &Features, size_a: (u32, u32), cb: &Features, size_b: (u32, u32), masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
+        let f0 = ca.select(self.cfg.top_k, masks.map(|m| m.0));
+        let f1 = cb.select(self.cfg.top_k, masks.map(|m| m.1));
+        let _run = tracing::info_span!("xfeat", mode = "lighterglue").entered();
         let _stage = tracing::info_span!("lighterglue").entered();
         let out = self.glue.match_features(
-            Points { keypoints: &f0.keypoints, descriptors: &f0.descriptors, size: a.dimensions() },
-            Points { keypoints: &f1.keypoints, descriptors: &f1.descriptors, size: b.dimensions() },
+            Points { keypoints: &f0.keypoints, descriptors: &f0.descriptors, size: size_a },
+            Points { keypoints: &f1.keypoints, descriptors: &f1.descriptors, size: size_b },
         )?;
         Ok(out
             .matches
