@@ -189,6 +189,27 @@ impl BayesArgs {
     }
 }
 
+/// One value of each of the two parameters the sweep varies, for the commands that run one
+/// configuration (`eval`, `associate`, `robustness`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ThetaSigmaArgs {
+    /// Confidence threshold theta of the correspondence-based methods (M4, M5, fused):
+    /// correspondences below it are dropped.
+    #[arg(long, default_value_t = 0.0)]
+    pub theta: f64,
+    /// Distance coefficient sigma (working pixels) of the confidence refactoring of the
+    /// correspondence-based methods; 0 = no refactoring.
+    #[arg(long, default_value_t = 10.0)]
+    pub sigma: f64,
+}
+
+impl ThetaSigmaArgs {
+    /// The library configuration: these two, `bayes`'s and `run`'s ground model.
+    pub fn config(&self, bayes: &BayesArgs, run: &RunArgs) -> mvassoc_pipeline::method::Config {
+        mvassoc_pipeline::method::Config { theta: self.theta, sigma: self.sigma, ..bayes.config(run) }
+    }
+}
+
 /// The run options shared by `eval`, `sweep`, `robustness` and `demo`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct RunArgs {

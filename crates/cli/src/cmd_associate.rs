@@ -3,7 +3,7 @@
 //! camera, ground.csv, metrics.json / metrics.md, a bird's-eye map and
 //! mosaics of the views.
 
-use crate::args::{BayesArgs, MethodArg, RunArgs};
+use crate::args::{BayesArgs, MethodArg, RunArgs, ThetaSigmaArgs};
 use crate::common::{camera, write_output};
 use anyhow::{Context, Result};
 use mvassoc_assoc::global_tracking::TrackerOptions;
@@ -36,12 +36,8 @@ pub struct AssociateArgs {
     /// images and a matcher; `geometric` only the calibration).
     #[arg(long, value_enum, default_value_t = MethodArg::Fused)]
     pub method: MethodArg,
-    /// Confidence threshold theta of the correspondence-based methods.
-    #[arg(long, default_value_t = 0.0)]
-    pub theta: f64,
-    /// Distance coefficient sigma (working pixels) of the correspondence-based methods.
-    #[arg(long, default_value_t = 10.0)]
-    pub sigma: f64,
+    #[command(flatten)]
+    pub theta_sigma: ThetaSigmaArgs,
     #[command(flatten)]
     pub bayes: BayesArgs,
     /// Tracking: gate around a person's predicted ground position, centimetres.
@@ -67,7 +63,7 @@ pub struct AssociateArgs {
 
 impl AssociateArgs {
     fn config(&self) -> Config {
-        Config { theta: self.theta, sigma: self.sigma, ..self.bayes.config(&self.run) }
+        self.theta_sigma.config(&self.bayes, &self.run)
     }
 }
 

@@ -1,7 +1,7 @@
 //! `mvassoc eval`: run an association method on camera pairs and score it
 //! with the protocol of docs/METHOD.md §2.1.
 
-use crate::args::{BayesArgs, MethodArg, RunArgs};
+use crate::args::{BayesArgs, MethodArg, RunArgs, ThetaSigmaArgs};
 use crate::common::write_output;
 use anyhow::{Context, Result};
 use mvassoc_assoc::eval::PairResult;
@@ -17,12 +17,8 @@ pub struct EvalArgs {
     /// Association method.
     #[arg(long, value_enum, default_value_t = MethodArg::M4)]
     pub method: MethodArg,
-    /// Confidence threshold theta: correspondences below it are dropped.
-    #[arg(long, default_value_t = 0.0)]
-    pub theta: f64,
-    /// Distance coefficient sigma (working pixels); 0 = no refactoring.
-    #[arg(long, default_value_t = 10.0)]
-    pub sigma: f64,
+    #[command(flatten)]
+    pub theta_sigma: ThetaSigmaArgs,
     #[command(flatten)]
     pub bayes: BayesArgs,
     /// Output folder for results.json, table.md and figures.
@@ -38,7 +34,7 @@ pub struct EvalArgs {
 
 impl EvalArgs {
     pub fn config(&self) -> Config {
-        Config { theta: self.theta, sigma: self.sigma, ..self.bayes.config(&self.run) }
+        self.theta_sigma.config(&self.bayes, &self.run)
     }
 }
 

@@ -4,7 +4,7 @@
 //! chosen pairs, and the worst and mean F1 per method and level are written
 //! with a plot of F1 against the error.
 
-use crate::args::{BayesArgs, RunArgs};
+use crate::args::{BayesArgs, RunArgs, ThetaSigmaArgs};
 use crate::common::write_output;
 use anyhow::{Context, Result};
 use mvassoc_geometry::{perturb_rig, CalibrationError};
@@ -27,12 +27,8 @@ pub struct RobustnessArgs {
     /// Random perturbations per level (seeds 0..N; the exact level runs once).
     #[arg(long, default_value_t = 3, value_name = "N")]
     pub seeds: u64,
-    /// Confidence threshold theta of M5 and fused.
-    #[arg(long, default_value_t = 0.0)]
-    pub theta: f64,
-    /// Distance coefficient sigma of M5 and fused (working pixels).
-    #[arg(long, default_value_t = 10.0)]
-    pub sigma: f64,
+    #[command(flatten)]
+    pub theta_sigma: ThetaSigmaArgs,
     /// Output folder: robustness.csv, robustness.md, robustness.png. The
     /// methods: the fixed-scale G, geometric without and with refinement, M5
     /// and fused (the last two need the dataset's images).
@@ -108,7 +104,7 @@ fn level_label(l: &CalibrationError) -> String {
 
 pub fn run(args: &RobustnessArgs) -> Result<()> {
     anyhow::ensure!(args.seeds >= 1, "--seeds must be at least 1");
-    let cfg = Config { theta: args.theta, sigma: args.sigma, ..args.bayes.config(&args.run) };
+    let cfg = args.theta_sigma.config(&args.bayes, &args.run);
     cfg.validate().map_err(anyhow::Error::msg)?;
     let ds = args.run.dataset.open()?;
     let md = robustness(&args.run, &ds, &cfg, &args.levels.0, args.seeds, None, &args.out)?;
