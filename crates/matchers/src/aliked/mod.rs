@@ -5,15 +5,15 @@
 //! by their own names.
 //!
 //! What `ALIKED(max_num_keypoints=2048).extract(image)` does, one file per concern:
-//! - [`resize`]: `Extractor.extract`'s resize of the long side to 1024 (kornia's `resize` with
+//! - `resize`: `Extractor.extract`'s resize of the long side to 1024 (kornia's `resize` with
 //!   its Gaussian antialiasing), undone on the keypoints at the end
 //!   (`(kpts + 0.5) / scale - 0.5`);
-//! - [`net`]: `extract_dense_map` (replicate padding to multiples of 32, the encoder with the
+//! - `net`: `extract_dense_map` (replicate padding to multiples of 32, the encoder with the
 //!   deformable blocks, the aggregation, the score head);
-//! - [`deform`]: torchvision's `deform_conv2d`, which the deformable blocks call;
-//! - [`dkd`]: `DKD` keypoint detection (NMS, border, threshold 0.2 capped at the 2048 best,
+//! - `deform`: torchvision's `deform_conv2d`, which the deformable blocks call;
+//! - `dkd`: `DKD` keypoint detection (NMS, border, threshold 0.2 capped at the 2048 best,
 //!   soft-argmax refinement, scores);
-//! - [`sddh`]: the `SDDH` descriptor head (deformable sampling around each keypoint).
+//! - `sddh`: the `SDDH` descriptor head (deformable sampling around each keypoint).
 //!
 //! Input: the RGB image in [0, 1] ([`Grayscale::Rgb`]); a one-channel image is repeated to
 //! three (`grayscale_to_rgb`, as the reference). Output coordinates: pixels of the image given,
@@ -23,11 +23,11 @@
 //! Masks: candidates whose refined position falls outside the mask are dropped before the
 //! cut to `max_num_keypoints`, so the budget is spent inside the mask (as XFeat's sparse mode).
 
-pub mod deform;
-pub mod dkd;
-pub mod net;
-pub mod resize;
-pub mod sddh;
+mod deform;
+mod dkd;
+mod net;
+mod resize;
+mod sddh;
 
 use std::path::Path;
 

@@ -287,10 +287,24 @@ impl AlikedNet {
             }
         }
         let image = Tensor::from_vec(padded, (1, 3, hp, wp), &dev)?;
-        let x1 = self.blocks[0].forward(&image)?;
-        let x2 = self.blocks[1].forward(&x1.avg_pool2d(2)?)?;
-        let x3 = self.blocks[2].forward(&x2.avg_pool2d(4)?)?;
-        let x4 = self.blocks[3].forward(&x3.avg_pool2d(4)?)?;
+        let span = |n: &'static str| tracing::info_span!("block", n).entered();
+        let x1 = {
+            let _s = span("1");
+            self.blocks[0].forward(&image)?
+        };
+        let x2 = {
+            let _s = span("2");
+            self.blocks[1].forward(&x1.avg_pool2d(2)?)?
+        };
+        let x3 = {
+            let _s = span("3");
+            self.blocks[2].forward(&x2.avg_pool2d(4)?)?
+        };
+        let x4 = {
+            let _s = span("4");
+            self.blocks[3].forward(&x3.avg_pool2d(4)?)?
+        };
+        let agg_span = tracing::info_span!("aggregate").entered();
         let xs = [x1, x2, x3, x4];
         let mut branches: Vec<Vec<f32>> = vec![];
         let mut dims = vec![];
@@ -312,6 +326,8 @@ impl AlikedNet {
             branches.push(b.flatten_all()?.to_vec1::<f32>()?);
             dims.push((bw, bh));
         }
+        drop(agg_span);
+        let _head_span = tracing::info_span!("score_head").entered();
         let mut s0 = head_in.expect("four branches");
         s0.iter_mut().for_each(|v| *v = conv::selu(*v));
         let s = Tensor::from_vec(s0, (1, 8, hp, wp), &dev)?;

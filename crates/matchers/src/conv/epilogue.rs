@@ -19,13 +19,16 @@ pub const SELU_ALPHA: f32 = 1.673_263_2;
 pub const SELU_SCALE: f32 = 1.050_701;
 
 /// `torch.selu` of one value: `scale * x` above 0, `scale * alpha * (exp(x) - 1)` otherwise
-/// (ATen's ELU kernel with SELU's coefficients).
+/// (ATen's ELU kernel with SELU's coefficients). `exp(x) - 1` by the vectorising
+/// [`fast_exp`](crate::loftr::coarse_matching::fast_exp) rather than libm's `expm1f` (a sixth
+/// of ALIKED's time when scalar): off by at most ~1e-7 absolute near 0, where `expm1` is exact.
 #[inline(always)]
 pub fn selu(x: f32) -> f32 {
+    let neg = (crate::loftr::coarse_matching::fast_exp(x.min(0.0)) - 1.0) * (SELU_ALPHA * SELU_SCALE);
     if x > 0.0 {
         x * SELU_SCALE
     } else {
-        x.exp_m1() * (SELU_ALPHA * SELU_SCALE)
+        neg
     }
 }
 
