@@ -157,6 +157,32 @@ impl Aliked {
     /// `extract(image)`: keypoints, scores and descriptors; keypoints outside `mask` are
     /// dropped before the cut to `max_num_keypoints`.
     pub fn extract(&self, img: &MatcherImage, mask: Option<&Mask>) -> Result<AlikedFeatures, MatchError> {
+        let (dense, (rw, rh), cands) = self.detect(img, mask)?;
+        let chosen = if self.cfg.detection_threshold > 0.0 {
+            cut_by_score(cands, self.cfg.max_num_keypoints)
+        } else {
+            cands.into_iter().take(self.cfg.max_num_keypoints).collect()
+        };
+        self.describe(&dense, (rw, rh), chosen)
+    }
+
+    /// Every candidate of the image described, before any mask or cut (threshold mode; `None`
+    /// in top-k mode, whose candidates are every pixel): what a view's pairs share
+    /// ([`AlikedCandidates::select`] gives each pair's [`Self::extract`]).
+    pub fn candidates(&self, img: &MatcherImage) -> Result<Option<AlikedCandidates>, MatchError> {
+        if self.cfg.detection_threshold <= 0.0 {
+            return Ok(None);
+        }
+        let (dense, size, cands) = self.detect(img, None)?;
+        let pixel_scores = cands.iter().map(|c| c.2).collect();
+        let features = self.describe(&dense, size, cands)?;
+        Ok(Some(AlikedCandidates { features, pixel_scores, limit: self.cfg.max_num_keypoints }))
+    }
+
+    /// The resize, the dense network and DKD's candidates in the reference's order, inside
+    /// `mask`: `(position normalised as DKD returns it, position in the image given, score at
+    /// the NMS pixel)`.
+    fn detect(&self, img: &MatcherImage, mask: Option<&Mask>) -> Result<Detected, MatchError> {
         let (w, h) = (img.width() as usize, img.height() as usize);
         if w < 8 || h < 8 {
             return Err(MatchError::Size(format!("ALIKED: image {w}x{h} too small")));
@@ -186,7 +212,6 @@ impl Aliked {
         let r = self.cfg.nms_radius;
         let wh = [(rw - 1) as f32, (rh - 1) as f32];
         let cands = dkd::candidates(&dense.scores, rh, rw, r, self.cfg.detection_threshold);
-        // (refined position normalised as DKD returns it, position in the image given, pixel score)
         let place = |i: usize| {
             let d = dkd::refine(&dense.scores, rw, r, i);
             let n = [d.xy[0] / wh[0] * 2.0 - 1.0, d.xy[1] / wh[1] * 2.0 - 1.0];
@@ -194,19 +219,18 @@ impl Aliked {
             let px = [(wh[0] * (n[0] + 1.0) / 2.0 + 0.5) / scale[0] - 0.5, (wh[1] * (n[1] + 1.0) / 2.0 + 0.5) / scale[1] - 0.5];
             (n, px, d.pixel_score)
         };
-        let inside = |p: &[f32; 2]| mask.is_none_or(|m| m.contains(p[0], p[1]));
-        let limit = self.cfg.max_num_keypoints;
-        let mut chosen: Vec<([f32; 2], [f32; 2], f32)> = if self.cfg.detection_threshold > 0.0 {
-            let mut all: Vec<_> = cands.into_iter().map(place).filter(|c| inside(&c.1)).collect();
-            if all.len() > limit {
-                // kpts_sc.sort(descending=True)[:n_limit] (stable here; ties are exact equals)
-                all.sort_by(|a, b| b.2.total_cmp(&a.2));
-                all.truncate(limit);
-            }
-            all
+        let inside = |c: &Candidate| mask.is_none_or(|m| m.contains(c.1[0], c.1[1]));
+        let out = if self.cfg.detection_threshold > 0.0 {
+            cands.into_iter().map(place).filter(inside).collect()
         } else {
-            cands.into_iter().map(place).filter(|c| inside(&c.1)).take(limit).collect()
+            // top-k mode: only as many as can be kept (the candidates are every pixel, best first)
+            cands.into_iter().map(place).filter(inside).take(self.cfg.max_num_keypoints).collect()
         };
+        Ok((dense, (rw, rh), out))
+    }
+
+    /// Scores (`grid_sample` of the map at the refined positions) and descriptors of `chosen`.
+    fn describe(&self, dense: &net::DenseOutput, (rw, rh): (usize, usize), chosen: Vec<Candidate>) -> Result<AlikedFeatures, MatchError> {
         if chosen.is_empty() {
             return Ok(AlikedFeatures::default());
         }
@@ -216,7 +240,56 @@ impl Aliked {
             let _s = tracing::info_span!("descriptors").entered();
             self.head.describe(&dense.features, &norm).map_err(model_err)?
         };
-        let keypoints = chosen.drain(..).map(|c| c.1).collect();
+        let keypoints = chosen.into_iter().map(|c| c.1).collect();
         Ok(AlikedFeatures { keypoints, scores, descriptors })
+    }
+}
+
+/// A DKD candidate: `(position normalised as DKD returns it, position in the image given,
+/// score at the NMS pixel)`.
+type Candidate = ([f32; 2], [f32; 2], f32);
+
+/// [`Aliked::detect`]'s result: the dense maps, the resized size `(w, h)`, the candidates.
+type Detected = (net::DenseOutput, (usize, usize), Vec<Candidate>);
+
+/// Threshold mode's cut: when more than `limit`, the `limit` best by the score at the NMS
+/// pixel (`kpts_sc.sort(descending=True)[:n_limit]`; a stable sort here, ties are exact
+/// equals), else all in raster order.
+fn cut_by_score(mut all: Vec<Candidate>, limit: usize) -> Vec<Candidate> {
+    if all.len() > limit {
+        all.sort_by(|a, b| b.2.total_cmp(&a.2));
+        all.truncate(limit);
+    }
+    all
+}
+
+/// One image's described candidates ([`Aliked::candidates`]).
+#[derive(Clone, Debug)]
+pub struct AlikedCandidates {
+    /// Every candidate, in DKD's raster order.
+    pub features: AlikedFeatures,
+    /// The score at each candidate's NMS pixel (the cut's order).
+    pub pixel_scores: Vec<f32>,
+    /// `max_num_keypoints`.
+    pub limit: usize,
+}
+
+impl AlikedCandidates {
+    /// What [`Aliked::extract`] returns with `mask`: the candidates inside it, cut to the
+    /// best `limit` by score when more.
+    pub fn select(&self, mask: Option<&Mask>) -> AlikedFeatures {
+        let f = &self.features;
+        let idx: Vec<usize> = (0..f.keypoints.len()).filter(|&i| mask.is_none_or(|m| m.contains(f.keypoints[i][0], f.keypoints[i][1]))).collect();
+        let mut idx: Vec<(usize, f32)> = idx.into_iter().map(|i| (i, self.pixel_scores[i])).collect();
+        if idx.len() > self.limit {
+            idx.sort_by(|a, b| b.1.total_cmp(&a.1));
+            idx.truncate(self.limit);
+        }
+        let dim = if f.keypoints.is_empty() { 0 } else { f.descriptors.len() / f.keypoints.len() };
+        AlikedFeatures {
+            keypoints: idx.iter().map(|&(i, _)| f.keypoints[i]).collect(),
+            scores: idx.iter().map(|&(i, _)| f.scores[i]).collect(),
+            descriptors: idx.iter().flat_map(|&(i, _)| f.descriptors[i * dim..(i + 1) * dim].iter().copied()).collect(),
+        }
     }
 }

@@ -12,13 +12,14 @@
 //! already uses the `transformers.{i}.self_attn` names the renaming step produces.
 //!
 //! Masks restrict ALIKED's keypoints (dropped before the cut to 2048), so LightGlue only sees
-//! points inside the overlap.
+//! points inside the overlap. [`Matcher::prepare`] runs ALIKED once per view (every candidate
+//! described) and each pair takes its mask cut from that, with the same result.
 
 use std::path::Path;
 
 use super::{LightGlue, LightGlueConfig, Points};
-use crate::aliked::{Aliked, AlikedConfig};
-use crate::{Correspondence, Grayscale, Mask, MatchError, Matcher, MatcherImage};
+use crate::aliked::{Aliked, AlikedCandidates, AlikedConfig, AlikedFeatures};
+use crate::{filter_for_boxes, BoxesAB, Correspondence, Grayscale, Mask, MatchError, Matcher, MatcherImage, PreparedView};
 
 /// The configuration of both stages.
 #[derive(Clone, Debug, PartialEq)]
@@ -129,10 +130,48 @@ impl Matcher for AlikedLightGlue {
         let (f0, f1) = rayon::join(|| self.aliked.extract(a, masks.map(|m| m.0)), || self.aliked.extract(b, masks.map(|m| m.1)));
         let (f0, f1) = (f0?, f1?);
         drop(stage);
+        self.glue_features(&f0, a.dimensions(), &f1, b.dimensions())
+    }
+
+    /// ALIKED's described candidates of the view (its forward pass and detection), once for
+    /// all the pairs the view belongs to (top-k mode, `detection_threshold <= 0`: the image
+    /// only, matched per pair).
+    fn prepare(&self, image: MatcherImage) -> Result<PreparedView, MatchError> {
+        let _run = tracing::info_span!("aliked_lightglue").entered();
+        let _stage = tracing::info_span!("aliked").entered();
+        Ok(match self.aliked.candidates(&image)? {
+            Some(c) => PreparedView::with_features(image, AlikedView(c)),
+            None => PreparedView::new(image),
+        })
+    }
+
+    fn match_prepared(&self, a: &PreparedView, b: &PreparedView, masks: Option<(&Mask, &Mask)>, boxes: Option<BoxesAB>) -> Result<Vec<Correspondence>, MatchError> {
+        mvassoc_correspondence::check_mask_sizes(a.image(), b.image(), masks)?;
+        let out = match (a.features::<AlikedView>(), b.features::<AlikedView>()) {
+            (Some(ca), Some(cb)) => {
+                let _run = tracing::info_span!("aliked_lightglue").entered();
+                let (f0, f1) = (ca.0.select(masks.map(|m| m.0)), cb.0.select(masks.map(|m| m.1)));
+                self.glue_features(&f0, a.image().dimensions(), &f1, b.image().dimensions())?
+            }
+            _ => self.match_pair(a.image(), b.image(), masks)?,
+        };
+        Ok(match boxes {
+            Some(bx) => filter_for_boxes(out, bx),
+            None => out,
+        })
+    }
+}
+
+/// What [`AlikedLightGlue`] prepares per view: ALIKED's described candidates.
+struct AlikedView(AlikedCandidates);
+
+impl AlikedLightGlue {
+    /// LightGlue on two images' features; the correspondences in the images' pixels.
+    fn glue_features(&self, f0: &AlikedFeatures, size0: (u32, u32), f1: &AlikedFeatures, size1: (u32, u32)) -> Result<Vec<Correspondence>, MatchError> {
         let _stage = tracing::info_span!("lightglue").entered();
         let out = self.glue.match_features(
-            Points { keypoints: &f0.keypoints, descriptors: &f0.descriptors, size: a.dimensions() },
-            Points { keypoints: &f1.keypoints, descriptors: &f1.descriptors, size: b.dimensions() },
+            Points { keypoints: &f0.keypoints, descriptors: &f0.descriptors, size: size0 },
+            Points { keypoints: &f1.keypoints, descriptors: &f1.descriptors, size: size1 },
         )?;
         Ok(out
             .matches
