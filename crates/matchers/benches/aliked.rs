@@ -2,10 +2,11 @@
 //! that tools/aliked_bench.py writes (and times with the PyTorch reference), so both sides
 //! read the same pixels. Usage:
 //! `python3 tools/aliked_bench.py` first, then
-//! `cargo bench -p mvassoc-matchers --bench aliked -- [iters] [--only-pair]`
+//! `cargo bench -p mvassoc-matchers --bench aliked -- [iters] [--only-pair | --only-lightglue]`
 //! (folder: `$MVASSOC_ALIKED_BENCH_DIR`, else `target/aliked-bench`; needs the cached weights,
 //! `mvassoc models fetch aliked-lightglue`). `--only-pair` times the whole pair alone (for
-//! the peak memory under `/usr/bin/time -v`).
+//! the peak memory under `/usr/bin/time -v`), `--only-lightglue` the LightGlue stage alone (for
+//! profiles).
 use std::path::{Path, PathBuf};
 
 #[path = "timing/mod.rs"]
@@ -25,6 +26,7 @@ fn bench_dir() -> PathBuf {
 fn main() {
     let all: Vec<String> = std::env::args().skip(1).collect();
     let only_pair = all.iter().any(|a| a == "--only-pair");
+    let only_glue = all.iter().any(|a| a == "--only-lightglue");
     let args: Vec<&String> = all.iter().filter(|a| !a.starts_with("--")).collect();
     let iters: usize = args.first().and_then(|v| v.parse().ok()).unwrap_or(5);
     let Some((aw, gw)) = mvassoc_matchers::weights::cached_aliked_lightglue(None) else {
@@ -46,10 +48,12 @@ fn main() {
     let extract = |m: &AlikedLightGlue| rayon::join(|| m.aliked().extract(&a, None).unwrap(), || m.aliked().extract(&b, None).unwrap());
     let (fa, fb) = extract(&m);
     println!("keypoints: {} / {}", fa.keypoints.len(), fb.keypoints.len());
-    time("aliked_extract_pair", iters, || {
-        let (fa, fb) = extract(&m);
-        fa.keypoints.len() + fb.keypoints.len()
-    });
+    if !only_glue {
+        time("aliked_extract_pair", iters, || {
+            let (fa, fb) = extract(&m);
+            fa.keypoints.len() + fb.keypoints.len()
+        });
+    }
     let glue = |m: &AlikedLightGlue| {
         m.lightglue()
             .match_features(
@@ -61,7 +65,9 @@ fn main() {
             .len()
     };
     time("lightglue_only", iters, || glue(&m));
-    time("aliked_lightglue_pair", iters, || m.match_pair(&a, &b, None).unwrap().len());
+    if !only_glue {
+        time("aliked_lightglue_pair", iters, || m.match_pair(&a, &b, None).unwrap().len());
+    }
     m.set_lightglue_config(LightGlueConfig::aliked().exact()).unwrap();
     time("lightglue_only_exact", iters, || glue(&m));
 }
