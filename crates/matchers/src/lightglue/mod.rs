@@ -249,17 +249,36 @@ struct SelfBlock {
 }
 
 impl SelfBlock {
-    fn forward(&self, x: &Tensor, enc: &Encoding) -> candle_core::Result<Tensor> {
-        let (n, d) = x.dims2()?;
-        let h = self.heads;
+    /// The attention output (before `out_proj`) of one image, from its rows of `Wqkv(x)`.
+    fn context(&self, qkv: &Tensor, enc: &Encoding) -> candle_core::Result<Tensor> {
+        let (n, d3) = qkv.dims2()?;
+        let (h, d) = (self.heads, d3 / 3);
         // qkv.unflatten(-1, (H, -1, 3)).transpose(1, 2): q, k, v interleaved per channel
-        let qkv = self.wqkv.forward(x)?.reshape((n, h, d / h, 3))?.transpose(0, 1)?;
+        let qkv = qkv.reshape((n, h, d / h, 3))?.transpose(0, 1)?;
         let part = |i: usize| qkv.narrow(3, i, 1)?.squeeze(3)?.contiguous();
         let (q, k, v) = (part(0)?, part(1)?, part(2)?);
         let (q, k) = (enc.apply(&q)?, enc.apply(&k)?);
-        let message = self.out_proj.forward(&merge_heads(&attention(&q, &k, &v)?)?)?;
-        self.ffn.residual(x, &message)
+        merge_heads(&attention(&q, &k, &v)?)
     }
+
+    /// The block on both images. The linear layers (shared weights) run once on the two
+    /// images' rows stacked, as one larger GEMM each (the rows do not interact there); the
+    /// attention per image.
+    fn forward_pair(&self, x0: &Tensor, e0: &Encoding, x1: &Tensor, e1: &Encoding) -> candle_core::Result<(Tensor, Tensor)> {
+        let n0 = x0.dim(0)?;
+        let x = Tensor::cat(&[x0, x1], 0)?;
+        let qkv = self.wqkv.forward(&x)?;
+        let c0 = self.context(&qkv.narrow(0, 0, n0)?, e0)?;
+        let c1 = self.context(&qkv.narrow(0, n0, x1.dim(0)?)?, e1)?;
+        let message = self.out_proj.forward(&Tensor::cat(&[c0, c1], 0)?)?;
+        split_rows(&self.ffn.residual(&x, &message)?, n0)
+    }
+}
+
+/// The first `n0` rows and the rest, each contiguous.
+fn split_rows(t: &Tensor, n0: usize) -> candle_core::Result<(Tensor, Tensor)> {
+    let n = t.dim(0)?;
+    Ok((t.narrow(0, 0, n0)?.contiguous()?, t.narrow(0, n0, n - n0)?.contiguous()?))
 }
 
 /// `CrossBlock`.
@@ -272,15 +291,20 @@ struct CrossBlock {
 }
 
 impl CrossBlock {
+    /// As [`SelfBlock::forward_pair`], the shared linear layers once on both images' rows.
     fn forward(&self, x0: &Tensor, x1: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
         let h = self.heads;
-        let qk0 = heads(&self.to_qk.forward(x0)?, h)?;
-        let qk1 = heads(&self.to_qk.forward(x1)?, h)?;
-        let v0 = heads(&self.to_v.forward(x0)?, h)?;
-        let v1 = heads(&self.to_v.forward(x1)?, h)?;
-        let m0 = self.to_out.forward(&merge_heads(&attention(&qk0, &qk1, &v1)?)?)?;
-        let m1 = self.to_out.forward(&merge_heads(&attention(&qk1, &qk0, &v0)?)?)?;
-        Ok((self.ffn.residual(x0, &m0)?, self.ffn.residual(x1, &m1)?))
+        let (n0, n1) = (x0.dim(0)?, x1.dim(0)?);
+        let x = Tensor::cat(&[x0, x1], 0)?;
+        let (qk, v) = (self.to_qk.forward(&x)?, self.to_v.forward(&x)?);
+        let qk0 = heads(&qk.narrow(0, 0, n0)?, h)?;
+        let qk1 = heads(&qk.narrow(0, n0, n1)?, h)?;
+        let v0 = heads(&v.narrow(0, 0, n0)?, h)?;
+        let v1 = heads(&v.narrow(0, n0, n1)?, h)?;
+        let m0 = merge_heads(&attention(&qk0, &qk1, &v1)?)?;
+        let m1 = merge_heads(&attention(&qk1, &qk0, &v0)?)?;
+        let m = self.to_out.forward(&Tensor::cat(&[m0, m1], 0)?)?;
+        split_rows(&self.ffn.residual(&x, &m)?, n0)
     }
 }
 
@@ -494,8 +518,7 @@ impl LightGlue {
         for i in 0..cfg.n_layers {
             last = i;
             let (sb, cb) = &self.layers[i];
-            let d0 = sb.forward(&desc0, &enc0)?;
-            let d1 = sb.forward(&desc1, &enc1)?;
+            let (d0, d1) = sb.forward_pair(&desc0, &enc0, &desc1, &enc1)?;
             (desc0, desc1) = cb.forward(&d0, &d1)?;
             if i == cfg.n_layers - 1 {
                 break; // no early stopping or adaptive width at the last layer
