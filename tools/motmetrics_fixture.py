@@ -2,10 +2,10 @@
 """IDF1 and ID switches as py-motmetrics computes them, for the parity test of
 `mvassoc_assoc::global_eval::identity_scores` (crates/assoc/tests/motmetrics_parity.rs).
 
-Run it in a virtual environment outside the repository:
+Run it in a virtual environment outside the repository ($VENV, any folder):
 
-    python3 -m venv /tmp/mm && /tmp/mm/bin/pip install motmetrics==1.4.0 "numpy<2" "pandas<2.3"   # motmetrics 1.4 uses np.asfarray
-    /tmp/mm/bin/python tools/motmetrics_fixture.py [--out fixtures/motmetrics-identity.json]
+    python3 -m venv $VENV && $VENV/bin/pip install motmetrics==1.4.0 "numpy<2" "pandas<2.3"   # motmetrics 1.4 uses np.asfarray
+    $VENV/bin/python tools/motmetrics_fixture.py [--out fixtures/motmetrics-identity.json]
 
 It scripts a few sequences (seeded, deterministic): people walking as boxes,
 a tracker's output with identity swaps, fragmentations, missed boxes, jittered

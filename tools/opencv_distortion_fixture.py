@@ -3,11 +3,11 @@
 undistortions for three distorted cameras, the reference of the parity test
 crates/geometry/tests/opencv_distortion.rs (issue 11, item 4).
 
-Run it in a virtual environment outside the repository:
+Run it in a virtual environment outside the repository ($VENV, any folder):
 
-    python3 -m venv /tmp/cvenv
-    /tmp/cvenv/bin/pip install numpy opencv-python-headless
-    /tmp/cvenv/bin/python tools/opencv_distortion_fixture.py [--out fixtures/opencv-distortion.json]
+    python3 -m venv $VENV
+    $VENV/bin/pip install numpy opencv-python-headless
+    $VENV/bin/python tools/opencv_distortion_fixture.py [--out fixtures/opencv-distortion.json]
 
 Cameras (1920x1080, OpenCV's 5-coefficient model k1, k2, p1, p2, k3):
   - "wildtrack-like": WILDTRACK C1's intrinsics and pose with a moderate barrel
