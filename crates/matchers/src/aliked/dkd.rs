@@ -4,6 +4,9 @@
 //! threshold, or the top-k), each refined by a soft-argmax over its `(2r+1)^2` window of the
 //! score map (temperature 0.1), and scored by bilinear sampling of the map at the refined
 //! position (`grid_sample(align_corners=True)`).
+//!
+//! Hand-written on host slices: the max pools, masks and per-keypoint windows are a few
+//! passes over one map, cheaper and clearer than candle's ops, and tie-exact like torch's.
 
 /// `max_pool2d(kernel 2r+1, stride 1, padding r)` (padding reads as -inf).
 fn max_pool(s: &[f32], h: usize, w: usize, r: usize) -> Vec<f32> {

@@ -5,6 +5,9 @@
 //! `int(resize / aspect)`, truncated), a Gaussian blur first when shrinking
 //! (`sigma = max((factor - 1) / 2, 0.001)`, `ks = int(max(4 sigma, 3))` made odd, reflect
 //! borders), then `F.interpolate(mode="bilinear", align_corners=False)`.
+//!
+//! Hand-written (candle has neither the antialiasing blur nor ATen's exact source-index
+//! rounding) so that ALIKED sees the reference's pixels.
 
 /// The output size `(w, h)` of kornia's `resize(img, side_size, side="long")` for an image of
 /// `w x h` (`_side_to_image_size`, in f64 as Python computes it).

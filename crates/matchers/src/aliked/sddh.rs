@@ -6,7 +6,9 @@
 //! (`sf_conv`) and SELU per sample, and the `M` samples aggregated by their own `C x C`
 //! weights (`einsum("ncp,pcd->nd", features, agg_weights)`), L2-normalised.
 //!
-//! The three per-keypoint products run as GEMMs over all keypoints at once.
+//! Hand-written: the per-keypoint patches and deformable samples read the feature map at a
+//! few dozen pixels per keypoint (`FeatureMap::pixel`), which candle's ops (no `grid_sample`)
+//! cannot express; the three per-keypoint products run as GEMMs over all keypoints at once.
 
 use candle_core::{Device, Result, Tensor};
 use candle_nn::VarBuilder;
