@@ -12,6 +12,7 @@
 
 pub mod aliked;
 pub mod conv;
+pub mod disk;
 pub mod draw;
 pub mod knobs;
 pub mod lightglue;

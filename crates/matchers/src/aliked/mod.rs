@@ -26,7 +26,7 @@
 mod deform;
 mod dkd;
 mod net;
-mod resize;
+pub(crate) mod resize;
 mod sddh;
 
 use std::path::Path;
