@@ -267,6 +267,46 @@ impl AlikedNet {
         Ok(Self { blocks, agg, head0, head, quarter: q })
     }
 
+    /// The full-resolution branch: `x1 = gate(conv1(block1))` (kept for the descriptor head)
+    /// and `score_head.0`'s share of it, `W0[:, :dim/4] x1`, computed strip by strip of pixels
+    /// (two small GEMMs each, in parallel) straight into owned buffers. Hand-written: through
+    /// candle this branch was a quarter of ALIKED's time (a 1x1 convolution, then a matmul,
+    /// then copies of the 32-channel map out of the tensors).
+    fn branch0(&self, x: &Tensor) -> Result<(Vec<f32>, Vec<f32>)> {
+        use rayon::prelude::*;
+        let (_, cin, h, w) = x.dims4()?;
+        let q = self.quarter;
+        let p = h * w;
+        let w1 = self.agg[0].w.reshape((q, cin))?.flatten_all()?.to_vec1::<f32>()?;
+        let w0 = self.head0[0].flatten_all()?.to_vec1::<f32>()?; // (8, q)
+        let mut x1 = vec![0f32; q * p];
+        let mut head = vec![0f32; 8 * p];
+        const STRIP: usize = 4096;
+        conv::with_slice(x, |xs| {
+            let (px1, phead) = (conv::SendPtr(x1.as_mut_ptr()), conv::SendPtr(head.as_mut_ptr()));
+            (0..p.div_ceil(STRIP)).into_par_iter().for_each(|i| {
+                let (a, n) = (i * STRIP, STRIP.min(p - i * STRIP));
+                // the padded sides are multiples of 32, so every strip has at least 1024 columns
+                // (the gemm wrapper wants two)
+                debug_assert!(n >= 2);
+                // SAFETY: dst is x1's columns a..a + n of its q rows (row stride p), written by
+                // this job only; lhs is w1 (q x cin), rhs the input's columns a..a + n of its cin
+                // rows (row stride p), all within their buffers.
+                unsafe { conv::gemm_rowmajor(q, n, cin, px1.get().add(a), p, w1.as_ptr(), cin, xs.as_ptr().add(a), p) };
+                for o in 0..q {
+                    // SAFETY: this job's own columns of row o of x1
+                    let seg = unsafe { std::slice::from_raw_parts_mut(px1.get().add(o * p + a), n) };
+                    seg.iter_mut().for_each(|v| *v = conv::selu(*v));
+                }
+                // SAFETY: dst is head's columns a..a + n of its 8 rows, this job's only; rhs the
+                // x1 columns this job just wrote.
+                unsafe { conv::gemm_rowmajor(8, n, q, phead.get().add(a), p, w0.as_ptr(), q, px1.get().add(a), p) };
+            });
+            Ok(())
+        })?;
+        Ok((x1, head))
+    }
+
     /// `extract_dense_map` of a `(3, H, W)` image in [0, 1]: replicate-padded to multiples of
     /// 32 (`InputPadder`), encoded, aggregated, scored, unpadded.
     pub fn forward(&self, img: &[f32], w: usize, h: usize) -> Result<DenseOutput> {
@@ -311,6 +351,14 @@ impl AlikedNet {
         let mut head_in: Option<Vec<f32>> = None;
         let q = self.quarter;
         for (k, x) in xs.iter().enumerate() {
+            if k == 0 {
+                // full resolution: conv1 + SELU and score_head.0's share in one pass
+                let (b, part) = self.branch0(x)?;
+                head_in = Some(part);
+                branches.push(b);
+                dims.push((wp, hp));
+                continue;
+            }
             let b = self.agg[k].forward(x, None, Act::Selu)?;
             let (_, _, bh, bw) = b.dims4()?;
             // score_head.0's share of this branch, at the branch's resolution, then upsampled
