@@ -26,6 +26,7 @@
 //! CPU (see [`aliked_lightglue`], the matcher built on it).
 
 pub mod aliked_lightglue;
+pub mod disk_lightglue;
 pub mod xfeat_lighterglue;
 
 use std::path::Path;
@@ -90,6 +91,12 @@ impl LightGlueConfig {
             filter_threshold: 0.1,
             pruning_min_kpts: -1,
         }
+    }
+
+    /// LightGlue for DISK (`LightGlue.default_conf` with `features["disk"]`: `input_dim` 128,
+    /// the rest as [`Self::aliked`]; only the weights, `disk_lightglue.pth`, differ).
+    pub fn disk() -> Self {
+        Self::aliked()
     }
 
     /// The same model without adaptive depth and width (every layer on every point).
@@ -281,6 +288,19 @@ fn split_rows(t: &Tensor, n0: usize) -> candle_core::Result<(Tensor, Tensor)> {
     Ok((t.narrow(0, 0, n0)?.contiguous()?, t.narrow(0, n0, n - n0)?.contiguous()?))
 }
 
+/// `transformers.{i}.self_attn.rest` -> `self_attn.{i}.rest` (and `cross_attn`): the state
+/// dict name before `LightGlue.__init__`'s renaming; other names unchanged.
+fn old_block_name(name: &str) -> String {
+    let Some(rest) = name.strip_prefix("transformers.") else { return name.to_string() };
+    let Some((i, tail)) = rest.split_once('.') else { return name.to_string() };
+    for block in ["self_attn", "cross_attn"] {
+        if let Some(t) = tail.strip_prefix(block).and_then(|t| t.strip_prefix('.')) {
+            return format!("{block}.{i}.{t}");
+        }
+    }
+    name.to_string()
+}
+
 /// `CrossBlock`.
 struct CrossBlock {
     to_qk: Linear,
@@ -404,6 +424,23 @@ impl LightGlue {
         let vb = VarBuilder::from_pth(weights, DType::F32, device).map_err(err)?;
         let vb = if prefix.is_empty() { vb } else { vb.pp(prefix) };
         Self::from_var_builder(vb, cfg, device).map_err(err)
+    }
+
+    /// [`Self::load`] (no prefix) of a state dict with the old block names, `self_attn.{i}.*`
+    /// and `cross_attn.{i}.*` (`disk_lightglue.pth`), which `LightGlue.__init__` renames to
+    /// `transformers.{i}.self_attn.*` / `transformers.{i}.cross_attn.*` before loading: each
+    /// new name read here is mapped back to the old one.
+    pub fn load_old_names(weights: &Path, cfg: LightGlueConfig, device: &Device) -> Result<Self, MatchError> {
+        let err = |e: candle_core::Error| MatchError::Weights(format!("cannot load LightGlue weights {}: {e}", weights.display()));
+        let vb = VarBuilder::from_pth(weights, DType::F32, device).map_err(err)?.rename_f(old_block_name);
+        Self::load_checked(vb, cfg, device).map_err(err)
+    }
+
+    fn load_checked(vb: VarBuilder, cfg: LightGlueConfig, device: &Device) -> candle_core::Result<Self> {
+        if cfg.num_heads == 0 || !cfg.descriptor_dim.is_multiple_of(cfg.num_heads) || !(cfg.descriptor_dim / cfg.num_heads).is_multiple_of(2) {
+            candle_core::bail!("LightGlue: descriptor_dim {} must split into {} heads of an even width", cfg.descriptor_dim, cfg.num_heads);
+        }
+        Self::from_var_builder(vb, cfg, device)
     }
 
     fn from_var_builder(vb: VarBuilder, cfg: LightGlueConfig, device: &Device) -> candle_core::Result<Self> {
@@ -611,6 +648,14 @@ impl LightGlue {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn old_block_names_as_lightglue_init_renames_them() {
+        assert_eq!(old_block_name("transformers.3.self_attn.Wqkv.weight"), "self_attn.3.Wqkv.weight");
+        assert_eq!(old_block_name("transformers.0.cross_attn.ffn.0.bias"), "cross_attn.0.ffn.0.bias");
+        assert_eq!(old_block_name("posenc.Wr.weight"), "posenc.Wr.weight");
+        assert_eq!(old_block_name("log_assignment.2.matchability.weight"), "log_assignment.2.matchability.weight");
+    }
 
     #[test]
     fn lane_reductions_and_fused_attention() {
