@@ -335,12 +335,19 @@ impl XFeat {
     /// `XFeat.detectAndCompute` for one image, `top_k` features; keypoints
     /// outside `mask` are dropped before the top-k selection.
     pub fn detect_and_compute(&self, img: &MatcherImage, top_k: usize, mask: Option<&Mask>) -> Result<Features, MatchError> {
-        Ok(self.candidates(img)?.select(top_k, mask))
+        let limit = if mask.is_none() { top_k } else { usize::MAX };
+        Ok(self.candidates_up_to(img, limit)?.select(top_k, mask))
     }
 
     /// Every keypoint candidate of `detectAndCompute` before its cut ([`Features::select`]):
     /// the NMS positions sorted by score, with their descriptors.
     pub fn candidates(&self, img: &MatcherImage) -> Result<Features, MatchError> {
+        self.candidates_up_to(img, usize::MAX)
+    }
+
+    /// The first `limit` of [`Self::candidates`]: all that [`Features::select`] can choose
+    /// from without a mask, with `top_k` = `limit` (the rest need no descriptor).
+    fn candidates_up_to(&self, img: &MatcherImage, limit: usize) -> Result<Features, MatchError> {
         let (x, rh, rw) = preprocess(&image_to_plane(img))?;
         let out = self.net.forward(&x).map_err(model_err)?;
         let mut feats = to_planes(&out.feats)?;
@@ -374,6 +381,7 @@ impl XFeat {
         // same order); the cut to top_k with score > 0 is `select`'s. Descriptors only for
         // the candidates that can be chosen.
         cand.sort_by(|a, b| b.0.total_cmp(&a.0));
+        cand.truncate(limit);
         let mut f = Features { keypoints: Vec::with_capacity(cand.len()), scores: Vec::with_capacity(cand.len()), descriptors: vec![0f32; cand.len() * 64] };
         for (i, (s, p)) in cand.iter().enumerate() {
             if *s > 0.0 {
@@ -503,29 +511,37 @@ impl XFeat {
 
     /// Sparse matching of two images (`match_xfeat` with `min_cossim`).
     pub fn match_sparse(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
-        let (va, vb) = self.prepare_pair(a, b, XFeatMode::Sparse)?;
+        let (va, vb) = self.prepare_pair(a, b, XFeatMode::Sparse, masks.is_none())?;
         self.match_views(&va, &vb, masks, None)
     }
 
     /// Semi-dense XFeat* matching of two images (`match_xfeat_star`).
     pub fn match_semidense(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
-        let (va, vb) = self.prepare_pair(a, b, XFeatMode::SemiDense)?;
+        let (va, vb) = self.prepare_pair(a, b, XFeatMode::SemiDense, masks.is_none())?;
         self.match_views(&va, &vb, masks, None)
     }
 
     /// The per-view part of `mode` ([`Matcher::prepare`]).
     pub fn view_features(&self, img: &MatcherImage, mode: XFeatMode) -> Result<ViewFeatures, MatchError> {
+        self.view_features_up_to(img, mode, usize::MAX)
+    }
+
+    /// [`Self::view_features`], in sparse mode only the first `limit` candidates (enough for
+    /// a pair without masks, `limit` = `top_k`).
+    fn view_features_up_to(&self, img: &MatcherImage, mode: XFeatMode, limit: usize) -> Result<ViewFeatures, MatchError> {
         let _stage = tracing::info_span!("detect").entered();
         Ok(match mode {
-            XFeatMode::Sparse => ViewFeatures::Sparse(self.candidates(img)?),
+            XFeatMode::Sparse => ViewFeatures::Sparse(self.candidates_up_to(img, limit)?),
             XFeatMode::SemiDense => ViewFeatures::SemiDense(self.dense_candidates(img)?),
         })
     }
 
     /// [`Self::view_features`] of two images, concurrently (both passes share the thread pool,
     /// which keeps two cores busier than the layer-level parallelism alone).
-    fn prepare_pair(&self, a: &MatcherImage, b: &MatcherImage, mode: XFeatMode) -> Result<(ViewFeatures, ViewFeatures), MatchError> {
-        let (va, vb) = rayon::join(|| self.view_features(a, mode), || self.view_features(b, mode));
+    /// `unmasked`: the pair has no masks, so only the first `top_k` candidates are needed.
+    fn prepare_pair(&self, a: &MatcherImage, b: &MatcherImage, mode: XFeatMode, unmasked: bool) -> Result<(ViewFeatures, ViewFeatures), MatchError> {
+        let limit = if unmasked { self.cfg.top_k } else { usize::MAX };
+        let (va, vb) = rayon::join(|| self.view_features_up_to(a, mode, limit), || self.view_features_up_to(b, mode, limit));
         Ok((va?, vb?))
     }
 
@@ -599,13 +615,13 @@ impl Matcher for XFeat {
 
     fn match_pair(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>) -> Result<Vec<Correspondence>, MatchError> {
         mvassoc_correspondence::check_mask_sizes(a, b, masks)?;
-        let (va, vb) = self.prepare_pair(a, b, self.cfg.mode)?;
+        let (va, vb) = self.prepare_pair(a, b, self.cfg.mode, masks.is_none())?;
         self.match_views(&va, &vb, masks, None)
     }
 
     fn match_pair_for_boxes(&self, a: &MatcherImage, b: &MatcherImage, masks: Option<(&Mask, &Mask)>, boxes: BoxesAB) -> Result<Vec<Correspondence>, MatchError> {
         mvassoc_correspondence::check_mask_sizes(a, b, masks)?;
-        let (va, vb) = self.prepare_pair(a, b, self.cfg.mode)?;
+        let (va, vb) = self.prepare_pair(a, b, self.cfg.mode, masks.is_none())?;
         self.match_views(&va, &vb, masks, Some(boxes))
     }
 
