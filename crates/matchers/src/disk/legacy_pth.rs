@@ -5,7 +5,8 @@
 //! id `('storage', FloatStorage, key, location, numel, None)`, the sorted storage keys), then
 //! each storage in that order as an 8-byte little-endian element count and its raw bytes.
 //! The pickles are parsed by candle's own [`Stack`]; tensors are rebuilt
-//! (`_rebuild_tensor_v2`) with [`Object::into_tensor_info`], contiguous ones only.
+//! (`_rebuild_tensor_v2`) with [`Object::into_tensor_info`], contiguous ones only, each storage's
+//! element size taken from the tensors that view it.
 
 use std::collections::HashMap;
 use std::io::Cursor;
@@ -41,17 +42,6 @@ pub(crate) fn read_state_dict(path: &Path, key: Option<&str>) -> Result<HashMap<
         Object::List(k) => k.into_iter().map(|k| k.unicode().map_err(|o| candle_core::Error::Msg(format!("storage key {o:?}")))).collect::<Result<Vec<_>>>()?,
         other => candle_core::bail!("storage keys: {other:?}"),
     };
-    // the storages, in the order of the keys
-    let mut pos = MAGIC.len() + r.position() as usize;
-    let mut storages: HashMap<String, (usize, usize)> = HashMap::new();
-    for k in keys {
-        let head = bytes.get(pos..pos + 8).ok_or_else(|| candle_core::Error::Msg("truncated storage".into()))?;
-        let numel = u64::from_le_bytes(head.try_into().expect("8 bytes")) as usize;
-        pos += 8;
-        storages.insert(k, (pos, numel));
-        // every storage of this file is 4-byte (FloatStorage); others are skipped by size below
-        pos = pos.checked_add(numel * 4).ok_or_else(|| candle_core::Error::Msg("storage size".into()))?;
-    }
     let obj = match key {
         Some(key) => match obj {
             Object::Dict(kv) => kv.into_iter().find(|(k, _)| *k == Object::Unicode(key.to_owned())).map(|(_, v)| v).ok_or_else(|| candle_core::Error::Msg(format!("key {key} not found")))?,
@@ -60,23 +50,46 @@ pub(crate) fn read_state_dict(path: &Path, key: Option<&str>) -> Result<HashMap<
         None => obj,
     };
     let Object::Dict(kv) = obj else { candle_core::bail!("not a state dict") };
-    let mut out = HashMap::new();
+    let mut infos = Vec::new();
     for (name, value) in kv {
-        let Some(info) = value.into_tensor_info(name, Path::new(""))? else { continue };
-        if info.dtype.size_in_bytes() != 4 {
-            candle_core::bail!("{}: {:?} storage (only 4-byte storages are read)", info.name, info.dtype);
+        if let Some(info) = value.into_tensor_info(name, Path::new(""))? {
+            infos.push(info);
         }
+    }
+    // each storage's element size, from the tensors that view it (a storage no tensor of the
+    // dict views cannot be stepped over unless it is the last)
+    let elem: HashMap<&str, usize> = infos.iter().map(|i| (i.path.trim_start_matches('/'), i.dtype.size_in_bytes())).collect();
+    // the storages, in the order of the keys: (start byte, element count)
+    let mut pos = MAGIC.len() + r.position() as usize;
+    let mut storages: HashMap<String, (usize, usize)> = HashMap::new();
+    let last = keys.len().saturating_sub(1);
+    for (n, k) in keys.into_iter().enumerate() {
+        let head = bytes.get(pos..pos + 8).ok_or_else(|| candle_core::Error::Msg("truncated storage".into()))?;
+        let numel = u64::from_le_bytes(head.try_into().expect("8 bytes")) as usize;
+        pos += 8;
+        let size = match elem.get(k.as_str()) {
+            Some(&e) => e,
+            None if n == last => 0,
+            None => candle_core::bail!("storage {k} is viewed by no tensor of the state dict (element size unknown)"),
+        };
+        storages.insert(k, (pos, numel));
+        pos = numel.checked_mul(size).and_then(|b| pos.checked_add(b)).ok_or_else(|| candle_core::Error::Msg("storage size".into()))?;
+    }
+    let mut out = HashMap::new();
+    for info in infos {
         if !info.layout.is_contiguous() {
             candle_core::bail!("{}: non-contiguous tensor", info.name);
         }
+        let es = info.dtype.size_in_bytes();
         let skey = info.path.trim_start_matches('/');
         let &(start, numel) = storages.get(skey).ok_or_else(|| candle_core::Error::Msg(format!("{}: no storage {skey}", info.name)))?;
+        // the layout's offset is in bytes (candle's `rebuild_args`)
         let off = info.layout.start_offset();
         let n = info.layout.shape().elem_count();
-        if off / 4 + n > numel {
+        if off / es + n > numel {
             candle_core::bail!("{}: outside its storage", info.name);
         }
-        let data = bytes.get(start + off..start + off + 4 * n).ok_or_else(|| candle_core::Error::Msg("truncated storage".into()))?;
+        let data = bytes.get(start + off..start + off + es * n).ok_or_else(|| candle_core::Error::Msg("truncated storage".into()))?;
         let t = Tensor::from_raw_buffer(data, info.dtype, info.layout.shape().dims(), &Device::Cpu)?;
         out.insert(info.name, t);
     }
