@@ -11,7 +11,8 @@ crates/matchers/tests/disk_parity.rs compares against:
 - `DISK(max_num_keypoints=2048).extract(image)` (LightGlue's examples: the long side resized
   to 1024, NMS window 5, threshold 0, at most 2048 keypoints): every keypoint and score, and
   the descriptors of the first 48 keypoints;
-- the same with `resize=None` (the image at its own size);
+- the same with `resize=None` (the image at its own size) and with `resize=300` (300x225,
+  neither side a multiple of 16: the zero padding and the crop back);
 - `LightGlue(features="disk")` on the first pair of features: matches and scores with the
   reference's defaults (early stopping `depth_confidence` 0.95, point pruning
   `width_confidence` 0.99) and with both disabled (-1).
@@ -72,6 +73,7 @@ def main():
     ext = DISK(max_num_keypoints=2048).eval()
     feats = [ext.extract(im) for im in imgs]
     native = [ext.extract(im, resize=None) for im in imgs]
+    padded = [ext.extract(im, resize=300) for im in imgs]
     glue = LightGlue(features="disk").eval()
     exact = LightGlue(features="disk", depth_confidence=-1, width_confidence=-1).eval()
     ref = {
@@ -79,13 +81,14 @@ def main():
         "images": ["color_a.png", "color_b.png"],
         "resize1024": [feats_json(f) for f in feats],
         "native": [feats_json(f) for f in native],
+        "resize300": [feats_json(f) for f in padded],
         "lightglue_default": match_json(glue, *feats),
         "lightglue_exact": match_json(exact, *feats),
     }
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "reference.json"), "w") as fh:
         json.dump(ref, fh)
-    for k in ("resize1024", "native"):
+    for k in ("resize1024", "native", "resize300"):
         print(k, [r["n"] for r in ref[k]])
     for k in ("lightglue_default", "lightglue_exact"):
         print(k, len(ref[k]["matches"]), "matches, stop", ref[k]["stop"])
