@@ -48,13 +48,10 @@ pub(crate) fn cut(cands: &[usize], scores: &[f32], n: Option<usize>) -> Vec<usiz
     }
 }
 
-/// The descriptor at raster index `i` of the dense map (`dim x h x w` planes, leading the
-/// U-Net output), L2-normalised (`x / max(|x|, 1e-12)`), appended to `out`.
-pub(crate) fn describe(dense: &[f32], plane: usize, dim: usize, i: usize, out: &mut Vec<f32>) {
-    let start = out.len();
-    out.extend((0..dim).map(|c| dense[c * plane + i]));
-    let norm = out[start..].iter().map(|&v| v as f64 * v as f64).sum::<f64>().sqrt().max(1e-12) as f32;
-    out[start..].iter_mut().for_each(|v| *v /= norm);
+/// `F.normalize(desc, dim=-1)` of one descriptor in place: `x / max(|x|, 1e-12)`.
+pub(crate) fn normalize(row: &mut [f32]) {
+    let norm = row.iter().map(|&v| v as f64 * v as f64).sum::<f64>().sqrt().max(1e-12) as f32;
+    row.iter_mut().for_each(|v| *v /= norm);
 }
 
 #[cfg(test)]

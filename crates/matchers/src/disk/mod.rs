@@ -11,7 +11,8 @@
 //!   (`(kpts + 0.5) / scale - 0.5`);
 //! - zero padding at the bottom and right to multiples of 16 (`pad_if_not_divisible=True`),
 //!   the maps cropped back before detection;
-//! - `unet`: the U-Net (`heatmap_and_dense_descriptors`);
+//! - `unet`: the U-Net (`heatmap_and_dense_descriptors`; its last layer's descriptor channels
+//!   computed only at the keypoints);
 //! - `detect`: `heatmap_to_keypoints` (strict 5x5 maxima above 0, at most 2048, raster order)
 //!   and the descriptors at the keypoints' pixels, L2-normalised.
 //!
@@ -181,21 +182,18 @@ impl Disk {
         };
         let _s = tracing::info_span!("keypoints").entered();
         let dim = self.cfg.desc_dim;
-        let plane = pw * ph;
-        // heatmaps[..., :h, :w]: the last channel, cropped
-        let heat: Vec<f32> = if (pw, ph) == (rw, rh) {
-            out[dim * plane..].to_vec()
-        } else {
-            (0..rh).flat_map(|y| out[dim * plane + y * pw..][..rw].iter().copied()).collect()
-        };
+        // heatmaps[..., :h, :w]
+        let heat: Vec<f32> = if (pw, ph) == (rw, rh) { out.heat.clone() } else { (0..rh).flat_map(|y| out.heat[y * pw..][..rw].iter().copied()).collect() };
         let flat = detect::maxima(&heat, (rh, rw), self.cfg.nms_window_size, self.cfg.detection_threshold);
-        let mut f = DiskFeatures { keypoints: Vec::with_capacity(flat.len()), scores: Vec::with_capacity(flat.len()), descriptors: Vec::with_capacity(flat.len() * dim) };
+        let padded_idx: Vec<usize> = flat.iter().map(|&i| (i / rw) * pw + i % rw).collect();
+        let mut descriptors = self.unet.descriptors(&out, &padded_idx).map_err(model_err)?;
+        descriptors.chunks_mut(dim.max(1)).for_each(detect::normalize);
+        let mut f = DiskFeatures { keypoints: Vec::with_capacity(flat.len()), scores: Vec::with_capacity(flat.len()), descriptors };
         for &i in &flat {
             let (x, y) = (i % rw, i / rw);
             // extract: (kpts + 0.5) / scales - 0.5
             f.keypoints.push([(x as f32 + 0.5) / scale[0] - 0.5, (y as f32 + 0.5) / scale[1] - 0.5]);
             f.scores.push(heat[i]);
-            detect::describe(&out, plane, dim, y * pw + x, &mut f.descriptors);
         }
         Ok(DiskCandidates { features: f, limit: self.cfg.max_num_keypoints })
     }

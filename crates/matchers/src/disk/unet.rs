@@ -40,13 +40,18 @@ impl ConvBlock {
         Ok(Self { prelu, w, ones: vec![1.0; cout], bias })
     }
 
+    /// `prelu(instance_norm(x))` in place on planes `x` (`cin x h x w`).
+    fn gate(&self, x: &mut [f32], p: usize) {
+        if let Some(slopes) = &self.prelu {
+            x.par_chunks_mut(p).zip(slopes.par_iter()).for_each(|(plane, &a)| norm_gate(plane, a));
+        }
+    }
+
     /// `conv(prelu(instance_norm(x)))` of planes `x` (`cin x h x w`).
     fn forward(&self, mut x: Vec<f32>, (h, w): (usize, usize)) -> Result<Vec<f32>> {
         let p = h * w;
         let cin = x.len() / p;
-        if let Some(slopes) = &self.prelu {
-            x.par_chunks_mut(p).zip(slopes.par_iter()).for_each(|(plane, &a)| norm_gate(plane, a));
-        }
+        self.gate(&mut x, p);
         let t = Tensor::from_vec(x, (1, cin, h, w), &Device::Cpu)?;
         let ep = Epilogue { bn: Some((&self.ones, &self.bias)), residual: None, act: Act::None };
         conv::conv2d_fused(&t, &self.w, KERNEL / 2, 1, &ep)?.flatten_all()?.to_vec1::<f32>()
@@ -113,8 +118,35 @@ fn upsample2(x: &[f32], (h, w): (usize, usize), out: &mut [f32]) {
 /// The U-Net.
 pub(crate) struct Unet {
     down: Vec<ConvBlock>,
+    /// Every up block but the last.
     up: Vec<ConvBlock>,
-    out_channels: usize,
+    last: LastBlock,
+}
+
+/// The last up block, whose output is 128 descriptor channels and the heatmap. Hand-split
+/// (the outputs are the same dot products, summed in another order): the heatmap is the
+/// convolution at every pixel, the descriptor channels only at the pixels
+/// [`Unet::descriptors`] is asked for (the keypoints), instead of a 5x5 convolution of 80 to
+/// 129 channels over the whole image (~300 of DISK's ~380 GFLOP at 1024x576, and 300 MB).
+struct LastBlock {
+    /// Its norm and gate (the convolution's weights below).
+    gate: ConvBlock,
+    /// The heatmap's filter `(1, cin, 5, 5)` and bias.
+    heat_w: Tensor,
+    heat_b: [f32; 1],
+    /// The descriptor filters transposed, `(cin * 25, desc_dim)` (rows in `(ci, ky, kx)` order).
+    desc_wt: Tensor,
+    desc_b: Vec<f32>,
+    cin: usize,
+}
+
+/// What [`Unet::forward`] returns for a padded `h x w` input.
+pub(crate) struct UnetOutput {
+    /// The heatmap (`h x w`).
+    pub heat: Vec<f32>,
+    /// The last block's gated input (`cin x h x w`), from which descriptors are computed.
+    gated: Vec<f32>,
+    size: (usize, usize),
 }
 
 /// `down=[16, 32, 64, 64, 64]`, `up=[64, 64, 64, desc_dim + 1]`.
@@ -131,15 +163,21 @@ impl Unet {
         // bot_dims = [down[-1], *up], hor_dims = down_dims[-2::-1]
         let bot: Vec<usize> = [DOWN[4]].into_iter().chain(up.iter().copied()).collect();
         let hor: Vec<usize> = down_dims[..down_dims.len() - 1].iter().rev().copied().collect();
-        let up_blocks = (0..up.len())
+        let mut up_blocks: Vec<ConvBlock> = (0..up.len())
             .map(|i| ConvBlock::load(vb, &format!("unet.path_up.{i}.conv"), bot[i] + hor[i], up[i], true))
             .collect::<Result<_>>()?;
-        Ok(Self { down, up: up_blocks, out_channels: desc_dim + 1 })
+        let gate = up_blocks.pop().expect("four up blocks");
+        let cin = bot[up.len() - 1] + hor[up.len() - 1];
+        let heat_w = gate.w.narrow(0, desc_dim, 1)?.contiguous()?;
+        let heat_b = [gate.bias[desc_dim]];
+        let desc_wt = gate.w.narrow(0, 0, desc_dim)?.reshape((desc_dim, cin * KERNEL * KERNEL))?.t()?.contiguous()?;
+        let desc_b = gate.bias[..desc_dim].to_vec();
+        Ok(Self { down, up: up_blocks, last: LastBlock { gate, heat_w, heat_b, desc_wt, desc_b, cin } })
     }
 
-    /// The output planes (`desc_dim + 1` x `h x w`) of the RGB planes `x` (`3 x h x w`; `h`,
-    /// `w` multiples of 16).
-    pub fn forward(&self, x: Vec<f32>, (h, w): (usize, usize)) -> Result<Vec<f32>> {
+    /// The heatmap of the RGB planes `x` (`3 x h x w`; `h`, `w` multiples of 16), and what
+    /// [`Self::descriptors`] needs.
+    pub fn forward(&self, x: Vec<f32>, (h, w): (usize, usize)) -> Result<UnetOutput> {
         if h % 16 != 0 || w % 16 != 0 {
             candle_core::bail!("DISK U-Net: {w}x{h} is not a multiple of 16");
         }
@@ -158,21 +196,76 @@ impl Unet {
             cur = Vec::new();
         }
         let (mut bot, mut bsize) = skips.pop().expect("five down blocks");
+        // cat([upsample(bot), hor], dim=1)
+        let cat = |bot: &[f32], bsize: (usize, usize), hor: &[f32], hsize: (usize, usize)| {
+            let p = hsize.0 * hsize.1;
+            let cb = bot.len() / (bsize.0 * bsize.1);
+            let mut cat = vec![0f32; cb * p + hor.len()];
+            upsample2(bot, bsize, &mut cat[..cb * p]);
+            cat[cb * p..].copy_from_slice(hor);
+            cat
+        };
         for (i, block) in self.up.iter().enumerate() {
             let _s = tracing::info_span!("up", i).entered();
             let (hor, hsize) = skips.pop().expect("a skip per up block");
-            let p = hsize.0 * hsize.1;
-            let cb = bot.len() / (bsize.0 * bsize.1);
-            // cat([upsample(bot), hor], dim=1)
-            let mut cat = vec![0f32; cb * p + hor.len()];
-            upsample2(&bot, bsize, &mut cat[..cb * p]);
-            cat[cb * p..].copy_from_slice(&hor);
+            let c = cat(&bot, bsize, &hor, hsize);
             drop((bot, hor));
-            bot = block.forward(cat, hsize)?;
+            bot = block.forward(c, hsize)?;
             bsize = hsize;
         }
-        debug_assert_eq!(bot.len(), self.out_channels * h * w);
-        Ok(bot)
+        let _s = tracing::info_span!("up", i = self.up.len()).entered();
+        let (hor, hsize) = skips.pop().expect("a skip per up block");
+        debug_assert_eq!(hsize, (h, w));
+        let mut gated = cat(&bot, bsize, &hor, hsize);
+        drop((bot, hor));
+        let l = &self.last;
+        l.gate.gate(&mut gated, h * w);
+        let t = Tensor::from_vec(gated, (1, l.cin, h, w), &Device::Cpu)?;
+        let ones = [1f32];
+        let ep = Epilogue { bn: Some((&ones, &l.heat_b)), residual: None, act: Act::None };
+        let heat = conv::conv2d_fused(&t, &l.heat_w, KERNEL / 2, 1, &ep)?.flatten_all()?.to_vec1::<f32>()?;
+        let gated = t.flatten_all()?.to_vec1::<f32>()?;
+        Ok(UnetOutput { heat, gated, size: (h, w) })
+    }
+
+    /// The (unnormalised) descriptors at raster indices `pixels` of the padded map,
+    /// `pixels.len() x desc_dim` row-major: the last block's descriptor channels there, each
+    /// its 5x5 window of the gated input (zero outside) times the filters, plus the bias.
+    pub fn descriptors(&self, out: &UnetOutput, pixels: &[usize]) -> Result<Vec<f32>> {
+        let l = &self.last;
+        let (h, w) = out.size;
+        let kk = l.cin * KERNEL * KERNEL;
+        let dim = l.desc_b.len();
+        let r = (KERNEL / 2) as isize;
+        let mut all = Vec::with_capacity(pixels.len() * dim);
+        for chunk in pixels.chunks(512) {
+            // im2col of the chunk's windows: one row of cin * 25 per pixel
+            let mut cols = vec![0f32; chunk.len() * kk];
+            cols.par_chunks_mut(kk).zip(chunk.par_iter()).for_each(|(row, &i)| {
+                let (y, x) = ((i / w) as isize, (i % w) as isize);
+                for ci in 0..l.cin {
+                    let plane = &out.gated[ci * h * w..(ci + 1) * h * w];
+                    for ky in 0..KERNEL as isize {
+                        let yy = y + ky - r;
+                        if yy < 0 || yy >= h as isize {
+                            continue;
+                        }
+                        for kx in 0..KERNEL as isize {
+                            let xx = x + kx - r;
+                            if xx >= 0 && xx < w as isize {
+                                row[ci * KERNEL * KERNEL + (ky * KERNEL as isize + kx) as usize] = plane[yy as usize * w + xx as usize];
+                            }
+                        }
+                    }
+                }
+            });
+            let p = Tensor::from_vec(cols, (chunk.len(), kk), &Device::Cpu)?;
+            let d = p.matmul(&l.desc_wt)?.flatten_all()?.to_vec1::<f32>()?;
+            for row in d.chunks(dim) {
+                all.extend(row.iter().zip(&l.desc_b).map(|(v, b)| v + b));
+            }
+        }
+        Ok(all)
     }
 }
 
