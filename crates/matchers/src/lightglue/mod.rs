@@ -213,6 +213,7 @@ fn attention_cpu(q: &[f32], k: &[f32], v: &[f32], n: usize, m: usize, dh: usize,
             row.iter_mut().for_each(|x| *x = crate::loftr::coarse_matching::fast_exp((*x - mx) * scale));
             *sum = lane_sum(row);
         }
+        // SAFETY: o is this job's rn x dh block; s is rn x m (filled above); v is m x dh.
         unsafe {
             crate::conv::gemm::gemm_strided(rn, dh, m, o.as_mut_ptr(), dh, (s.as_ptr(), m, 1), (v.as_ptr(), dh, 1), false);
         }
