@@ -86,7 +86,7 @@ impl Matcher for Counting {
         let sum: f64 = image.as_slice().iter().map(|&v| f64::from(v)).sum();
         Ok(PreparedView::with_features(image, sum))
     }
-    fn match_prepared(&self, a: &PreparedView, b: &PreparedView, _m: Option<(&Mask, &Mask)>, _b: Option<BoxesAB>) -> Result<Vec<Correspondence>, MatchError> {
+    fn match_prepared(&self, a: &PreparedView, b: &PreparedView, _masks: Option<(&Mask, &Mask)>, _boxes: Option<BoxesAB>) -> Result<Vec<Correspondence>, MatchError> {
         let (sa, sb) = (*a.features::<f64>().unwrap(), *b.features::<f64>().unwrap());
         Ok(vec![Correspondence { pa: [sa as f32, 0.0], pb: [sb as f32, 0.0], confidence: 0.5 }])
     }
