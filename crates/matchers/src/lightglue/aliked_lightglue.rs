@@ -168,15 +168,9 @@ struct AlikedView(AlikedCandidates);
 impl AlikedLightGlue {
     /// LightGlue on two images' features; the correspondences in the images' pixels.
     fn glue_features(&self, f0: &AlikedFeatures, size0: (u32, u32), f1: &AlikedFeatures, size1: (u32, u32)) -> Result<Vec<Correspondence>, MatchError> {
-        let _stage = tracing::info_span!("lightglue").entered();
-        let out = self.glue.match_features(
+        self.glue.correspondences(
             Points { keypoints: &f0.keypoints, descriptors: &f0.descriptors, size: size0 },
             Points { keypoints: &f1.keypoints, descriptors: &f1.descriptors, size: size1 },
-        )?;
-        Ok(out
-            .matches
-            .into_iter()
-            .map(|(i, j, s)| Correspondence { pa: f0.keypoints[i], pb: f1.keypoints[j], confidence: s.clamp(0.0, 1.0) })
-            .collect())
+        )
     }
 }

@@ -34,7 +34,7 @@ use std::path::Path;
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
 
-use crate::{model_err, MatchError};
+use crate::{model_err, Correspondence, MatchError};
 
 /// The model's configuration, with the reference's names (kornia's `default_conf`).
 #[derive(Clone, Debug, PartialEq)]
@@ -518,6 +518,15 @@ impl LightGlue {
     }
 
     /// Match two images' points (`LightGlue.forward` for one pair).
+    /// [`Self::match_features`]'s matches as correspondences in the images' pixels, confidence
+    /// = the score clamped to [0, 1] (what every LightGlue matcher returns).
+    pub fn correspondences(&self, p0: Points, p1: Points) -> Result<Vec<Correspondence>, MatchError> {
+        let _stage = tracing::info_span!("lightglue").entered();
+        let (k0, k1) = (p0.keypoints, p1.keypoints);
+        let out = self.match_features(p0, p1)?;
+        Ok(out.matches.into_iter().map(|(i, j, s)| Correspondence { pa: k0[i], pb: k1[j], confidence: s.clamp(0.0, 1.0) }).collect())
+    }
+
     pub fn match_features(&self, p0: Points, p1: Points) -> Result<LightGlueOutput, MatchError> {
         for (name, p) in [("0", &p0), ("1", &p1)] {
             if p.descriptors.len() != p.keypoints.len() * self.cfg.input_dim {

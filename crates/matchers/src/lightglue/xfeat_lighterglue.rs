@@ -151,15 +151,9 @@ impl XFeatLighterGlue {
         let f0 = ca.select(self.cfg.top_k, masks.map(|m| m.0));
         let f1 = cb.select(self.cfg.top_k, masks.map(|m| m.1));
         let _run = tracing::info_span!("xfeat", mode = "lighterglue").entered();
-        let _stage = tracing::info_span!("lighterglue").entered();
-        let out = self.glue.match_features(
+        self.glue.correspondences(
             Points { keypoints: &f0.keypoints, descriptors: &f0.descriptors, size: size_a },
             Points { keypoints: &f1.keypoints, descriptors: &f1.descriptors, size: size_b },
-        )?;
-        Ok(out
-            .matches
-            .into_iter()
-            .map(|(i, j, s)| Correspondence { pa: f0.keypoints[i], pb: f1.keypoints[j], confidence: s.clamp(0.0, 1.0) })
-            .collect())
+        )
     }
 }
