@@ -26,6 +26,7 @@
 //! CPU (see [`aliked_lightglue`], the matcher built on it).
 
 pub mod aliked_lightglue;
+mod cpu;
 pub mod disk_lightglue;
 pub mod xfeat_lighterglue;
 
@@ -149,7 +150,14 @@ impl Ffn {
     /// `x + ffn(cat([x, message], -1))`.
     fn residual(&self, x: &Tensor, message: &Tensor) -> candle_core::Result<Tensor> {
         let h = self.l0.forward(&Tensor::cat(&[x, message], 1)?)?;
-        let h = self.norm.forward(&h)?.gelu_erf()?;
+        let h = self.norm.forward(&h)?;
+        let h = if h.device().is_cpu() {
+            let mut v = h.flatten_all()?.to_vec1::<f32>()?;
+            cpu::gelu(&mut v);
+            Tensor::from_vec(v, h.shape(), h.device())?
+        } else {
+            h.gelu_erf()?
+        };
         x + self.l3.forward(&h)?
     }
 }
@@ -167,7 +175,7 @@ fn merge_heads(t: &Tensor) -> candle_core::Result<Tensor> {
 }
 
 /// `scaled_dot_product_attention` without a mask: `softmax(q k^T / sqrt(dh)) v`, per head;
-/// `q` `(h, n, dh)`, `k` and `v` `(h, m, dh)`. On the CPU a fused pass ([`attention_cpu`]),
+/// `q` `(h, n, dh)`, `k` and `v` `(h, m, dh)`. On the CPU fused passes ([`cpu::attention`]),
 /// elsewhere candle's ops.
 fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
     let (h, n, dh) = q.dims3()?;
@@ -177,52 +185,18 @@ fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> 
         return candle_nn::ops::softmax_last_dim(&sim)?.matmul(v);
     }
     let m = k.dim(1)?;
-    let (qv, kv, vv) = (q.flatten_all()?.to_vec1::<f32>()?, k.flatten_all()?.to_vec1::<f32>()?, v.flatten_all()?.to_vec1::<f32>()?);
+    let (qv, kv, vv) = (host(q)?, host(k)?, host(v)?);
     let mut out = Vec::with_capacity(h * n * dh);
     for hi in 0..h {
         let (qs, ks, vs) = (&qv[hi * n * dh..(hi + 1) * n * dh], &kv[hi * m * dh..(hi + 1) * m * dh], &vv[hi * m * dh..(hi + 1) * m * dh]);
-        out.extend(attention_cpu(qs, ks, vs, n, m, dh, scale as f32));
+        out.extend(cpu::attention(qs, ks, vs, n, m, dh, scale as f32));
     }
     Tensor::from_vec(out, (h, n, dh), q.device())
 }
 
-/// Query rows per job of [`attention_cpu`] (a `RB x m` block of scores, 2 MiB at m = 4096).
-const RB: usize = 128;
-
-/// One head of attention on row-major slices, `q` `(n, dh)`, `k` and `v` `(m, dh)`: per block of
-/// query rows, the scores by GEMM, `exp((s - max) * scale)` per row, the weighted sum of `v` by
-/// GEMM, divided by the row's sum. Never holds the whole `n x m` matrix; blocks run in parallel.
-fn attention_cpu(q: &[f32], k: &[f32], v: &[f32], n: usize, m: usize, dh: usize, scale: f32) -> Vec<f32> {
-    use rayon::prelude::*;
-    let mut out = vec![0f32; n * dh];
-    if n == 0 || m == 0 {
-        return out;
-    }
-    out.par_chunks_mut(RB * dh).enumerate().for_each(|(bi, o)| {
-        let r0 = bi * RB;
-        let rn = o.len() / dh;
-        let mut s = vec![0f32; rn * m];
-        // SAFETY: s is rn x m; q's rows r0..r0 + rn of dh; k read as its transpose (dh x m: row
-        // stride 1, column stride dh) within its m x dh values; o is rn x dh; v is m x dh.
-        unsafe {
-            crate::conv::gemm::gemm_strided(rn, m, dh, s.as_mut_ptr(), m, (q[r0 * dh..].as_ptr(), dh, 1), (k.as_ptr(), 1, dh), false);
-        }
-        let mut sums = vec![0f32; rn];
-        for (row, sum) in s.chunks_exact_mut(m).zip(&mut sums) {
-            let mx = lane_max(row);
-            row.iter_mut().for_each(|x| *x = crate::loftr::coarse_matching::fast_exp((*x - mx) * scale));
-            *sum = lane_sum(row);
-        }
-        // SAFETY: o is this job's rn x dh block; s is rn x m (filled above); v is m x dh.
-        unsafe {
-            crate::conv::gemm::gemm_strided(rn, dh, m, o.as_mut_ptr(), dh, (s.as_ptr(), m, 1), (v.as_ptr(), dh, 1), false);
-        }
-        for (orow, &sum) in o.chunks_exact_mut(dh).zip(&sums) {
-            let inv = 1.0 / sum;
-            orow.iter_mut().for_each(|x| *x *= inv);
-        }
-    });
-    out
+/// A tensor's values, row-major.
+fn host(t: &Tensor) -> candle_core::Result<Vec<f32>> {
+    t.flatten_all()?.to_vec1::<f32>()
 }
 
 /// The rotary encoding of one image's points: `(cos, sin)`, each `(n, head_dim)` with every
@@ -322,6 +296,9 @@ impl CrossBlock {
         let qk1 = heads(&qk.narrow(0, n0, n1)?, h)?;
         let v0 = heads(&v.narrow(0, 0, n0)?, h)?;
         let v1 = heads(&v.narrow(0, n0, n1)?, h)?;
+        // kornia's CPU path shares one score matrix between the two directions; computed in
+        // blocks here, its column softmax needs a running sum of every column's output per
+        // block, which measured slower than two attentions (kornia's flash path)
         let m0 = merge_heads(&attention(&qk0, &qk1, &v1)?)?;
         let m1 = merge_heads(&attention(&qk1, &qk0, &v0)?)?;
         let m = self.to_out.forward(&Tensor::cat(&[m0, m1], 0)?)?;
@@ -340,58 +317,6 @@ impl Assignment {
     fn matchability(&self, desc: &Tensor) -> candle_core::Result<Vec<f32>> {
         candle_nn::ops::sigmoid(&self.matchability.forward(desc)?)?.flatten_all()?.to_vec1()
     }
-}
-
-/// Lanes of the reductions below: independent accumulators, so that they vectorise.
-const LANES: usize = 16;
-
-/// The maximum of `x` (`-inf` when empty).
-fn lane_max(x: &[f32]) -> f32 {
-    let mut m = [f32::NEG_INFINITY; LANES];
-    let mut it = x.chunks_exact(LANES);
-    for c in &mut it {
-        for (a, &b) in m.iter_mut().zip(c) {
-            *a = a.max(b);
-        }
-    }
-    it.remainder().iter().chain(&m).fold(f32::NEG_INFINITY, |a, &b| a.max(b))
-}
-
-/// The sum of `x`, in `LANES` partial sums.
-fn lane_sum(x: &[f32]) -> f32 {
-    let mut s = [0f32; LANES];
-    let mut it = x.chunks_exact(LANES);
-    for c in &mut it {
-        for (a, &b) in s.iter_mut().zip(c) {
-            *a += b;
-        }
-    }
-    s.iter().sum::<f32>() + it.remainder().iter().sum::<f32>()
-}
-
-/// The log-sum-exp of every row and every column of the row-major `m x n` matrix `x`.
-fn log_sum_exps(x: &[f32], m: usize, n: usize) -> (Vec<f32>, Vec<f32>) {
-    use crate::loftr::coarse_matching::fast_exp;
-    let mut row_max = vec![f32::NEG_INFINITY; m];
-    let mut col_max = vec![f32::NEG_INFINITY; n];
-    for (r, row) in x.chunks_exact(n).enumerate() {
-        for (c, &v) in row.iter().enumerate() {
-            row_max[r] = row_max[r].max(v);
-            col_max[c] = col_max[c].max(v);
-        }
-    }
-    let mut row_sum = vec![0f32; m];
-    let mut col_sum = vec![0f32; n];
-    for (r, row) in x.chunks_exact(n).enumerate() {
-        let mut acc = 0f32;
-        for (c, &v) in row.iter().enumerate() {
-            acc += fast_exp(v - row_max[r]);
-            col_sum[c] += fast_exp(v - col_max[c]);
-        }
-        row_sum[r] = acc;
-    }
-    let lse = |mx: Vec<f32>, s: Vec<f32>| mx.iter().zip(&s).map(|(m, s)| m + s.ln()).collect::<Vec<f32>>();
-    (lse(row_max, row_sum), lse(col_max, col_sum))
 }
 
 /// `log(sigmoid(x))` as torch's `logsigmoid`: `min(x, 0) - log1p(exp(-|x|))`.
@@ -625,7 +550,7 @@ impl LightGlue {
         let sim = md0.matmul(&md1.t()?)?.flatten_all()?.to_vec1::<f32>()?;
         // log_softmax over rows and over columns: each value minus its row's (column's)
         // log-sum-exp
-        let (row_lse, col_lse) = log_sum_exps(&sim, mm, nn);
+        let (row_lse, col_lse) = cpu::log_sum_exps(&sim, mm, nn);
         let z0: Vec<f32> = a.matchability.forward(&desc0)?.flatten_all()?.to_vec1()?;
         let z1: Vec<f32> = a.matchability.forward(&desc1)?.flatten_all()?.to_vec1()?;
         let (l0, l1): (Vec<f32>, Vec<f32>) = (z0.iter().map(|&z| log_sigmoid(z)).collect(), z1.iter().map(|&z| log_sigmoid(z)).collect());
@@ -665,31 +590,6 @@ mod tests {
         assert_eq!(old_block_name("transformers.0.cross_attn.ffn.0.bias"), "cross_attn.0.ffn.0.bias");
         assert_eq!(old_block_name("posenc.Wr.weight"), "posenc.Wr.weight");
         assert_eq!(old_block_name("log_assignment.2.matchability.weight"), "log_assignment.2.matchability.weight");
-    }
-
-    #[test]
-    fn lane_reductions_and_fused_attention() {
-        let x: Vec<f32> = (0..37).map(|i| ((i * 7919) % 101) as f32 / 10.0 - 3.0).collect();
-        assert_eq!(lane_max(&x), x.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)));
-        assert!((lane_sum(&x) - x.iter().sum::<f32>()).abs() < 1e-4);
-        assert_eq!(lane_max(&[]), f32::NEG_INFINITY);
-        // the fused pass against a plain softmax(q k^T s) v, with more rows than a block
-        let (n, m, dh) = (RB + 5, 23, 6);
-        let val = |i: usize| ((i * 2654435761usize) % 1000) as f32 / 500.0 - 1.0;
-        let q: Vec<f32> = (0..n * dh).map(val).collect();
-        let k: Vec<f32> = (0..m * dh).map(|i| val(i + 7)).collect();
-        let v: Vec<f32> = (0..m * dh).map(|i| val(i + 13)).collect();
-        let got = attention_cpu(&q, &k, &v, n, m, dh, 0.4);
-        for i in 0..n {
-            let s: Vec<f64> = (0..m).map(|j| (0..dh).map(|d| (q[i * dh + d] * k[j * dh + d]) as f64).sum::<f64>() * 0.4).collect();
-            let mx = s.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-            let e: Vec<f64> = s.iter().map(|x| (x - mx).exp()).collect();
-            let z: f64 = e.iter().sum();
-            for d in 0..dh {
-                let want = (0..m).map(|j| e[j] * v[j * dh + d] as f64).sum::<f64>() / z;
-                assert!((got[i * dh + d] as f64 - want).abs() < 1e-5, "{i} {d}");
-            }
-        }
     }
 
     #[test]
