@@ -9,7 +9,8 @@ import numpy as np
 
 def timeit(label, fn, iters):
     """Runs `fn` once to warm up, then `iters` times; prints the median and minimum
-    wall time and the CPU time per iteration, and what the warm-up returned."""
+    wall time and the CPU time per iteration, and what the warm-up returned when it is a
+    count (other results, tensors say, are not printed)."""
     out = fn()  # warm-up
     ts = []
     c0 = time.process_time()
@@ -19,5 +20,5 @@ def timeit(label, fn, iters):
         ts.append(time.perf_counter() - t)
     cpu = (time.process_time() - c0) / iters
     ts = np.array(ts)
-    extra = f" ({out} outputs)" if out is not None else ""
+    extra = f" ({out} outputs)" if isinstance(out, (int, np.integer)) else ""
     print(f"{label}: median {np.median(ts)*1e3:.1f} ms, min {ts.min()*1e3:.1f} ms, cpu {cpu*1e3:.1f} ms/iter over {iters}{extra}")
