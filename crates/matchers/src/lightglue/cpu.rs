@@ -13,7 +13,6 @@ use crate::loftr::coarse_matching::fast_exp;
 /// `k` and `v` more often than they gain in cache.
 pub(super) const RB: usize = 128;
 
-
 /// Lanes of the reductions: independent accumulators, so that they vectorise.
 const LANES: usize = 16;
 
@@ -53,7 +52,7 @@ fn softmax_numerators_body(src: &[f32], dst: &mut [f32], scale: f32) -> f32 {
     }
     let mut z: f32 = s.iter().sum();
     for j in n..src.len() {
-        dst[j] = fast_exp((src[j] - mx) * scale);
+        dst[j] = expc((src[j] - mx) * scale);
         z += dst[j];
     }
     z
@@ -174,11 +173,10 @@ pub(super) fn attention(q: &[f32], k: &[f32], v: &[f32], n: usize, m: usize, dh:
     if n == 0 || m == 0 {
         return out;
     }
-    let rb = RB;
-    out.par_chunks_mut(rb * dh).enumerate().for_each(|(bi, o)| {
+    out.par_chunks_mut(RB * dh).enumerate().for_each(|(bi, o)| {
         let rn = o.len() / dh;
         with_scratch(rn * m, |s| {
-            scores(&q[bi * rb * dh..], k, rn, m, dh, s);
+            scores(&q[bi * RB * dh..], k, rn, m, dh, s);
             let sums: Vec<f32> = s.chunks_exact_mut(m).map(|row| softmax_numerators_in_place(row, scale)).collect();
             // SAFETY: o is this job's rn x dh block; s holds rn x m values (filled above); v is
             // m x dh.
@@ -237,6 +235,22 @@ mod tests {
         let x: Vec<f32> = (0..37).map(|i| ((i * 7919) % 101) as f32 / 10.0 - 3.0).collect();
         assert_eq!(vmax(&x), x.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)));
         assert_eq!(vmax(&[]), f32::NEG_INFINITY);
+    }
+
+    #[test]
+    fn numerators_far_below_the_best_are_zero_not_subnormal() {
+        // 17 values: the 16-lane body and the tail
+        let mut row: Vec<f32> = (0..17).map(|i| -10.0 * i as f32).collect();
+        let mut dst = vec![f32::NAN; 17];
+        let z = softmax_numerators(&row, &mut dst, 1.0);
+        let zi = softmax_numerators_in_place(&mut row, 1.0);
+        for (i, (&d, &r)) in dst.iter().zip(&row).enumerate() {
+            let want = if i <= 8 { (-10.0 * i as f64).exp() } else { 0.0 };
+            assert!(d == r && (d as f64 - want).abs() <= 1e-6 * want, "{i}: {d} vs {want}");
+            assert!(d == 0.0 || d.is_normal(), "{i}: {d}");
+        }
+        assert_eq!(z, zi);
+        assert!((z as f64 - (0..9).map(|i| (-10.0 * i as f64).exp()).sum::<f64>()).abs() < 1e-6);
     }
 
     #[test]

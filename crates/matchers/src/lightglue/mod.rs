@@ -298,7 +298,8 @@ impl CrossBlock {
         let v1 = heads(&v.narrow(0, n0, n1)?, h)?;
         // kornia's CPU path shares one score matrix between the two directions; computed in
         // blocks here, its column softmax needs a running sum of every column's output per
-        // block, which measured slower than two attentions (kornia's flash path)
+        // block, and it measured no consistent gain over two attentions (kornia's flash
+        // path; BENCHMARKS.md, "XFeat + LighterGlue")
         let m0 = merge_heads(&attention(&qk0, &qk1, &v1)?)?;
         let m1 = merge_heads(&attention(&qk1, &qk0, &v0)?)?;
         let m = self.to_out.forward(&Tensor::cat(&[m0, m1], 0)?)?;
