@@ -5,13 +5,14 @@
 //! `cargo bench -p mvassoc-matchers --bench lighterglue -- [iters]`
 //! (folder: `$MVASSOC_LIGHTERGLUE_BENCH_DIR`, else `target/lighterglue-bench`; needs both
 //! cached weights, `mvassoc models fetch xfeat` and `... xfeat-lighterglue`).
+//! `MVASSOC_TRACE=debug` prints the time of every LightGlue layer and its parts on stderr.
 use std::path::{Path, PathBuf};
 
 use candle_core::Device;
 
 #[path = "timing/mod.rs"]
 mod timing;
-use timing::time;
+use timing::{time, trace_from_env};
 use mvassoc_matchers::lightglue::xfeat_lighterglue::{XFeatLighterGlue, XFeatLighterGlueConfig};
 use mvassoc_matchers::lightglue::{LightGlueConfig, Points};
 use mvassoc_matchers::Matcher;
@@ -26,6 +27,7 @@ fn bench_dir() -> PathBuf {
 }
 
 fn main() {
+    trace_from_env();
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
     let iters: usize = args.first().and_then(|v| v.parse().ok()).unwrap_or(10);
     let (Some(xw), Some(gw)) = (mvassoc_matchers::weights::cached_xfeat(None), mvassoc_matchers::weights::cached_lighterglue(None)) else {

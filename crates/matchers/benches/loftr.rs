@@ -11,6 +11,9 @@
 //!          boxes standing for the boxes of view a and of view b)
 //!   stage times: MVASSOC_TRACE=info (or debug) prints the matcher's tracing spans on stderr
 
+#[path = "timing/mod.rs"]
+mod timing;
+use timing::trace_from_env;
 use std::path::Path;
 use std::time::Instant;
 
@@ -29,18 +32,6 @@ fn bench_dir() -> std::path::PathBuf {
         Some(d) => d.into(),
         None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/loftr-bench"),
     }
-}
-
-/// The matcher's stage spans on stderr when `MVASSOC_TRACE` names a level (as the CLI does).
-fn trace_from_env() {
-    let Some(level) = std::env::var("MVASSOC_TRACE").ok().and_then(|v| v.parse::<tracing_subscriber::filter::LevelFilter>().ok()) else {
-        return;
-    };
-    tracing_subscriber::fmt()
-        .with_max_level(level)
-        .with_span_events(tracing_subscriber::fmt::format::FmtSpan::CLOSE)
-        .with_writer(std::io::stderr)
-        .init();
 }
 
 fn main() {

@@ -1,6 +1,9 @@
 //! Wall and CPU time per iteration, shared by the benches that time without
 //! criterion (so their numbers read like tools/*_bench.py's, which time the
-//! PyTorch references the same way).
+//! PyTorch references the same way), and their tracing switch.
+
+// each bench includes this module and uses part of it
+#![allow(dead_code)]
 
 use std::time::Instant;
 
@@ -33,4 +36,17 @@ pub fn time(label: &str, iters: usize, mut f: impl FnMut() -> usize) {
         walls[0] * 1e3,
         cpu * 1e3
     );
+}
+
+/// The matcher's stage spans on stderr, with their times, when `MVASSOC_TRACE` names a level
+/// (`info`: the stages; `debug`: LightGlue's layers and their parts), as the CLI does.
+pub fn trace_from_env() {
+    let Some(level) = std::env::var("MVASSOC_TRACE").ok().and_then(|v| v.parse::<tracing_subscriber::filter::LevelFilter>().ok()) else {
+        return;
+    };
+    tracing_subscriber::fmt()
+        .with_max_level(level)
+        .with_span_events(tracing_subscriber::fmt::format::FmtSpan::CLOSE)
+        .with_writer(std::io::stderr)
+        .init();
 }

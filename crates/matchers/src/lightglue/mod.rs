@@ -248,10 +248,15 @@ impl SelfBlock {
     /// attention per image.
     fn forward_pair(&self, x0: &Tensor, e0: &Encoding, x1: &Tensor, e1: &Encoding) -> candle_core::Result<(Tensor, Tensor)> {
         let n0 = x0.dim(0)?;
+        let span = tracing::debug_span!("self_qkv").entered();
         let x = Tensor::cat(&[x0, x1], 0)?;
         let qkv = self.wqkv.forward(&x)?;
+        drop(span);
+        let span = tracing::debug_span!("self_attention").entered();
         let c0 = self.context(&qkv.narrow(0, 0, n0)?, e0)?;
         let c1 = self.context(&qkv.narrow(0, n0, x1.dim(0)?)?, e1)?;
+        drop(span);
+        let _span = tracing::debug_span!("self_ffn").entered();
         let message = self.out_proj.forward(&Tensor::cat(&[c0, c1], 0)?)?;
         split_rows(&self.ffn.residual(&x, &message)?, n0)
     }
@@ -290,18 +295,23 @@ impl CrossBlock {
     fn forward(&self, x0: &Tensor, x1: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
         let h = self.heads;
         let (n0, n1) = (x0.dim(0)?, x1.dim(0)?);
+        let span = tracing::debug_span!("cross_qkv").entered();
         let x = Tensor::cat(&[x0, x1], 0)?;
         let (qk, v) = (self.to_qk.forward(&x)?, self.to_v.forward(&x)?);
         let qk0 = heads(&qk.narrow(0, 0, n0)?, h)?;
         let qk1 = heads(&qk.narrow(0, n0, n1)?, h)?;
         let v0 = heads(&v.narrow(0, 0, n0)?, h)?;
         let v1 = heads(&v.narrow(0, n0, n1)?, h)?;
+        drop(span);
+        let span = tracing::debug_span!("cross_attention").entered();
         // kornia's CPU path shares one score matrix between the two directions; computed in
         // blocks here, its column softmax needs a running sum of every column's output per
         // block, and it measured no consistent gain over two attentions (kornia's flash
         // path; BENCHMARKS.md, "XFeat + LighterGlue")
         let m0 = merge_heads(&attention(&qk0, &qk1, &v1)?)?;
         let m1 = merge_heads(&attention(&qk1, &qk0, &v0)?)?;
+        drop(span);
+        let _span = tracing::debug_span!("cross_ffn").entered();
         let m = self.to_out.forward(&Tensor::cat(&[m0, m1], 0)?)?;
         split_rows(&self.ffn.residual(&x, &m)?, n0)
     }
@@ -490,6 +500,7 @@ impl LightGlue {
         let mut last = 0;
         for i in 0..cfg.n_layers {
             last = i;
+            let _layer = tracing::debug_span!("layer", i, points = desc0.dim(0)? + desc1.dim(0)?).entered();
             let (sb, cb) = &self.layers[i];
             let (d0, d1) = sb.forward_pair(&desc0, &enc0, &desc1, &enc1)?;
             (desc0, desc1) = cb.forward(&d0, &d1)?;
@@ -544,6 +555,7 @@ impl LightGlue {
             return Ok(LightGlueOutput { matches: vec![], stop });
         }
         // MatchAssignment + sigmoid_log_double_softmax (the scores' inner block) + filter_matches
+        let _span = tracing::debug_span!("assignment", points = mm + nn).entered();
         let a = &self.assignment[last];
         let scale = 1.0 / (cfg.descriptor_dim as f64).powf(0.25);
         let md0 = (a.final_proj.forward(&desc0)? * scale)?;
