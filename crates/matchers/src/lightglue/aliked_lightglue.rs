@@ -91,7 +91,7 @@ impl Matcher for AlikedLightGlue {
         format!(
             "aliked-lightglue;impl=1;aliked_weights_sha256={};lightglue_weights_sha256={};model={};c={},{},{},{};dim={};K={};M={};conv_types={:?};mask={};\
              max_num_keypoints={};detection_threshold={};nms_radius={};resize={:?};\
-             input_dim={};descriptor_dim={};n_layers={};num_heads={};depth_confidence={};width_confidence={};filter_threshold={};pruning_min_kpts={}",
+             {}",
             self.aliked.weights_sha256(),
             self.glue_sha256,
             a.model_name,
@@ -108,14 +108,7 @@ impl Matcher for AlikedLightGlue {
             a.detection_threshold,
             a.nms_radius,
             a.resize,
-            g.input_dim,
-            g.descriptor_dim,
-            g.n_layers,
-            g.num_heads,
-            g.depth_confidence,
-            g.width_confidence,
-            g.filter_threshold,
-            g.pruning_min_kpts
+            g.fingerprint()
         )
     }
 

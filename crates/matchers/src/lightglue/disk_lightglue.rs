@@ -92,7 +92,7 @@ impl Matcher for DiskLightGlue {
         format!(
             "disk-lightglue;impl=1;disk_weights_sha256={};lightglue_weights_sha256={};weights={};desc_dim={};\
              max_num_keypoints={:?};nms_window_size={};detection_threshold={};pad_if_not_divisible={};resize={:?};\
-             input_dim={};descriptor_dim={};n_layers={};num_heads={};depth_confidence={};width_confidence={};filter_threshold={};pruning_min_kpts={}",
+             {}",
             self.disk.weights_sha256(),
             self.glue_sha256,
             d.weights,
@@ -102,14 +102,7 @@ impl Matcher for DiskLightGlue {
             d.detection_threshold,
             d.pad_if_not_divisible,
             d.resize,
-            g.input_dim,
-            g.descriptor_dim,
-            g.n_layers,
-            g.num_heads,
-            g.depth_confidence,
-            g.width_confidence,
-            g.filter_threshold,
-            g.pruning_min_kpts
+            g.fingerprint()
         )
     }
 

@@ -105,6 +105,21 @@ impl LightGlueConfig {
         Self { depth_confidence: -1.0, width_confidence: -1.0, ..self }
     }
 
+    /// The configuration as the matchers' cache fingerprints write it.
+    pub fn fingerprint(&self) -> String {
+        format!(
+            "input_dim={};descriptor_dim={};n_layers={};num_heads={};depth_confidence={};width_confidence={};filter_threshold={};pruning_min_kpts={}",
+            self.input_dim,
+            self.descriptor_dim,
+            self.n_layers,
+            self.num_heads,
+            self.depth_confidence,
+            self.width_confidence,
+            self.filter_threshold,
+            self.pruning_min_kpts
+        )
+    }
+
     /// `confidence_threshold(i)`: the token confidence a point needs at layer `i`.
     fn confidence_threshold(&self, i: usize) -> f32 {
         (0.8 + 0.1 * (-4.0 * i as f64 / self.n_layers as f64).exp()).clamp(0.0, 1.0) as f32
@@ -611,6 +626,15 @@ mod tests {
             let want = (1.0 / (1.0 + (-(x as f64)).exp())).ln();
             assert!((log_sigmoid(x) as f64 - want).abs() < 1e-6, "{x}");
         }
+    }
+
+    #[test]
+    fn fingerprint_is_the_cache_key_text_it_always_was() {
+        // the matchers' cache keys embed this text; changing it would orphan every cache
+        assert_eq!(
+            LightGlueConfig::default().fingerprint(),
+            "input_dim=64;descriptor_dim=96;n_layers=6;num_heads=1;depth_confidence=-1;width_confidence=0.95;filter_threshold=0.1;pruning_min_kpts=-1"
+        );
     }
 
     #[test]

@@ -90,19 +90,12 @@ impl Matcher for XFeatLighterGlue {
         let (c, g) = (&self.cfg, &self.cfg.lightglue);
         format!(
             "xfeat-lighterglue;impl=1;xfeat_weights_sha256={};lighterglue_weights_sha256={};top_k={};detection_threshold={};\
-             input_dim={};descriptor_dim={};n_layers={};num_heads={};depth_confidence={};width_confidence={};filter_threshold={};pruning_min_kpts={}",
+             {}",
             self.xfeat.weights_sha256(),
             self.glue_sha256,
             c.top_k,
             c.detection_threshold,
-            g.input_dim,
-            g.descriptor_dim,
-            g.n_layers,
-            g.num_heads,
-            g.depth_confidence,
-            g.width_confidence,
-            g.filter_threshold,
-            g.pruning_min_kpts
+            g.fingerprint()
         )
     }
 
