@@ -61,6 +61,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                     calib_error: mvassoc_geometry::CalibrationError::EXACT,
                     calib_seed: 0,
                     detections: true,
+                    detector_boxes: mvassoc_synth::detector::BoxExtent::Visible,
                     quiet: false,
                 };
                 mvassoc_synth::cli::run(&synth)?;

@@ -49,6 +49,17 @@ pub struct SynthArgs {
     /// grows with visibility and size. Deterministic per --seed.
     #[arg(long)]
     pub detections: bool,
+    /// What the simulated detector boxes: `visible`, the visible part (as
+    /// detectors trained on visible-part boxes, e.g. COCO's, give); or
+    /// `full-body`, the whole person, occluded parts included and reaching
+    /// past the image border as the annotations do (as detectors trained on
+    /// full-body annotations give:
+    /// CrowdHuman, MOT17, WILDTRACK itself), its edges jittered more the more
+    /// of the person is hidden (3 % x (1 + 2 x hidden fraction)). The scoring
+    /// (IoU >= 0.5 against WILDTRACK-style full-body annotations) counts a
+    /// visible-part box of a half-hidden person as background.
+    #[arg(long, value_enum, default_value_t = crate::detector::BoxExtent::Visible, requires = "detections")]
+    pub detector_boxes: crate::detector::BoxExtent,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -88,6 +99,7 @@ impl SynthArgs {
             calib_error: self.calib_error,
             calib_seed: self.calib_seed,
             detections: self.detections,
+            detector_boxes: self.detector_boxes,
         };
         cfg.validate()?;
         Ok(cfg)

@@ -39,6 +39,8 @@ pub struct SynthConfig {
     /// Also write `detections/C1.txt …`: the simulated detector's boxes
     /// (MOTChallenge format; [`crate::detector`]).
     pub detections: bool,
+    /// Which extent of a person the simulated detector boxes.
+    pub detector_boxes: crate::detector::BoxExtent,
 }
 
 impl SynthConfig {
@@ -54,6 +56,7 @@ impl SynthConfig {
             calib_error: CalibrationError::EXACT,
             calib_seed: 0,
             detections: false,
+            detector_boxes: crate::detector::BoxExtent::Visible,
         }
     }
 
@@ -306,6 +309,7 @@ fn write_metadata(cfg: &SynthConfig) -> Result<(), SynthError> {
         "calib_error": { "rotation_deg": cfg.calib_error.rotation_deg, "centre_cm": cfg.calib_error.centre_cm },
         "calib_seed": cfg.calib_seed,
         "detections": cfg.detections,
+        "detector_boxes": cfg.detector_boxes.name(),
     });
     let text = serde_json::to_string_pretty(&meta).expect("metadata serialises") + "\n";
     write_atomic(&cfg.out.join(METADATA_FILE), text.as_bytes())?;
@@ -330,7 +334,7 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
         create_dir_all(&cfg.out.join(format!("Image_subsets/C{}", c + 1)))?;
     }
     let scene = cfg.scene();
-    let model = crate::detector::DetectorModel::default();
+    let model = crate::detector::DetectorModel { extent: cfg.detector_boxes, ..Default::default() };
     let mut mot: Vec<String> = vec![String::new(); NUM_CAMERAS];
     progress(0, cfg.frames);
     for k in 0..cfg.frames {
@@ -348,7 +352,8 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
                         (y - head.y > 0.0).then_some(y - head.y)
                     };
                     let seed = cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ ((*c as u64) << 32) ^ fr.frame_id as u64;
-                    let dets = crate::detector::detect(v, cfg.size.width, cfg.size.height, people, &heights, &model, seed);
+                    let bodies: Vec<Option<PixelBox>> = fr.persons.iter().map(|p| p.boxes[*c]).collect();
+                    let dets = crate::detector::detect(v, &bodies, cfg.size.width, cfg.size.height, people, &heights, &model, seed);
                     (*c, crate::detector::mot_lines(fr.frame_id, &dets))
                 })
                 .collect();

@@ -3,9 +3,16 @@
 //! the product can be scored end to end (docs/METHOD.md §5.2). Per view and
 //! frame, from the renderer's per-pixel person ids:
 //!
-//! - a person's box is the bounding box of their *visible* pixels (cut by
-//!   occluders and the image border, as a detector sees them), each edge
-//!   then moved by a Gaussian of [`DetectorModel::jitter`] times the box height;
+//! - a person's box is, with [`BoxExtent::Visible`] (the default), the
+//!   bounding box of their *visible* pixels (cut by occluders and the image
+//!   border, as a detector trained on visible-part boxes, e.g. COCO's, sees
+//!   them); with [`BoxExtent::FullBody`], the whole body's box, occluded
+//!   parts included and reaching past the image border as the annotations
+//!   do (what detectors trained on full-body annotations give:
+//!   CrowdHuman's, MOT17's, WILDTRACK's own), its edges less certain the
+//!   more of the body is hidden. Each edge is then moved by a Gaussian of
+//!   [`DetectorModel::jitter`] times the box height (for a full-body box,
+//!   times 1 + 2 x the hidden fraction);
 //! - a person is missed with probability [`DetectorModel::miss_hidden`] when
 //!   less than [`DetectorModel::min_visible`] of their body shows or the
 //!   visible box is under [`DetectorModel::min_height_px`] pixels tall, else
@@ -22,9 +29,31 @@ use mvassoc_geometry::PixelBox;
 use rand::{Rng, SeedableRng};
 use std::fmt::Write as _;
 
+/// Which extent of a person the simulated detector boxes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum BoxExtent {
+    /// The visible part: cut by occluders and the image border.
+    #[default]
+    Visible,
+    /// The whole body, occluded parts included (amodal), cut by the image border.
+    FullBody,
+}
+
+impl BoxExtent {
+    /// The name `--detector-boxes` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            BoxExtent::Visible => "visible",
+            BoxExtent::FullBody => "full-body",
+        }
+    }
+}
+
 /// The detector's parameters (the defaults are those `synth --detections` uses).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DetectorModel {
+    /// Which extent of a person is boxed.
+    pub extent: BoxExtent,
     /// Standard deviation of each box edge, as a fraction of the box height.
     pub jitter: f64,
     /// Probability of missing a clearly visible person.
@@ -41,7 +70,7 @@ pub struct DetectorModel {
 
 impl Default for DetectorModel {
     fn default() -> Self {
-        Self { jitter: 0.03, miss: 0.02, miss_hidden: 0.8, min_visible: 0.35, min_height_px: 30.0, false_alarms: 0.5 }
+        Self { extent: BoxExtent::Visible, jitter: 0.03, miss: 0.02, miss_hidden: 0.8, min_visible: 0.35, min_height_px: 30.0, false_alarms: 0.5 }
     }
 }
 
@@ -76,9 +105,13 @@ fn poisson(rng: &mut impl Rng, mean: f64) -> usize {
 
 /// The detections of one rendered view (rendered with buffers). `heights`
 /// gives the height in pixels of a person whose feet stand on pixel (x, y)
-/// (for the false alarms; `None` above the horizon).
+/// (for the false alarms; `None` above the horizon). `body_boxes` gives
+/// each person's whole-body box in this view, before visibility (the
+/// annotation box; used with [`BoxExtent::FullBody`]).
+#[allow(clippy::too_many_arguments)]
 pub fn detect(
     view: &ViewRender,
+    body_boxes: &[Option<PixelBox>],
     width: u32,
     height: u32,
     people: usize,
@@ -122,13 +155,17 @@ pub fn detect(
         if u < p_miss {
             continue;
         }
-        let s = model.jitter * bh;
-        let b = clip(PixelBox {
-            xmin: x0 as f64 + s * n[0],
-            ymin: y0 as f64 + s * n[1],
-            xmax: x1 as f64 + 1.0 + s * n[2],
-            ymax: y1 as f64 + 1.0 + s * n[3],
-        });
+        let (raw, s) = match (model.extent, body_boxes.get(i).copied().flatten()) {
+            (BoxExtent::FullBody, Some(body)) => {
+                let hidden = (1.0 - visible).clamp(0.0, 1.0);
+                (body, model.jitter * (body.ymax - body.ymin) * (1.0 + 2.0 * hidden))
+            }
+            _ => (PixelBox { xmin: x0 as f64, ymin: y0 as f64, xmax: x1 as f64 + 1.0, ymax: y1 as f64 + 1.0 }, model.jitter * bh),
+        };
+        let moved = PixelBox { xmin: raw.xmin + s * n[0], ymin: raw.ymin + s * n[1], xmax: raw.xmax + s * n[2], ymax: raw.ymax + s * n[3] };
+        // A full-body box may reach past the image border, as the
+        // annotations do and as full-body detectors predict.
+        let b = if model.extent == BoxExtent::FullBody { moved } else { clip(moved) };
         if b.xmax - b.xmin < 2.0 || b.ymax - b.ymin < 2.0 {
             continue;
         }
