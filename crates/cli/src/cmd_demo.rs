@@ -61,7 +61,6 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                     calib_error: mvassoc_geometry::CalibrationError::EXACT,
                     calib_seed: 0,
                     detections: true,
-                    detector_boxes: mvassoc_synth::detector::BoxExtent::Visible,
                     quiet: false,
                 };
                 mvassoc_synth::cli::run(&synth)?;
@@ -108,9 +107,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let mut robustness = crate::cmd_robustness::robustness(&run, &ds, &cfg, &levels, 1, Some(matcher.as_ref()), &report)?;
     // Detector boxes instead of ground truth, when the dataset has them (the
     // synthetic one does: `synth --detections`).
-    let det_dir = ds.root.join("detections");
-    if det_dir.join("C1.txt").is_file() {
-        eprintln!("the same pairs with the simulated detector's boxes ...");
+    for (dir, what) in [("detections", "visible-part"), ("detections_full_body", "full-body")] {
+        let det_dir = ds.root.join(dir);
+        if !det_dir.join("C1.txt").is_file() {
+            continue;
+        }
+        eprintln!("the same pairs with the simulated detector's {what} boxes ({dir}/) ...");
         let det_run = RunArgs { boxes: Some(det_dir), ..run.clone() };
         let prepared_d = det_run.prepare_on(&ds, true, Some(matcher.as_ref()))?;
         let mut res: Vec<PairResult> = Vec::new();
@@ -118,12 +120,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             res.extend(prepared_d.pairs.iter().map(|p| p.evaluate(m, &cfg)));
         }
         crate::cmd_eval::attach_detector_scores(&mut res, &prepared_d);
-        write_output(&report.join("results_detections.json"), &serde_json::to_string_pretty(&res)?)?;
+        write_output(&report.join(format!("results_{dir}.json")), &serde_json::to_string_pretty(&res)?)?;
         let md = format!(
-            "## With the simulated detector's boxes (DATASET/detections, scored against the annotations)\n{}",
+            "## With the simulated detector's {what} boxes (DATASET/{dir}, scored against the full-body annotations)\n{}",
             crate::cmd_eval::detections_markdown(&res)
         );
-        write_output(&report.join("detections.md"), &md)?;
+        write_output(&report.join(format!("{dir}.md")), &md)?;
         robustness.push('\n');
         robustness.push_str(&md);
     }

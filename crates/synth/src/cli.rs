@@ -46,20 +46,15 @@ pub struct SynthArgs {
     /// border), each edge jittered by 3 % of the box height, 2 % of people
     /// missed (80 % when under 35 % visible or under 30 px tall), 0.5 false
     /// alarms per view and frame on background structure, a confidence that
-    /// grows with visibility and size. Deterministic per --seed.
+    /// grows with visibility and size. Deterministic per --seed. Also
+    /// `detections_full_body/C1.txt …`: the same detector boxing the whole
+    /// person, occluded parts included and past the image border as the
+    /// annotations (as detectors trained on full-body boxes give: CrowdHuman,
+    /// MOT17, WILDTRACK), edges jittered by 3 % x (1 + 2 x hidden fraction).
+    /// The scoring (IoU >= 0.5 against the full-body annotations) counts a
+    /// visible-part box of a half-hidden person as background; compare both.
     #[arg(long)]
     pub detections: bool,
-    /// What the simulated detector boxes: `visible`, the visible part (as
-    /// detectors trained on visible-part boxes, e.g. COCO's, give); or
-    /// `full-body`, the whole person, occluded parts included and reaching
-    /// past the image border as the annotations do (as detectors trained on
-    /// full-body annotations give:
-    /// CrowdHuman, MOT17, WILDTRACK itself), its edges jittered more the more
-    /// of the person is hidden (3 % x (1 + 2 x hidden fraction)). The scoring
-    /// (IoU >= 0.5 against WILDTRACK-style full-body annotations) counts a
-    /// visible-part box of a half-hidden person as background.
-    #[arg(long, value_enum, default_value_t = crate::detector::BoxExtent::Visible, requires = "detections")]
-    pub detector_boxes: crate::detector::BoxExtent,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -99,7 +94,6 @@ impl SynthArgs {
             calib_error: self.calib_error,
             calib_seed: self.calib_seed,
             detections: self.detections,
-            detector_boxes: self.detector_boxes,
         };
         cfg.validate()?;
         Ok(cfg)

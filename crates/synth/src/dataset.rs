@@ -38,10 +38,15 @@ pub struct SynthConfig {
     pub calib_seed: u64,
     /// Also write `detections/C1.txt …`: the simulated detector's boxes
     /// (MOTChallenge format; [`crate::detector`]).
+    /// With it, `detections_full_body/C1.txt …` too: the same detector
+    /// boxing each whole person ([`crate::detector::BoxExtent`]).
     pub detections: bool,
-    /// Which extent of a person the simulated detector boxes.
-    pub detector_boxes: crate::detector::BoxExtent,
 }
+
+/// The folders of the simulated detections, one per [`crate::detector::BoxExtent`]:
+/// `(folder, extent)`.
+pub const DETECTION_DIRS: [(&str, crate::detector::BoxExtent); 2] =
+    [("detections", crate::detector::BoxExtent::Visible), ("detections_full_body", crate::detector::BoxExtent::FullBody)];
 
 impl SynthConfig {
     /// The defaults: 25 people, seed 0, 1920x1080, all seven cameras.
@@ -56,7 +61,6 @@ impl SynthConfig {
             calib_error: CalibrationError::EXACT,
             calib_seed: 0,
             detections: false,
-            detector_boxes: crate::detector::BoxExtent::Visible,
         }
     }
 
@@ -246,7 +250,9 @@ fn prepare_out(out: &Path) -> Result<(), SynthError> {
             || (p.extension().is_some_and(|e| e == ext) && p.file_stem().and_then(|s| s.to_str()).is_some_and(|s| s.parse::<u32>().is_ok()))
     };
     // An earlier run's detections must not survive into this one.
-    let _ = std::fs::remove_dir_all(out.join("detections"));
+    for (dir, _) in DETECTION_DIRS {
+        let _ = std::fs::remove_dir_all(out.join(dir));
+    }
     let mut dirs = vec![(out.join("annotations_positions"), "json")];
     dirs.extend((1..=NUM_CAMERAS).map(|c| (out.join(format!("Image_subsets/C{c}")), "png")));
     for (dir, ext) in dirs {
@@ -309,7 +315,6 @@ fn write_metadata(cfg: &SynthConfig) -> Result<(), SynthError> {
         "calib_error": { "rotation_deg": cfg.calib_error.rotation_deg, "centre_cm": cfg.calib_error.centre_cm },
         "calib_seed": cfg.calib_seed,
         "detections": cfg.detections,
-        "detector_boxes": cfg.detector_boxes.name(),
     });
     let text = serde_json::to_string_pretty(&meta).expect("metadata serialises") + "\n";
     write_atomic(&cfg.out.join(METADATA_FILE), text.as_bytes())?;
@@ -334,14 +339,14 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
         create_dir_all(&cfg.out.join(format!("Image_subsets/C{}", c + 1)))?;
     }
     let scene = cfg.scene();
-    let model = crate::detector::DetectorModel { extent: cfg.detector_boxes, ..Default::default() };
-    let mut mot: Vec<String> = vec![String::new(); NUM_CAMERAS];
+    let models = DETECTION_DIRS.map(|(_, extent)| crate::detector::DetectorModel { extent, ..Default::default() });
+    let mut mot: [Vec<String>; 2] = [vec![String::new(); NUM_CAMERAS], vec![String::new(); NUM_CAMERAS]];
     progress(0, cfg.frames);
     for k in 0..cfg.frames {
         let fr = render_frame(cfg, &scene, &cameras, k, cfg.detections);
         if cfg.detections {
             let people = scene.looks.len();
-            let found: Vec<(usize, String)> = fr
+            let found: Vec<(usize, [String; 2])> = fr
                 .views
                 .par_iter()
                 .map(|(c, v)| {
@@ -353,12 +358,16 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
                     };
                     let seed = cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ ((*c as u64) << 32) ^ fr.frame_id as u64;
                     let bodies: Vec<Option<PixelBox>> = fr.persons.iter().map(|p| p.boxes[*c]).collect();
-                    let dets = crate::detector::detect(v, &bodies, cfg.size.width, cfg.size.height, people, &heights, &model, seed);
-                    (*c, crate::detector::mot_lines(fr.frame_id, &dets))
+                    let lines = models.map(|model| {
+                        let dets = crate::detector::detect(v, &bodies, cfg.size.width, cfg.size.height, people, &heights, &model, seed);
+                        crate::detector::mot_lines(fr.frame_id, &dets)
+                    });
+                    (*c, lines)
                 })
                 .collect();
-            for (c, lines) in found {
-                mot[c].push_str(&lines);
+            for (c, [visible, full]) in found {
+                mot[0][c].push_str(&visible);
+                mot[1][c].push_str(&full);
             }
         }
         fr.views.par_iter().try_for_each(|(c, v)| -> Result<(), SynthError> {
@@ -372,10 +381,12 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
     }
     if cfg.detections {
         // Written at the end, each file whole: an interrupted run leaves none.
-        let dir = cfg.out.join("detections");
-        create_dir_all(&dir)?;
-        for (c, lines) in mot.iter().enumerate() {
-            write_atomic(&dir.join(format!("C{}.txt", c + 1)), lines.as_bytes())?;
+        for ((dir, _), files) in DETECTION_DIRS.iter().zip(&mot) {
+            let dir = cfg.out.join(dir);
+            create_dir_all(&dir)?;
+            for (c, lines) in files.iter().enumerate() {
+                write_atomic(&dir.join(format!("C{}.txt", c + 1)), lines.as_bytes())?;
+            }
         }
     }
     Ok(())

@@ -3,10 +3,10 @@
 //! the product can be scored end to end (docs/METHOD.md §5.2). Per view and
 //! frame, from the renderer's per-pixel person ids:
 //!
-//! - a person's box is, with [`BoxExtent::Visible`] (the default), the
+//! - a person's box is, with [`BoxExtent::Visible`] (`detections/`), the
 //!   bounding box of their *visible* pixels (cut by occluders and the image
 //!   border, as a detector trained on visible-part boxes, e.g. COCO's, sees
-//!   them); with [`BoxExtent::FullBody`], the whole body's box, occluded
+//!   them); with [`BoxExtent::FullBody`] (`detections_full_body/`), the whole body's box, occluded
 //!   parts included and reaching past the image border as the annotations
 //!   do (what detectors trained on full-body annotations give:
 //!   CrowdHuman's, MOT17's, WILDTRACK's own), its edges less certain the
@@ -30,23 +30,13 @@ use rand::{Rng, SeedableRng};
 use std::fmt::Write as _;
 
 /// Which extent of a person the simulated detector boxes.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum BoxExtent {
     /// The visible part: cut by occluders and the image border.
     #[default]
     Visible,
     /// The whole body, occluded parts included (amodal), cut by the image border.
     FullBody,
-}
-
-impl BoxExtent {
-    /// The name `--detector-boxes` takes.
-    pub fn name(self) -> &'static str {
-        match self {
-            BoxExtent::Visible => "visible",
-            BoxExtent::FullBody => "full-body",
-        }
-    }
 }
 
 /// The detector's parameters (the defaults are those `synth --detections` uses).

@@ -368,9 +368,9 @@ fn simulated_detections_are_deterministic_inside_the_image_and_leave_images_alon
 
 /// Share of a run's detections whose box overlaps an annotated box of its
 /// view by IoU >= 0.5 (the scoring's threshold, docs/METHOD.md §5.2).
-fn share_on_annotations(root: &Path, cameras: &[usize]) -> (usize, usize) {
+fn share_on_annotations(root: &Path, dir: &str, cameras: &[usize]) -> (usize, usize) {
     let ds = Dataset::open(root, None).unwrap();
-    let dets = mvassoc_datasets::Detections::read_dir(&root.join("detections"), 7, 0.0).unwrap();
+    let dets = mvassoc_datasets::Detections::read_dir(&root.join(dir), 7, 0.0).unwrap();
     let (mut on, mut all) = (0, 0);
     for &c in cameras {
         for &f in &ds.frames {
@@ -385,33 +385,27 @@ fn share_on_annotations(root: &Path, cameras: &[usize]) -> (usize, usize) {
 }
 
 #[test]
-fn full_body_detections_box_the_whole_person_and_change_nothing_else() {
-    use mvassoc_synth::detector::BoxExtent;
+fn full_body_detections_box_the_whole_person_and_differ_only_in_the_boxes_of_people() {
     let size = ImageSize::new(480, 270);
     let cams = [0, 3, 5];
-    let (a, b, c) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
-    let visible = SynthConfig { detections: true, ..config(a.path(), 3, 25, size, &cams) };
-    let full = SynthConfig { out: b.path().to_path_buf(), detector_boxes: BoxExtent::FullBody, ..visible.clone() };
-    render_dataset(&visible, |_, _| {}).unwrap();
-    render_dataset(&full, |_, _| {}).unwrap();
-    render_dataset(&SynthConfig { out: c.path().to_path_buf(), ..full.clone() }, |_, _| {}).unwrap();
-    let (fa, fb) = (files(a.path()), files(b.path()));
-    assert_eq!(fb, files(c.path()), "deterministic");
-    for (n, bytes) in &fa {
-        let other = fb.iter().find(|(m, _)| m == n).map(|(_, d)| d);
-        if n.starts_with("detections") {
-            // (A camera that was not rendered has an empty file in both.)
-            assert!(bytes.is_empty() || Some(bytes) != other, "{n} is the same with full-body boxes");
-        } else if !n.ends_with(".json") || n.starts_with("annotations") {
-            assert_eq!(Some(bytes), other, "{n} changed with full-body boxes");
-        }
+    let t = tempfile::tempdir().unwrap();
+    render_dataset(&SynthConfig { detections: true, ..config(t.path(), 3, 25, size, &cams) }, |_, _| {}).unwrap();
+    let read = |dir: &str, c: usize| std::fs::read_to_string(t.path().join(format!("{dir}/C{}.txt", c + 1))).unwrap();
+    for c in cams {
+        let (v, f) = (read("detections", c), read("detections_full_body", c));
+        assert_ne!(v, f, "camera {}", c + 1);
+        // The same draws: the same frames and confidences, line for line
+        // (false alarms, at the end of each frame, identical).
+        let key = |l: &str| {
+            let t: Vec<&str> = l.split(',').collect();
+            (t[0].to_string(), t[6].to_string())
+        };
+        assert_eq!(v.lines().map(key).collect::<Vec<_>>(), f.lines().map(key).collect::<Vec<_>>(), "camera {}", c + 1);
     }
-    let meta = std::fs::read_to_string(b.path().join("mvassoc-synth.json")).unwrap();
-    assert!(meta.contains("\"detector_boxes\": \"full-body\""), "{meta}");
     // A visible-part box of a partly hidden person is cut, and below IoU 0.5
     // with the full-body annotation; a full-body box is not.
-    let (on_v, all_v) = share_on_annotations(a.path(), &cams);
-    let (on_f, all_f) = share_on_annotations(b.path(), &cams);
+    let (on_v, all_v) = share_on_annotations(t.path(), "detections", &cams);
+    let (on_f, all_f) = share_on_annotations(t.path(), "detections_full_body", &cams);
     assert!(all_v > 30 && all_f > 30, "{all_v} and {all_f} detections");
     let (sv, sf) = (on_v as f64 / all_v as f64, on_f as f64 / all_f as f64);
     assert!(sf >= 0.9 && sf > sv + 0.05, "share on an annotation: visible {sv:.3} ({on_v}/{all_v}), full-body {sf:.3} ({on_f}/{all_f})");
