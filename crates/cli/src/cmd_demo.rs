@@ -107,7 +107,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let mut robustness = crate::cmd_robustness::robustness(&run, &ds, &cfg, &levels, 1, Some(matcher.as_ref()), &report)?;
     // Detector boxes instead of ground truth, when the dataset has them (the
     // synthetic one does: `synth --detections`).
-    for (dir, what) in [("detections", "visible-part"), ("detections_full_body", "full-body")] {
+    for (dir, extent) in mvassoc_synth::dataset::DETECTION_DIRS {
+        let what = extent.label();
         let det_dir = ds.root.join(dir);
         if !det_dir.join("C1.txt").is_file() {
             continue;

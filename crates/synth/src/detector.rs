@@ -6,11 +6,11 @@
 //! - a person's box is, with [`BoxExtent::Visible`] (`detections/`), the
 //!   bounding box of their *visible* pixels (cut by occluders and the image
 //!   border, as a detector trained on visible-part boxes, e.g. COCO's, sees
-//!   them); with [`BoxExtent::FullBody`] (`detections_full_body/`), the whole body's box, occluded
-//!   parts included and reaching past the image border as the annotations
-//!   do (what detectors trained on full-body annotations give:
-//!   CrowdHuman's, MOT17's, WILDTRACK's own), its edges less certain the
-//!   more of the body is hidden. Each edge is then moved by a Gaussian of
+//!   them); with [`BoxExtent::FullBody`] (`detections_full_body/`), the whole
+//!   body's box, occluded parts included and reaching past the image border
+//!   as the annotations do (what detectors trained on full-body annotations
+//!   give: CrowdHuman's, MOT17's, WILDTRACK's own), its edges less certain
+//!   the more of the body is hidden. Each edge is then moved by a Gaussian of
 //!   [`DetectorModel::jitter`] times the box height (for a full-body box,
 //!   times 1 + 2 x the hidden fraction);
 //! - a person is missed with probability [`DetectorModel::miss_hidden`] when
@@ -35,8 +35,19 @@ pub enum BoxExtent {
     /// The visible part: cut by occluders and the image border.
     #[default]
     Visible,
-    /// The whole body, occluded parts included (amodal), cut by the image border.
+    /// The whole body, occluded parts included (amodal), and reaching past
+    /// the image border as the annotation box does.
     FullBody,
+}
+
+impl BoxExtent {
+    /// How reports name the kind of detector that boxes this extent.
+    pub fn label(self) -> &'static str {
+        match self {
+            BoxExtent::Visible => "visible-part",
+            BoxExtent::FullBody => "full-body",
+        }
+    }
 }
 
 /// The detector's parameters (the defaults are those `synth --detections` uses).
