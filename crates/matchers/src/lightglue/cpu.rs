@@ -189,22 +189,103 @@ pub(super) fn attention(q: &[f32], k: &[f32], v: &[f32], n: usize, m: usize, dh:
     out
 }
 
-/// The log-sum-exp of every row and every column of the row-major `m x n` matrix `x`.
+/// Rows per job of the assignment's passes over the `m x n` similarity matrix: enough work per
+/// job to amortise the per-job column vectors (`n` values each), few enough jobs' worth to keep
+/// both cores busy on LighterGlue's 4096 rows.
+const ASSIGN_ROWS: usize = 256;
+
+/// The log-sum-exp of every row and every column of the row-major `m x n` matrix `x` (`n > 0`).
+/// Jobs of [`ASSIGN_ROWS`] rows run in parallel; their column sums are added in job order, so
+/// the result does not depend on the number of threads.
 pub(super) fn log_sum_exps(x: &[f32], m: usize, n: usize) -> (Vec<f32>, Vec<f32>) {
-    let mut col_mx = vec![f32::NEG_INFINITY; n];
-    for row in x.chunks_exact(n) {
-        col_max(&mut col_mx, row);
-    }
-    let mut col_sum = vec![0f32; n];
-    let mut scratch = vec![0f32; n];
+    debug_assert!(n > 0 && x.len() == m * n);
+    let chunk = ASSIGN_ROWS * n;
+    let col_mx = x
+        .par_chunks(chunk)
+        .map(|rows| {
+            let mut cm = vec![f32::NEG_INFINITY; n];
+            for row in rows.chunks_exact(n) {
+                col_max(&mut cm, row);
+            }
+            cm
+        })
+        .reduce_with(|mut a, b| {
+            col_max(&mut a, &b);
+            a
+        })
+        .unwrap_or_else(|| vec![f32::NEG_INFINITY; n]);
+    let parts: Vec<(Vec<f32>, Vec<f32>)> = x
+        .par_chunks(chunk)
+        .map(|rows| {
+            let mut col_sum = vec![0f32; n];
+            let mut scratch = vec![0f32; n];
+            let mut row_lse = Vec::with_capacity(rows.len() / n);
+            for row in rows.chunks_exact(n) {
+                let mx = vmax(row);
+                row_lse.push(mx + softmax_numerators(row, &mut scratch, 1.0).ln());
+                col_numerators(row, &mut scratch, &col_mx, &mut col_sum, 1.0);
+            }
+            (row_lse, col_sum)
+        })
+        .collect();
     let mut row_lse = Vec::with_capacity(m);
-    for row in x.chunks_exact(n) {
-        let mx = vmax(row);
-        row_lse.push(mx + softmax_numerators(row, &mut scratch, 1.0).ln());
-        col_numerators(row, &mut scratch, &col_mx, &mut col_sum, 1.0);
+    let mut col_sum = vec![0f32; n];
+    for (lse, cs) in parts {
+        row_lse.extend(lse);
+        col_sum.iter_mut().zip(&cs).for_each(|(a, b)| *a += b);
     }
     let col_lse = col_mx.iter().zip(&col_sum).map(|(m, s)| m + s.ln()).collect();
     (row_lse, col_lse)
+}
+
+/// The best `(score, column)` of every row and `(score, row)` of every column of LightGlue's
+/// log assignment `x - row_lse[r] + x - col_lse[c] + l0[r] + l1[c]`, `x = sim[r * n + c]`:
+/// the first index on ties, as `torch.max`. Jobs of [`ASSIGN_ROWS`] rows run in parallel and
+/// their column bests are merged in job order (a later job only wins by a strictly greater
+/// score), so the result is the sequential scan's.
+pub(super) fn mutual_best(
+    sim: &[f32],
+    n: usize,
+    row_lse: &[f32],
+    col_lse: &[f32],
+    l0: &[f32],
+    l1: &[f32],
+) -> (Vec<(f32, usize)>, Vec<(f32, usize)>) {
+    debug_assert!(n > 0 && sim.len() == row_lse.len() * n && col_lse.len() == n && l0.len() == row_lse.len() && l1.len() == n);
+    let parts: Vec<(Vec<(f32, usize)>, Vec<(f32, usize)>)> = sim
+        .par_chunks(ASSIGN_ROWS * n)
+        .enumerate()
+        .map(|(job, rows)| {
+            let mut col = vec![(f32::NEG_INFINITY, 0usize); n];
+            let mut best_of_rows = Vec::with_capacity(rows.len() / n);
+            for (k, srow) in rows.chunks_exact(n).enumerate() {
+                let r = job * ASSIGN_ROWS + k;
+                let mut best = (f32::NEG_INFINITY, 0usize);
+                for (c, (cb, &x)) in col.iter_mut().zip(srow).enumerate() {
+                    let v = (x - row_lse[r]) + (x - col_lse[c]) + l0[r] + l1[c];
+                    if v > best.0 {
+                        best = (v, c);
+                    }
+                    if v > cb.0 {
+                        *cb = (v, r);
+                    }
+                }
+                best_of_rows.push(best);
+            }
+            (best_of_rows, col)
+        })
+        .collect();
+    let mut rows = Vec::with_capacity(row_lse.len());
+    let mut col = vec![(f32::NEG_INFINITY, 0usize); n];
+    for (r, c) in parts {
+        rows.extend(r);
+        for (a, b) in col.iter_mut().zip(c) {
+            if b.0 > a.0 {
+                *a = b;
+            }
+        }
+    }
+    (rows, col)
 }
 
 #[cfg(test)]
@@ -307,8 +388,37 @@ mod tests {
     }
 
     #[test]
+    fn mutual_best_equals_the_sequential_scan_with_ties_to_the_first_index() {
+        // More rows than one job, values on a coarse grid so that ties happen across jobs.
+        let (m, n) = (2 * ASSIGN_ROWS + 37, 29);
+        let sim: Vec<f32> = (0..m * n).map(|i| (4.0 * val(i)).round() / 4.0).collect();
+        let row_lse: Vec<f32> = (0..m).map(|r| (val(r + 7) * 2.0).round() / 2.0).collect();
+        let col_lse: Vec<f32> = (0..n).map(|c| (val(c + 11) * 2.0).round() / 2.0).collect();
+        let (l0, l1) = (vec![0.0f32; m], vec![-0.5f32; n]);
+        let (rows, cols) = mutual_best(&sim, n, &row_lse, &col_lse, &l0, &l1);
+        let mut want_r = vec![(f32::NEG_INFINITY, 0usize); m];
+        let mut want_c = vec![(f32::NEG_INFINITY, 0usize); n];
+        for r in 0..m {
+            for c in 0..n {
+                let x = sim[r * n + c];
+                let v = (x - row_lse[r]) + (x - col_lse[c]) + l0[r] + l1[c];
+                if v > want_r[r].0 {
+                    want_r[r] = (v, c);
+                }
+                if v > want_c[c].0 {
+                    want_c[c] = (v, r);
+                }
+            }
+        }
+        assert_eq!(rows, want_r);
+        assert_eq!(cols, want_c);
+        assert!(cols.iter().any(|&(_, r)| r >= ASSIGN_ROWS), "some column's best lies beyond the first job");
+    }
+
+    #[test]
     fn log_sum_exps_of_rows_and_columns() {
-        let (m, n) = (5, 37);
+        // More rows than one job: the column sums are merged across jobs.
+        let (m, n) = (ASSIGN_ROWS + 5, 37);
         let x: Vec<f32> = (0..m * n).map(|i| 8.0 * val(i)).collect();
         let (r, c) = log_sum_exps(&x, m, n);
         for i in 0..m {

@@ -583,20 +583,7 @@ impl LightGlue {
         let z1: Vec<f32> = a.matchability.forward(&desc1)?.flatten_all()?.to_vec1()?;
         let (l0, l1): (Vec<f32>, Vec<f32>) = (z0.iter().map(|&z| log_sigmoid(z)).collect(), z1.iter().map(|&z| log_sigmoid(z)).collect());
         // row and column maxima (first index on ties, as torch.max)
-        let mut row = vec![(f32::NEG_INFINITY, 0usize); mm];
-        let mut col = vec![(f32::NEG_INFINITY, 0usize); nn];
-        for (r, best) in row.iter_mut().enumerate() {
-            for (c, cb) in col.iter_mut().enumerate() {
-                let x = sim[r * nn + c];
-                let v = (x - row_lse[r]) + (x - col_lse[c]) + l0[r] + l1[c];
-                if v > best.0 {
-                    *best = (v, c);
-                }
-                if v > cb.0 {
-                    *cb = (v, r);
-                }
-            }
-        }
+        let (row, col) = cpu::mutual_best(&sim, nn, &row_lse, &col_lse, &l0, &l1);
         let matches = (0..mm)
             .filter_map(|r| {
                 let (v, c) = row[r];
