@@ -238,6 +238,9 @@ pub(super) fn log_sum_exps(x: &[f32], m: usize, n: usize) -> (Vec<f32>, Vec<f32>
     (row_lse, col_lse)
 }
 
+/// A best score and the index (column of a row, row of a column) where it is.
+pub(super) type Best = (f32, usize);
+
 /// The best `(score, column)` of every row and `(score, row)` of every column of LightGlue's
 /// log assignment `x - row_lse[r] + x - col_lse[c] + l0[r] + l1[c]`, `x = sim[r * n + c]`:
 /// the first index on ties, as `torch.max`. Jobs of [`ASSIGN_ROWS`] rows run in parallel and
@@ -250,9 +253,9 @@ pub(super) fn mutual_best(
     col_lse: &[f32],
     l0: &[f32],
     l1: &[f32],
-) -> (Vec<(f32, usize)>, Vec<(f32, usize)>) {
+) -> (Vec<Best>, Vec<Best>) {
     debug_assert!(n > 0 && sim.len() == row_lse.len() * n && col_lse.len() == n && l0.len() == row_lse.len() && l1.len() == n);
-    let parts: Vec<(Vec<(f32, usize)>, Vec<(f32, usize)>)> = sim
+    let parts: Vec<(Vec<Best>, Vec<Best>)> = sim
         .par_chunks(ASSIGN_ROWS * n)
         .enumerate()
         .map(|(job, rows)| {
