@@ -1,6 +1,6 @@
 //! LightGlue's CPU kernels: the attention of one head as fused passes that never hold more
 //! than a block of the score matrix, GELU with PyTorch's vectorised `erf`, and the
-//! log-sum-exps of the assignment. The element-wise loops run at the CPU's SIMD width
+//! assignment's log-sum-exps and mutual-best scan. The element-wise loops run at the CPU's SIMD width
 //! ([`crate::conv::simd_fn`]); the products by the `gemm` crate.
 
 use rayon::prelude::*;
