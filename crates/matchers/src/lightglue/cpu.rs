@@ -38,26 +38,6 @@ fn max_body(x: &[f32]) -> f32 {
     it.remainder().iter().chain(&m).fold(f32::NEG_INFINITY, |a, &b| a.max(b))
 }
 
-/// `dst = exp((src - max(src)) * scale)`; returns `sum(dst)`.
-#[inline(always)]
-fn softmax_numerators_body(src: &[f32], dst: &mut [f32], scale: f32) -> f32 {
-    let mx = max_body(src);
-    let mut s = [0f32; LANES];
-    let n = src.len() / LANES * LANES;
-    for (c, d) in src[..n].chunks_exact(LANES).zip(dst[..n].chunks_exact_mut(LANES)) {
-        for k in 0..LANES {
-            d[k] = expc((c[k] - mx) * scale);
-            s[k] += d[k];
-        }
-    }
-    let mut z: f32 = s.iter().sum();
-    for j in n..src.len() {
-        dst[j] = expc((src[j] - mx) * scale);
-        z += dst[j];
-    }
-    z
-}
-
 /// `x = exp((x - max(x)) * scale)`; returns `sum(x)`.
 #[inline(always)]
 fn softmax_in_place_body(x: &mut [f32], scale: f32) -> f32 {
@@ -76,6 +56,14 @@ fn softmax_in_place_body(x: &mut [f32], scale: f32) -> f32 {
         z += *v;
     }
     z
+}
+
+/// `dst = exp((src - max(src)) * scale)`; returns `sum(dst)`: the in-place pass on a copy
+/// (the copy is a fraction of the `exp`s' cost).
+#[inline(always)]
+fn softmax_numerators_body(src: &[f32], dst: &mut [f32], scale: f32) -> f32 {
+    dst.copy_from_slice(src);
+    softmax_in_place_body(dst, scale)
 }
 
 /// `cm = max(cm, row)` element-wise.
