@@ -105,11 +105,11 @@ fn row_kernel_generic(j: &RowJob, y: usize) {
             let n = X_BLK.min(j.wo - x0.min(j.wo));
             for (c, a) in acc.iter().enumerate().take(j.cout.saturating_sub(cb)) {
                 let co = cb + c;
-                // SAFETY: `n` outputs of row y, channel co, from column x0: inside `out`
-                // (`x0 + n <= wo`), and row y is written by this call only.
-                let dst = unsafe { std::slice::from_raw_parts_mut(j.out.get().add((co * j.ho + y) * j.wo + x0), n) };
-                for (d, &v) in dst.iter_mut().zip(a.iter()) {
-                    *d = if j.relu { v.max(0.0) } else { v };
+                for (i, &v) in a.iter().take(n).enumerate() {
+                    // SAFETY: output i of `n` of row y, channel co, from column x0: inside
+                    // `out` (`x0 + n <= wo`), and row y is written by this call only; written
+                    // through the pointer, as `out` is not initialised before.
+                    unsafe { j.out.get().add((co * j.ho + y) * j.wo + x0 + i).write(if j.relu { v.max(0.0) } else { v }) };
                 }
             }
         }
@@ -202,27 +202,45 @@ fn conv3x3_direct_impl(x: &[f32], cin: usize, h: usize, w: usize, wr: &[f32], bi
     // for stride 2 an even-column and an odd-column copy per channel.
     let rl = if s == 1 { (w + 2).max(wop + 2) } else { wop + 1 };
     let nplanes = if s == 1 { cin } else { 2 * cin };
-    let mut src = vec![0f32; nplanes * ph * rl];
-    for ci in 0..cin {
-        for yy in 0..h {
-            let r = &x[(ci * h + yy) * w..(ci * h + yy + 1) * w];
-            if s == 1 {
-                let d = (ci * ph + yy + 1) * rl + 1;
-                src[d..d + w].copy_from_slice(r);
-            } else {
-                // padded column p = xx + 1: odd xx -> even plane at (xx + 1) / 2,
-                // even xx -> odd plane at xx / 2.
-                let e0 = ((2 * ci) * ph + yy + 1) * rl;
-                let o0 = ((2 * ci + 1) * ph + yy + 1) * rl;
-                for (k, &v) in r.iter().skip(1).step_by(2).enumerate() {
-                    src[e0 + k + 1] = v;
-                }
-                for (k, &v) in r.iter().step_by(2).enumerate() {
-                    src[o0 + k] = v;
-                }
+    // Every value of the planes is written once below (the borders as zeros), by one job
+    // per channel: zeroing the whole buffer first, then copying, was two single-threaded
+    // passes over it (a tenth of XFeat's time went to memset).
+    let per_ci = (nplanes / cin) * ph * rl;
+    let mut src: Vec<f32> = Vec::with_capacity(cin * per_ci);
+    src.spare_capacity_mut()[..cin * per_ci].par_chunks_mut(per_ci).enumerate().for_each(|(ci, planes)| {
+        for (pi, plane) in planes.chunks_mut(ph * rl).enumerate() {
+            let (first, rest) = plane.split_at_mut(rl);
+            let (rows, last) = rest.split_at_mut(h * rl);
+            zero(first);
+            zero(last);
+            for (yy, row) in rows.chunks_mut(rl).enumerate() {
+                let r = &x[(ci * h + yy) * w..(ci * h + yy + 1) * w];
+                // stride 1: column p of the padded row is input column p - 1; stride 2:
+                // padded column p = xx + 1, odd xx in the even plane at (xx + 1) / 2, even xx
+                // in the odd plane at xx / 2
+                let n = match (s, pi) {
+                    (1, _) => {
+                        row[0].write(0.0);
+                        put(&mut row[1..], r.iter().copied());
+                        1 + w
+                    }
+                    (_, 0) => {
+                        row[0].write(0.0);
+                        put(&mut row[1..], r.iter().copied().skip(1).step_by(2));
+                        1 + w / 2
+                    }
+                    _ => {
+                        put(row, r.iter().copied().step_by(2));
+                        w.div_ceil(2)
+                    }
+                };
+                zero(&mut row[n..]);
             }
         }
-    }
+    });
+    // SAFETY: the jobs above wrote all cin * per_ci values: in each plane the first and last
+    // rows, and in every other row the columns before, inside and after the copied input.
+    unsafe { src.set_len(cin * per_ci) };
     // Offset of tap (ci, ky, kx) relative to the start of output row y's source row.
     let taps: Vec<(usize, usize)> = (0..cin * 9)
         .map(|t| {
@@ -235,12 +253,31 @@ fn conv3x3_direct_impl(x: &[f32], cin: usize, h: usize, w: usize, wr: &[f32], bi
             }
         })
         .collect();
-    let mut out = vec![0f32; cout * ho * wo];
+    // Not zeroed: the row kernels write every output value (see below).
+    let mut out: Vec<f32> = Vec::with_capacity(cout * ho * wo);
     let optr = SendPtr(out.as_mut_ptr());
     let job = RowJob { src: &src, taps: &taps, wr, bias, rl, s, cout, coutp, wo, wop, ho, relu, out: optr };
     let kernel: fn(&RowJob, usize) = pick_row_kernel();
     (0..ho).into_par_iter().for_each(|y| kernel(&job, y));
+    // SAFETY: each row kernel call writes row y of every channel below cout, all wo columns
+    // (column blocks up to wop, the last one cut to wo), and every y in 0..ho ran.
+    unsafe { out.set_len(cout * ho * wo) };
     (out, ho, wo)
+}
+
+/// Writes `v` into the first values of `dst` (as many as both have).
+#[inline]
+fn put(dst: &mut [std::mem::MaybeUninit<f32>], v: impl Iterator<Item = f32>) {
+    for (d, x) in dst.iter_mut().zip(v) {
+        d.write(x);
+    }
+}
+
+#[inline]
+fn zero(dst: &mut [std::mem::MaybeUninit<f32>]) {
+    for d in dst {
+        d.write(0.0);
+    }
 }
 
 
