@@ -204,7 +204,7 @@ fn conv3x3_direct_impl(x: &[f32], cin: usize, h: usize, w: usize, wr: &[f32], bi
     let nplanes = if s == 1 { cin } else { 2 * cin };
     // Every value of the planes is written once below (the borders as zeros), by one job
     // per channel: zeroing the whole buffer first, then copying, was two single-threaded
-    // passes over it (a tenth of XFeat's time went to memset).
+    // passes over it (7 % of XFeat's time was in memset).
     let per_ci = (nplanes / cin) * ph * rl;
     let mut src: Vec<f32> = Vec::with_capacity(cin * per_ci);
     src.spare_capacity_mut()[..cin * per_ci].par_chunks_mut(per_ci).enumerate().for_each(|(ci, planes)| {
