@@ -121,6 +121,10 @@ fn associate_writes_consistent_identities_and_every_output() {
     assert_eq!(mv["per_pair"].as_array().unwrap().len(), 21);
     assert!(m["idf1"].as_f64().unwrap() >= 0.9, "{m}");
     assert_eq!(m["identity"].as_array().unwrap().len(), 7);
+    // Annotation boxes and the exact calibration: the fused positions are
+    // within a few centimetres of the annotated ones (positionID cells are 2.5 cm).
+    let g = &m["ground_error"];
+    assert!(g["groups"].as_u64().unwrap() > 40 && g["median_cm"].as_f64().unwrap() < 3.0 && g["p90_cm"].as_f64().unwrap() < 6.0, "{g}");
     let csv = std::fs::read_to_string(out.join("ground.csv")).unwrap();
     assert!(csv.starts_with("frame,id,X,Y\n") && csv.lines().count() > 4 * 10);
 

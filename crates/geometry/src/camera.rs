@@ -1,7 +1,7 @@
 use crate::distortion::Distortion;
 use crate::types::{ImageSize, Pixel, Resize, WorldPoint};
 use crate::GeometryError;
-use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
+use nalgebra::{Matrix2, Matrix3, Point2, Rotation3, Vector3};
 use std::fmt;
 
 /// Rodrigues' formula: the rotation matrix of a rotation vector (axis times
@@ -312,6 +312,48 @@ impl Camera {
         Some(c + d * lambda)
     }
 
+    /// The Jacobian `∂(X, Y) / ∂(u, v)` of [`Self::back_project_to_plane`] at
+    /// the pixel `p` as given: how a pixel error at `p` moves the plane point
+    /// (columns: per pixel of u, of v), so a pixel covariance `Σ_p` becomes
+    /// `J Σ_p Jᵀ` on the plane. Far from the camera the plane error is long
+    /// along the viewing direction and short across it. `None` where the
+    /// back-projection is.
+    ///
+    /// For an ideal pixel, with `d = Rᵀ K⁻¹ (u, v, 1)` and `λ = (h − C_z) / d_z`,
+    /// `∂w/∂u = λ (m_u − d m_u,z / d_z)` (`m_u` the first column of `Rᵀ K⁻¹`), in
+    /// closed form. Under lens distortion it is chained with the Jacobian of
+    /// the undistortion by central differences (±0.5 px): that inverse is
+    /// iterative and has no closed-form derivative, and its curvature over a
+    /// pixel is far below the pixel errors this Jacobian carries.
+    pub fn ground_jacobian(&self, p: &Pixel, h: f64) -> Option<Matrix2<f64>> {
+        let ideal = self.undistort_pixel(p);
+        let c = self.centre();
+        let m = self.r.transpose() * self.k.try_inverse().expect("K was checked non-singular at construction");
+        let d = m * Vector3::new(ideal.x, ideal.y, 1.0);
+        if d.z.abs() < 1e-12 {
+            return None;
+        }
+        let lambda = (h - c.z) / d.z;
+        if lambda <= 0.0 {
+            return None;
+        }
+        let column = |k: usize| {
+            let mk = m.column(k);
+            let g = (mk - d * (mk.z / d.z)) * lambda;
+            (g.x, g.y)
+        };
+        let ((xu, yu), (xv, yv)) = (column(0), column(1));
+        let ideal_jacobian = Matrix2::new(xu, xv, yu, yv);
+        if !self.is_distorted() {
+            return Some(ideal_jacobian);
+        }
+        let e = 0.5;
+        let du = self.undistort_pixel(&Pixel::new(p.x + e, p.y)) - self.undistort_pixel(&Pixel::new(p.x - e, p.y));
+        let dv = self.undistort_pixel(&Pixel::new(p.x, p.y + e)) - self.undistort_pixel(&Pixel::new(p.x, p.y - e));
+        let undistortion = Matrix2::new(du.x, dv.x, du.y, dv.y) / (2.0 * e);
+        Some(ideal_jacobian * undistortion)
+    }
+
     /// The 3x3 matrix that maps plane coordinates (X, Y, 1) of the plane
     /// Z = h to ideal pixels: `K [r1 r2 (h r3 + t)]` (a homography cannot
     /// model the distortion; see [`Self::undistort_pixel`]).
@@ -362,6 +404,33 @@ mod tests {
             let q = c.plane_to_image(h) * Vector3::new(x, y, 1.0);
             assert!((q.x / q.z - p.x).abs() < 1e-9 && (q.y / q.z - p.y).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn ground_jacobian_is_the_derivative_of_back_projection_with_and_without_distortion() {
+        let plain = cam();
+        let distorted = cam().with_distortion(Distortion::new([-0.26, 0.08, 0.0012, -0.0007, -0.01]).unwrap()).unwrap();
+        for c in [&plain, &distorted] {
+            for &(x, y, h) in &[(0.0, 0.0, 0.0), (300.0, 800.0, 0.0), (-200.0, 2000.0, 50.0)] {
+                let p = c.project(&WorldPoint::new(x, y, h)).unwrap();
+                let j = c.ground_jacobian(&p, h).unwrap();
+                // Central differences of the back-projection itself, at a step
+                // small enough that its own error is below the tolerance.
+                let e = 1e-3;
+                let at = |dx: f64, dy: f64| c.back_project_to_plane(&Pixel::new(p.x + dx, p.y + dy), h).unwrap();
+                let (du, dv) = ((at(e, 0.0) - at(-e, 0.0)) / (2.0 * e), (at(0.0, e) - at(0.0, -e)) / (2.0 * e));
+                let numeric = Matrix2::new(du.x, dv.x, du.y, dv.y);
+                let rel = (j - numeric).norm() / numeric.norm();
+                assert!(rel < 1e-4, "camera distorted={}: {j} vs {numeric} ({rel:e})", c.is_distorted());
+            }
+        }
+        // Far points: one pixel moves the ground point further along the view than across it.
+        let p = plain.project(&WorldPoint::new(-200.0, 2000.0, 0.0)).unwrap();
+        let sv = plain.ground_jacobian(&p, 0.0).unwrap().singular_values();
+        assert!(sv.max() > 2.0 * sv.min(), "{sv}");
+        // Behind the camera there is no ground point and no Jacobian.
+        let above_horizon = Pixel::new(950.0, -5000.0);
+        assert_eq!(plain.back_project_to_plane(&above_horizon, 0.0).is_none(), plain.ground_jacobian(&above_horizon, 0.0).is_none());
     }
 
     #[test]

@@ -19,7 +19,8 @@ use mvassoc_assoc::ground::GroundModel;
 use mvassoc_assoc::multiview::{cluster, cycle_inconsistent, Graph};
 use mvassoc_datasets::identities::{GlobalPerson, IdentityFrame, Identities};
 use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations};
-use mvassoc_geometry::PixelBox;
+use mvassoc_geometry::{Camera, PixelBox};
+use nalgebra::{Matrix2, Vector2};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
@@ -135,8 +136,39 @@ pub struct AssociationMetrics {
     pub idf1: f64,
     /// ID switches summed over the cameras.
     pub id_switches: u64,
+    /// How far the fused ground positions are from the annotated ones
+    /// (`positionID`), when the annotations give positions.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ground_error: Option<GroundError>,
     /// The tracker's settings.
     pub tracker: TrackerOptions,
+}
+
+/// The distance between each group's fused ground position and its person's
+/// annotated position, in centimetres, over the groups whose
+/// boxes are all of one annotated person (a mixed group has no one true
+/// position; with detections, boxes matched to no person are background).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct GroundError {
+    /// Groups measured.
+    pub groups: usize,
+    /// Median distance.
+    pub median_cm: f64,
+    /// 90th percentile (nearest rank).
+    pub p90_cm: f64,
+    /// Largest distance.
+    pub max_cm: f64,
+}
+
+impl GroundError {
+    fn of(mut d: Vec<f64>) -> Option<Self> {
+        if d.is_empty() {
+            return None;
+        }
+        d.sort_by(f64::total_cmp);
+        let rank = |q: f64| d[((q * d.len() as f64).ceil() as usize).clamp(1, d.len()) - 1];
+        Some(Self { groups: d.len(), median_cm: rank(0.5), p90_cm: rank(0.9), max_cm: d[d.len() - 1] })
+    }
 }
 
 /// The multi-view association of a prepared run over `cameras` (the run's
@@ -177,6 +209,7 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
     let mut tracker = GroundTracker::new(opts.tracker);
     let mut ids: Vec<Vec<Vec<u64>>> = Vec::with_capacity(frames.len());
     let mut out_frames = Vec::with_capacity(frames.len());
+    let mut ground_errors = Vec::new();
     for (t, ann) in frames.iter().enumerate() {
         let lay = &layouts[t];
         let labels = &solved[t].0;
@@ -187,7 +220,17 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
             members[l].push(lay.nodes[u]);
         }
         let positions: Vec<Option<[f64; 2]>> =
-            members.iter().map(|m| fused_ground(ds, cameras, &boxes, m, &model)).collect();
+            members.iter().map(|m| fused_ground(m.iter().map(|&(k, i)| (&ds.cameras[cameras[k].0], &boxes[k][i])), &model)).collect();
+        let person_of: Vec<Vec<usize>> = cameras.iter().map(|&c| ann.boxes_in(c).into_iter().map(|(p, _)| p).collect()).collect();
+        for (m, x) in members.iter().zip(&positions) {
+            let mut persons = m.iter().map(|&(k, i)| &ann.persons[person_of[k][i]]);
+            let Some(first) = persons.next() else { continue };
+            if persons.all(|p| p.person_id == first.person_id) {
+                if let (Some(x), Some(truth)) = (x, ds.description.position_to_world(first.position_id)) {
+                    ground_errors.push((x[0] - truth.x).hypot(x[1] - truth.y) / ds.description.units_per_cm);
+                }
+            }
+        }
         let track_ids = tracker.step(&positions);
         let mut frame_ids: Vec<Vec<u64>> = boxes.iter().map(|b| vec![0; b.len()]).collect();
         let mut people = Vec::with_capacity(groups);
@@ -218,6 +261,7 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
         identity: Vec::new(),
         idf1: 0.0,
         id_switches: 0,
+        ground_error: GroundError::of(ground_errors),
         tracker: opts.tracker,
     };
     let mut a = Association { identities, ids, metrics };
@@ -265,28 +309,33 @@ fn edge_scores(
     (s, alone)
 }
 
-/// The ground position of a group: the feet of its boxes back-projected to the
-/// ground (Z = 0) by their cameras at native resolution, averaged with
-/// weights `1/σ²`, σ the foot's ground uncertainty under the ground model
-/// (`depth / f` times the pixel standard deviation of docs/METHOD.md §6.1).
-fn fused_ground(ds: &Dataset, cameras: &[CameraIndex], boxes: &[Vec<PixelBox>], members: &[(usize, usize)], model: &GroundModel) -> Option<[f64; 2]> {
-    let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
-    for &(k, i) in members {
-        let cam = &ds.cameras[cameras[k].0];
-        let b = &boxes[k][i];
-        let Some(w) = cam.back_project_to_plane(&b.bottom_centre(), 0.0) else { continue };
+/// The ground position of a group: each foot (bottom-centre of a box, native
+/// pixels) back-projected to the ground (Z = 0) by its camera, with the
+/// pixel variance of the ground model (`(f θ)² + (κ h)²`, docs/METHOD.md §6.1)
+/// carried onto the ground through the back-projection's Jacobian, then
+/// fused by the information-weighted mean `(Σ Σᵢ⁻¹)⁻¹ Σ Σᵢ⁻¹ xᵢ`. A far foot's
+/// ground error is long along its camera's viewing direction and short
+/// across it, so views from different directions pin each other's depth
+/// (an isotropic weight per view would let one view's depth error through).
+/// One box: its own back-projected foot.
+fn fused_ground<'a>(views: impl IntoIterator<Item = (&'a Camera, &'a PixelBox)>, model: &GroundModel) -> Option<[f64; 2]> {
+    let mut information = Matrix2::zeros();
+    let mut weighted = Vector2::zeros();
+    for (cam, b) in views {
+        let foot = b.bottom_centre();
+        let (Some(w), Some(j)) = (cam.back_project_to_plane(&foot, 0.0), cam.ground_jacobian(&foot, 0.0)) else { continue };
         let f = 0.5 * (cam.k[(0, 0)] + cam.k[(1, 1)]);
         let h = (b.ymax - b.ymin).max(1.0);
         let px2 = (f * model.angle_deg.to_radians()).powi(2) + (model.relative * h).powi(2);
-        let var = (cam.depth(&w) / f).powi(2) * px2;
-        if !(var.is_finite() && var > 0.0) {
+        let Some(inv) = (j * j.transpose() * px2).try_inverse() else { continue };
+        if !inv.iter().all(|v| v.is_finite()) {
             continue;
         }
-        sx += w.x / var;
-        sy += w.y / var;
-        sw += 1.0 / var;
+        information += inv;
+        weighted += inv * Vector2::new(w.x, w.y);
     }
-    (sw > 0.0).then(|| [sx / sw, sy / sw])
+    let x = information.try_inverse()? * weighted;
+    (x.x.is_finite() && x.y.is_finite()).then_some([x.x, x.y])
 }
 
 /// Pooled, per-pair, IPAA and cycle metrics of per-frame, per-pair answers.
@@ -399,6 +448,12 @@ pub fn metrics_markdown(m: &AssociationMetrics) -> String {
     for c in &m.identity {
         s.push_str(&format!("| C{} | {:.2} | {:.2} | {:.2} | {} |\n", c.camera, 100.0 * c.idf1, 100.0 * c.idp, 100.0 * c.idr, c.id_switches));
     }
+    if let Some(g) = &m.ground_error {
+        s.push_str(&format!(
+            "\nFused ground positions against the annotated ones ({} single-person groups): median {:.1} cm, 90th percentile {:.1} cm, largest {:.1} cm.\n",
+            g.groups, g.median_cm, g.p90_cm, g.max_cm
+        ));
+    }
     s.push_str("\n| pair | multi-view F1 % | pairwise F1 % |\n|---|---|---|\n");
     for (a, b) in m.multiview.per_pair.iter().zip(&m.pairwise.per_pair) {
         s.push_str(&format!("| {} | {:.2} | {:.2} |\n", a.pair, 100.0 * a.scores.f1, 100.0 * b.scores.f1));
@@ -446,4 +501,49 @@ pub fn overlapping_pairs(ds: &Dataset, cameras: &[CameraIndex]) -> Vec<(CameraIn
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mvassoc_geometry::{ImageSize, WorldPoint};
+    use nalgebra::Matrix3;
+
+    /// A person's box of `h` pixels standing on the foot pixel of `w` in `cam`, the foot moved down by `dv` pixels.
+    fn box_at(cam: &Camera, w: &WorldPoint, h: f64, dv: f64) -> PixelBox {
+        let p = cam.project(w).unwrap();
+        PixelBox { xmin: p.x - 0.2 * h, ymin: p.y + dv - h, xmax: p.x + 0.2 * h, ymax: p.y + dv }
+    }
+
+    #[test]
+    fn fused_ground_lets_each_view_fix_the_others_depth() {
+        let k = Matrix3::new(1000.0, 0.0, 960.0, 0.0, 1000.0, 540.0, 0.0, 0.0, 1.0);
+        let size = ImageSize::new(1920, 1080);
+        let foot = WorldPoint::new(0.0, 1500.0, 0.0);
+        // Two cameras 3 m up, 20 m from the person, at right angles: each sees
+        // the ground at a grazing angle, so a pixel of foot error in one is
+        // metres along its own viewing direction and centimetres across it.
+        let a = Camera::look_at(k, WorldPoint::new(0.0, -500.0, 300.0), foot, size).unwrap();
+        let b = Camera::look_at(k, WorldPoint::new(2000.0, 1500.0, 300.0), foot, size).unwrap();
+        let model = GroundModel::default();
+        let err = |x: [f64; 2]| (x[0] - foot.x).hypot(x[1] - foot.y);
+
+        // Exact feet: the person's position, from one view or both.
+        let (ba, bb) = (box_at(&a, &foot, 90.0, 0.0), box_at(&b, &foot, 90.0, 0.0));
+        assert!(err(fused_ground([(&a, &ba), (&b, &bb)], &model).unwrap()) < 1e-6);
+        // One view: its own back-projected foot, whatever the model.
+        let off = box_at(&a, &foot, 90.0, 3.0);
+        let alone = a.back_project_to_plane(&off.bottom_centre(), 0.0).unwrap();
+        assert_eq!(fused_ground([(&a, &off)], &model), Some([alone.x, alone.y]));
+        let alone_error = err([alone.x, alone.y]);
+        assert!(alone_error > 30.0, "3 px at a grazing angle is {alone_error} cm");
+        // A's foot 3 px off, B's exact: B's view pins A's depth. Averaging the
+        // two positions with one weight per view (as before this fusion) would
+        // leave about half of A's error.
+        let fused = err(fused_ground([(&a, &off), (&b, &bb)], &model).unwrap());
+        assert!(fused < 0.05 * alone_error, "fused {fused} cm, A alone {alone_error} cm");
+        // No view with a ground point: no position.
+        let sky = PixelBox { xmin: 900.0, ymin: -900.0, xmax: 1000.0, ymax: -800.0 };
+        assert_eq!(fused_ground([(&a, &sky)], &model), None);
+    }
 }
