@@ -46,6 +46,28 @@ impl TrackerOptions {
 /// alone 97-100 % (22, 8, 2), half the velocity 96-100 % (23, 1, 2).
 pub const VELOCITY_DAMPING: f64 = 0.5;
 
+/// Steps a track must be seen in before its claims count in full.
+pub const CONFIRMED_HITS: usize = 5;
+
+/// Per step a track goes unseen beyond the first, its claims count this much less.
+pub const MISSED_STEP_DECAY: f64 = 0.7;
+
+/// How much a track's claim on a person counts against its rivals' claims,
+/// in (0, 1]: `min(hits, CONFIRMED_HITS) / CONFIRMED_HITS` times
+/// `MISSED_STEP_DECAY^(gap − 1)`, as a track's probability of being a person
+/// still there. A track seen once may be a split person's fragment or a false
+/// alarm; a track unseen for a few steps has a gate grown by `speed · gap`, and
+/// with equal claims it took people from their own track of the step before
+/// at a comparable share of its gate. The factor scales the gain, not the
+/// gate, so a track without a rival is continued as before. Measured with
+/// detector boxes (`geometric`, 20 frames, 25 people; BENCHMARKS "The tracker's
+/// claims"): chosen on seeds 3-5 (IDF1 with full-body detections 69-76 → 85-88 %),
+/// then checked on seeds 6-8 (64-80 → 80-91 %); annotation boxes unchanged.
+fn claim(hits: usize, gap: usize) -> f64 {
+    let confirmed = hits.clamp(1, CONFIRMED_HITS) as f64 / CONFIRMED_HITS as f64;
+    confirmed * MISSED_STEP_DECAY.powi(gap.saturating_sub(1) as i32)
+}
+
 #[derive(Clone, Debug)]
 struct Track {
     id: u64,
@@ -94,8 +116,13 @@ impl GroundTracker {
             Some(p) => {
                 let (q, g) = pred[i];
                 let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
+                let inside = 1.0 - d2 / (g * g);
+                if inside <= 0.0 {
+                    return -1.0;
+                }
+                let tr = &self.tracks[i];
                 // A track seen more often wins a tie (the older identity).
-                1.0 - d2 / (g * g) + 1e-6 * (self.tracks[i].hits.min(100) as f64)
+                inside * claim(tr.hits, t - tr.last) + 1e-6 * (tr.hits.min(100) as f64)
             }
             None => -1.0,
         });
@@ -176,6 +203,34 @@ mod tests {
         assert!(seen_a.iter().all(|&i| i == 1), "{seen_a:?}");
         assert!(seen_b.iter().all(|&i| i == 2), "{seen_b:?}");
         assert!(seen_c.iter().all(|&i| i == 3), "{seen_c:?}");
+    }
+
+    #[test]
+    fn a_person_keeps_its_track_against_a_fragment_seen_once_nearby() {
+        let mut tr = GroundTracker::new(TrackerOptions::for_units(1.0));
+        // Person A stands at the origin for steps 0-4 (track 1); at step 3 a
+        // fragment of a split association appears 120 cm away (track 2), then
+        // is gone.
+        for t in 0..5 {
+            let mut obs = vec![Some([0.0, 0.0])];
+            if t == 3 {
+                obs.push(Some([120.0, 0.0]));
+            }
+            let ids = tr.step(&obs);
+            assert_eq!(ids[0], 1, "step {t}");
+        }
+        // Step 5: A steps 100 cm towards where the fragment was. The fragment's
+        // track is 20 cm away inside a gate grown for its gap (a share 0.005 of
+        // its gate against A's 0.33), but it was seen once and two steps ago, so
+        // A's own track keeps A.
+        assert_eq!(tr.step(&[Some([100.0, 0.0])]), vec![1]);
+        // Without a rival the fragment's track is still continued (the claim
+        // scales the gain, not the gate).
+        let mut solo = GroundTracker::new(TrackerOptions::for_units(1.0));
+        assert_eq!(solo.step(&[Some([120.0, 0.0])]), vec![1]);
+        assert_eq!(solo.step(&[]), Vec::<u64>::new());
+        assert_eq!(solo.step(&[Some([140.0, 0.0])]), vec![1]);
+        assert!((claim(1, 2) - 0.2 * 0.7).abs() < 1e-12 && claim(7, 1) == 1.0);
     }
 
     #[test]

@@ -139,6 +139,13 @@ fn associate_writes_consistent_identities_and_every_output() {
     let m2: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(again.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(m2["multiview"]["pooled"]["f1"], mv["pooled"]["f1"]);
     assert!(m2["multiview"]["pooled_end_to_end"]["f1"].is_number());
+    // Detections equal to the annotations: a perfect detector in every camera,
+    // and the same positions; a run on annotations reports no detector.
+    assert_eq!(m2["detector_pooled"]["f1"], 1.0, "{m2}");
+    assert_eq!(m2["detector"].as_array().unwrap().len(), 7);
+    assert_eq!(m2["ground_error"], m["ground_error"]);
+    assert!(m.get("detector").is_none() && m.get("detector_pooled").is_none());
+    assert!(std::fs::read_to_string(again.join("metrics.md")).unwrap().contains("The detector against the annotations"));
     assert!(!again.join("mosaic_0.png").exists());
 
     // A subset of cameras and explicit pairs.

@@ -12,6 +12,7 @@
 use crate::method::{Config, Method, PreparedPair};
 use crate::run::Prepared;
 use anyhow::Result;
+use mvassoc_assoc::detection::DetectionScores;
 use mvassoc_assoc::eval::{CameraPair, Counts, Scores};
 use mvassoc_assoc::global_eval::{identity_scores, ipaa_sample, pair_counts, pairs_from_ids, IdentityScores, Ipaa, TrackFrame};
 use mvassoc_assoc::global_tracking::{GroundTracker, TrackerOptions};
@@ -136,6 +137,14 @@ pub struct AssociationMetrics {
     pub idf1: f64,
     /// ID switches summed over the cameras.
     pub id_switches: u64,
+    /// With detections: the detector against the annotations per camera
+    /// (§5.2's matching), the bound of each camera's IDF1 (an id can only be
+    /// right on a matched box).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub detector: Option<Vec<DetectionScores>>,
+    /// With detections: the same pooled over the cameras.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub detector_pooled: Option<Scores>,
     /// How far the fused ground positions are from the annotated ones
     /// (`positionID`), when the annotations give positions.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -261,6 +270,14 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
         identity: Vec::new(),
         idf1: 0.0,
         id_switches: 0,
+        detector: prepared.detector.as_ref().map(|d| cameras.iter().map(|&c| DetectionScores::new(c, frames.len(), d[c.0])).collect()),
+        detector_pooled: prepared.detector.as_ref().map(|d| {
+            let mut total = Counts::default();
+            for &c in cameras {
+                total.add(d[c.0]);
+            }
+            Scores::of(frames.len(), total)
+        }),
         ground_error: GroundError::of(ground_errors),
         tracker: opts.tracker,
     };
@@ -444,9 +461,20 @@ pub fn metrics_markdown(m: &AssociationMetrics) -> String {
             r.triplets
         ));
     }
-    s.push_str(&format!("\nOver time: IDF1 {:.2} %, {} ID switches (summed over the cameras).\n\n| camera | IDF1 % | IDP % | IDR % | ID switches |\n|---|---|---|---|---|\n", 100.0 * m.idf1, m.id_switches));
+    s.push_str(&format!("\nOver time: IDF1 {:.2} %, {} ID switches (summed over the cameras).\n", 100.0 * m.idf1, m.id_switches));
+    if let Some(d) = &m.detector_pooled {
+        s.push_str(&format!(
+            "The detector against the annotations (IoU ≥ 0.5): recall {:.2} %, precision {:.2} %, F1 {:.2} % (IDF1 cannot exceed it: an id is right only on a matched box).\n",
+            100.0 * d.recall,
+            100.0 * d.precision,
+            100.0 * d.f1
+        ));
+    }
+    let det = |camera: usize| m.detector.as_ref().and_then(|d| d.iter().find(|x| x.camera == camera)).map_or(String::new(), |x| format!(" {:.2} |", 100.0 * x.scores.f1));
+    let det_head = if m.detector.is_some() { (" detector F1 % |", "---|") } else { ("", "") };
+    s.push_str(&format!("\n| camera | IDF1 % | IDP % | IDR % | ID switches |{}\n|---|---|---|---|---|{}\n", det_head.0, det_head.1));
     for c in &m.identity {
-        s.push_str(&format!("| C{} | {:.2} | {:.2} | {:.2} | {} |\n", c.camera, 100.0 * c.idf1, 100.0 * c.idp, 100.0 * c.idr, c.id_switches));
+        s.push_str(&format!("| C{} | {:.2} | {:.2} | {:.2} | {} |{}\n", c.camera, 100.0 * c.idf1, 100.0 * c.idp, 100.0 * c.idr, c.id_switches, det(c.camera)));
     }
     if let Some(g) = &m.ground_error {
         s.push_str(&format!(
