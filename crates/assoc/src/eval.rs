@@ -204,11 +204,30 @@ pub struct PairResult {
     /// detected in both views (the same as the top-level scores).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub association: Option<Scores>,
+    /// With detections: the highest end-to-end F1 any association could reach
+    /// with these detections, pairing every person detected in both views and
+    /// nothing else (precision 1, recall = persons detected in both views /
+    /// persons with a ground-truth box in both): what the detector allows.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub end_to_end_bound: Option<f64>,
     /// With detections: the detector's scores in the pair's two views.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub detection: Option<[crate::detection::DetectionScores; 2]>,
     /// The counts of every frame, in evaluation order.
     pub per_frame: Vec<FrameCounts>,
+}
+
+/// The highest end-to-end F1 of a pair (see [`PairResult::end_to_end_bound`])
+/// from its association-only and end-to-end scores of the same answers: both
+/// have the same TPs, so `tp + fn` counts the persons detected in both views in
+/// the one and the persons with ground truth in both in the other. `None`
+/// when no person has ground truth in both views.
+pub fn end_to_end_bound(association: &Scores, end_to_end: &Scores) -> Option<f64> {
+    let positives = end_to_end.tp + end_to_end.fn_;
+    (positives > 0).then(|| {
+        let r = (association.tp + association.fn_) as f64 / positives as f64;
+        2.0 * r / (1.0 + r)
+    })
 }
 
 impl PairResult {
@@ -228,6 +247,7 @@ impl PairResult {
             refinement: None,
             end_to_end: None,
             association: None,
+            end_to_end_bound: None,
             detection: None,
             per_frame,
         }
@@ -238,6 +258,19 @@ impl PairResult {
 mod tests {
     use super::*;
     use mvassoc_geometry::PixelBox;
+
+    #[test]
+    fn end_to_end_bound_is_perfect_association_of_the_detected() {
+        // 8 persons with ground truth in both views, 6 of them detected in both;
+        // the method paired 5 right, 1 wrong, missed 1 detected person.
+        let a = Scores::of(1, Counts { tp: 5, fp: 1, fn_: 1 });
+        let e = Scores::of(1, Counts { tp: 5, fp: 1, fn_: 3 });
+        // Perfect association of the 6: precision 1, recall 6/8, F1 2·0.75/1.75.
+        let b = end_to_end_bound(&a, &e).unwrap();
+        assert!((b - 6.0 / 7.0).abs() < 1e-12, "{b}");
+        assert!(b > e.f1);
+        assert_eq!(end_to_end_bound(&Scores::of(1, Counts::default()), &Scores::of(1, Counts::default())), None);
+    }
 
     #[test]
     fn scores_a_frame() {

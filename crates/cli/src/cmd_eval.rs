@@ -106,17 +106,18 @@ pub fn detections_markdown(results: &[PairResult]) -> String {
         return String::new();
     }
     let mut s = String::from(
-        "\n| pair | method | end-to-end F1 % | association F1 % | detector recall % (a, b) | detector precision % (a, b) |\n|---|---|---|---|---|---|\n",
+        "\n| pair | method | end-to-end F1 % | association F1 % | end-to-end F1 the detections allow % | detector recall % (a, b) | detector precision % (a, b) |\n|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let (e, a) = (r.end_to_end.expect("filtered"), r.association.unwrap_or(r.scores));
         let d = r.detection.unwrap_or_default();
         s.push_str(&format!(
-            "| {} | {} | {:.2} | {:.2} | {:.1}, {:.1} | {:.1}, {:.1} |\n",
+            "| {} | {} | {:.2} | {:.2} | {} | {:.1}, {:.1} | {:.1}, {:.1} |\n",
             r.pair,
             r.method,
             100.0 * e.f1,
             100.0 * a.f1,
+            r.end_to_end_bound.map_or("-".to_string(), |b| format!("{:.2}", 100.0 * b)),
             100.0 * d[0].scores.recall,
             100.0 * d[1].scores.recall,
             100.0 * d[0].scores.precision,

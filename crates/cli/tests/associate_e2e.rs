@@ -142,6 +142,7 @@ fn associate_writes_consistent_identities_and_every_output() {
     // Detections equal to the annotations: a perfect detector in every camera,
     // and the same positions; a run on annotations reports no detector.
     assert_eq!(m2["detector_pooled"]["f1"], 1.0, "{m2}");
+    assert_eq!(m2["end_to_end_bound"], 1.0, "{m2}");
     assert_eq!(m2["detector"].as_array().unwrap().len(), 7);
     assert_eq!(m2["ground_error"], m["ground_error"]);
     assert!(m.get("detector").is_none() && m.get("detector_pooled").is_none());

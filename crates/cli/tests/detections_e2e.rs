@@ -63,7 +63,7 @@ fn eval_with_detections_scores_end_to_end_and_association() {
         "--min-conf", "0.5", "--out", out.to_str().unwrap(),
     ]);
     assert!(ok, "{err}");
-    assert!(table.contains("end-to-end F1 %") && table.contains("detector recall"), "{table}");
+    assert!(table.contains("end-to-end F1 %") && table.contains("detector recall") && table.contains("the detections allow"), "{table}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
     for r in v.as_array().unwrap() {
         let (e, a) = (&r["end_to_end"], &r["association"]);
@@ -72,6 +72,13 @@ fn eval_with_detections_scores_end_to_end_and_association() {
         // Dropping a person per view loses end-to-end recall, not association recall.
         assert!(e["fn"].as_u64().unwrap() > a["fn"].as_u64().unwrap(), "{r}");
         assert!(a["f1"].as_f64().unwrap() > 0.95, "{r}");
+        // What the detections allow: every person detected in both views paired,
+        // nothing else: between the method's end-to-end F1 and 1, and exactly
+        // the bound of those counts.
+        let bound = r["end_to_end_bound"].as_f64().unwrap();
+        let (a_pos, e_pos) = (a["tp"].as_u64().unwrap() + a["fn"].as_u64().unwrap(), e["tp"].as_u64().unwrap() + e["fn"].as_u64().unwrap());
+        let recall = a_pos as f64 / e_pos as f64;
+        assert!((bound - 2.0 * recall / (1.0 + recall)).abs() < 1e-12 && bound >= e["f1"].as_f64().unwrap() && bound < 1.0, "{r}");
         let d = &r["detection"];
         assert_eq!(d[0]["camera"], r["pair"][0]);
         let (rec, prec) = (d[0]["recall"].as_f64().unwrap(), d[0]["precision"].as_f64().unwrap());

@@ -13,7 +13,7 @@ use crate::method::{Config, Method, PreparedPair};
 use crate::run::Prepared;
 use anyhow::Result;
 use mvassoc_assoc::detection::DetectionScores;
-use mvassoc_assoc::eval::{CameraPair, Counts, Scores};
+use mvassoc_assoc::eval::{end_to_end_bound, CameraPair, Counts, Scores};
 use mvassoc_assoc::global_eval::{identity_scores, ipaa_sample, pair_counts, pairs_from_ids, IdentityScores, Ipaa, TrackFrame};
 use mvassoc_assoc::global_tracking::{GroundTracker, TrackerOptions};
 use mvassoc_assoc::ground::GroundModel;
@@ -145,6 +145,11 @@ pub struct AssociationMetrics {
     /// With detections: the same pooled over the cameras.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub detector_pooled: Option<Scores>,
+    /// With detections: the highest pooled end-to-end F1 any association could
+    /// reach with these detections (every person detected in both views of a
+    /// pair paired, nothing else; `PairResult::end_to_end_bound`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub end_to_end_bound: Option<f64>,
     /// How far the fused ground positions are from the annotated ones
     /// (`positionID`), when the annotations give positions.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -261,7 +266,7 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
         .map(|t| prepared.pairs.iter().map(|p| pairs_from_ids(&ids[t][pos[&p.a]], &ids[t][pos[&p.b]])).collect())
         .collect();
     let pairwise_pairs: Vec<Vec<Vec<(usize, usize)>>> = solved.into_iter().map(|s| s.1).collect();
-    let metrics = AssociationMetrics {
+    let mut metrics = AssociationMetrics {
         method,
         frames: frames.len(),
         pairs: prepared.pairs.iter().map(|p| CameraPair::new(p.a, p.b)).collect(),
@@ -278,9 +283,11 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
             }
             Scores::of(frames.len(), total)
         }),
+        end_to_end_bound: None,
         ground_error: GroundError::of(ground_errors),
         tracker: opts.tracker,
     };
+    metrics.end_to_end_bound = metrics.multiview.pooled_end_to_end.and_then(|e| end_to_end_bound(&metrics.multiview.pooled, &e));
     let mut a = Association { identities, ids, metrics };
     identity_metrics(prepared, cameras, &mut a);
     Ok(a)
@@ -469,6 +476,9 @@ pub fn metrics_markdown(m: &AssociationMetrics) -> String {
             100.0 * d.precision,
             100.0 * d.f1
         ));
+        if let Some(b) = m.end_to_end_bound {
+            s.push_str(&format!("The end-to-end F1 these detections allow (every person detected in both views of a pair paired, nothing else): {:.2} %.\n", 100.0 * b));
+        }
     }
     let det = |camera: usize| m.detector.as_ref().and_then(|d| d.iter().find(|x| x.camera == camera)).map_or(String::new(), |x| format!(" {:.2} |", 100.0 * x.scores.f1));
     let det_head = if m.detector.is_some() { (" detector F1 % |", "---|") } else { ("", "") };

@@ -437,9 +437,10 @@ impl PreparedPair {
         if self.is_robust(method, cfg) {
             r.refinement = Some(self.refinement.clone());
         }
-        if end_to_end.is_some() {
+        if let Some(e) = end_to_end {
             r.association = Some(r.scores);
-            r.end_to_end = end_to_end;
+            r.end_to_end = Some(e);
+            r.end_to_end_bound = mvassoc_assoc::eval::end_to_end_bound(&r.scores, &e);
         }
         r
     }
