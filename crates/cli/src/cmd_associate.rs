@@ -22,7 +22,9 @@ use std::path::{Path, PathBuf};
 /// one id from frame to frame. Writes to --out: identities.json, mot/C1.txt
 /// ... (MOTChallenge, the global ids), ground.csv (frame, id, X, Y), metrics.json
 /// and metrics.md (pooled F1 over all pairs, IPAA, cycle consistency, IDF1
-/// and ID switches, each pair solved alone beside), map.png and `mosaic_FRAME.png`.
+/// and ID switches, each pair solved alone beside; the fused positions'
+/// distance to the annotated ones; with --boxes, the detector's own F1, which
+/// bounds IDF1), map.png and `mosaic_FRAME.png`.
 #[derive(clap::Args, Debug)]
 pub struct AssociateArgs {
     #[command(flatten)]
