@@ -300,6 +300,46 @@ impl Camera {
 
     /// [`Self::back_project_to_plane`] for an ideal pixel.
     pub fn back_project_ideal_to_plane(&self, p: &Pixel, h: f64) -> Option<WorldPoint> {
+        self.ray_to_plane(p, h).map(|(point, _, _)| point)
+    }
+
+    /// [`Self::back_project_to_plane`] with its Jacobian `∂(X, Y) / ∂(u, v)`
+    /// at the pixel `p` as given: how a pixel error at `p` moves the plane
+    /// point (columns: per pixel of u, of v), so a pixel covariance `Σ_p`
+    /// becomes `J Σ_p Jᵀ` on the plane. Far from the camera the plane error is
+    /// long along the viewing direction and short across it. `None` where the
+    /// back-projection is.
+    ///
+    /// For an ideal pixel, with `d = Rᵀ K⁻¹ (u, v, 1)` and `λ = (h − C_z) / d_z`,
+    /// `∂w/∂u = λ (m_u − d m_u,z / d_z)` (`m_u` the first column of `Rᵀ K⁻¹`), in
+    /// closed form. Under lens distortion it is chained with the Jacobian of
+    /// the undistortion by central differences (±0.5 px): that inverse is
+    /// iterative and has no closed-form derivative, and its curvature over a
+    /// pixel is far below the pixel errors this Jacobian carries.
+    pub fn back_project_to_plane_with_jacobian(&self, p: &Pixel, h: f64) -> Option<(WorldPoint, Matrix2<f64>)> {
+        let m = self.r.transpose() * self.k.try_inverse().expect("K was checked non-singular at construction");
+        let (point, d, lambda) = self.ray_to_plane(&self.undistort_pixel(p), h)?;
+        let column = |k: usize| {
+            let mk = m.column(k);
+            let g = (mk - d * (mk.z / d.z)) * lambda;
+            (g.x, g.y)
+        };
+        let ((xu, yu), (xv, yv)) = (column(0), column(1));
+        let ideal_jacobian = Matrix2::new(xu, xv, yu, yv);
+        if !self.is_distorted() {
+            return Some((point, ideal_jacobian));
+        }
+        let e = 0.5;
+        let du = self.undistort_pixel(&Pixel::new(p.x + e, p.y)) - self.undistort_pixel(&Pixel::new(p.x - e, p.y));
+        let dv = self.undistort_pixel(&Pixel::new(p.x, p.y + e)) - self.undistort_pixel(&Pixel::new(p.x, p.y - e));
+        let undistortion = Matrix2::new(du.x, dv.x, du.y, dv.y) / (2.0 * e);
+        Some((point, ideal_jacobian * undistortion))
+    }
+
+    /// Where the viewing ray of an ideal pixel meets the plane Z = h: the
+    /// point, the ray direction `d` (not normalised) and `λ` with
+    /// `point = C + λ d`; `None` behind the camera or parallel to the plane.
+    fn ray_to_plane(&self, p: &Pixel, h: f64) -> Option<(WorldPoint, Vector3<f64>, f64)> {
         let c = self.centre();
         let d = self.ray_direction_ideal(p);
         if d.z.abs() < 1e-12 {
@@ -309,49 +349,7 @@ impl Camera {
         if lambda <= 0.0 {
             return None;
         }
-        Some(c + d * lambda)
-    }
-
-    /// The Jacobian `∂(X, Y) / ∂(u, v)` of [`Self::back_project_to_plane`] at
-    /// the pixel `p` as given: how a pixel error at `p` moves the plane point
-    /// (columns: per pixel of u, of v), so a pixel covariance `Σ_p` becomes
-    /// `J Σ_p Jᵀ` on the plane. Far from the camera the plane error is long
-    /// along the viewing direction and short across it. `None` where the
-    /// back-projection is.
-    ///
-    /// For an ideal pixel, with `d = Rᵀ K⁻¹ (u, v, 1)` and `λ = (h − C_z) / d_z`,
-    /// `∂w/∂u = λ (m_u − d m_u,z / d_z)` (`m_u` the first column of `Rᵀ K⁻¹`), in
-    /// closed form. Under lens distortion it is chained with the Jacobian of
-    /// the undistortion by central differences (±0.5 px): that inverse is
-    /// iterative and has no closed-form derivative, and its curvature over a
-    /// pixel is far below the pixel errors this Jacobian carries.
-    pub fn ground_jacobian(&self, p: &Pixel, h: f64) -> Option<Matrix2<f64>> {
-        let ideal = self.undistort_pixel(p);
-        let c = self.centre();
-        let m = self.r.transpose() * self.k.try_inverse().expect("K was checked non-singular at construction");
-        let d = m * Vector3::new(ideal.x, ideal.y, 1.0);
-        if d.z.abs() < 1e-12 {
-            return None;
-        }
-        let lambda = (h - c.z) / d.z;
-        if lambda <= 0.0 {
-            return None;
-        }
-        let column = |k: usize| {
-            let mk = m.column(k);
-            let g = (mk - d * (mk.z / d.z)) * lambda;
-            (g.x, g.y)
-        };
-        let ((xu, yu), (xv, yv)) = (column(0), column(1));
-        let ideal_jacobian = Matrix2::new(xu, xv, yu, yv);
-        if !self.is_distorted() {
-            return Some(ideal_jacobian);
-        }
-        let e = 0.5;
-        let du = self.undistort_pixel(&Pixel::new(p.x + e, p.y)) - self.undistort_pixel(&Pixel::new(p.x - e, p.y));
-        let dv = self.undistort_pixel(&Pixel::new(p.x, p.y + e)) - self.undistort_pixel(&Pixel::new(p.x, p.y - e));
-        let undistortion = Matrix2::new(du.x, dv.x, du.y, dv.y) / (2.0 * e);
-        Some(ideal_jacobian * undistortion)
+        Some((c + d * lambda, d, lambda))
     }
 
     /// The 3x3 matrix that maps plane coordinates (X, Y, 1) of the plane
@@ -407,13 +405,14 @@ mod tests {
     }
 
     #[test]
-    fn ground_jacobian_is_the_derivative_of_back_projection_with_and_without_distortion() {
+    fn back_projection_jacobian_is_its_derivative_with_and_without_distortion() {
         let plain = cam();
         let distorted = cam().with_distortion(Distortion::new([-0.26, 0.08, 0.0012, -0.0007, -0.01]).unwrap()).unwrap();
         for c in [&plain, &distorted] {
             for &(x, y, h) in &[(0.0, 0.0, 0.0), (300.0, 800.0, 0.0), (-200.0, 2000.0, 50.0)] {
                 let p = c.project(&WorldPoint::new(x, y, h)).unwrap();
-                let j = c.ground_jacobian(&p, h).unwrap();
+                let (w, j) = c.back_project_to_plane_with_jacobian(&p, h).unwrap();
+                assert_eq!(Some(w), c.back_project_to_plane(&p, h));
                 // Central differences of the back-projection itself, at a step
                 // small enough that its own error is below the tolerance.
                 let e = 1e-3;
@@ -426,11 +425,11 @@ mod tests {
         }
         // Far points: one pixel moves the ground point further along the view than across it.
         let p = plain.project(&WorldPoint::new(-200.0, 2000.0, 0.0)).unwrap();
-        let sv = plain.ground_jacobian(&p, 0.0).unwrap().singular_values();
+        let sv = plain.back_project_to_plane_with_jacobian(&p, 0.0).unwrap().1.singular_values();
         assert!(sv.max() > 2.0 * sv.min(), "{sv}");
         // Behind the camera there is no ground point and no Jacobian.
         let above_horizon = Pixel::new(950.0, -5000.0);
-        assert_eq!(plain.back_project_to_plane(&above_horizon, 0.0).is_none(), plain.ground_jacobian(&above_horizon, 0.0).is_none());
+        assert_eq!(plain.back_project_to_plane(&above_horizon, 0.0).is_none(), plain.back_project_to_plane_with_jacobian(&above_horizon, 0.0).is_none());
     }
 
     #[test]

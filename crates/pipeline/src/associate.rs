@@ -228,16 +228,16 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
         let lay = &layouts[t];
         let labels = &solved[t].0;
         let groups = labels.iter().copied().max().map_or(0, |m| m + 1);
-        let boxes: Vec<Vec<PixelBox>> = cameras.iter().map(|&c| ann.boxes_in(c).into_iter().map(|(_, b)| b).collect()).collect();
+        let in_view: Vec<Vec<(usize, PixelBox)>> = cameras.iter().map(|&c| ann.boxes_in(c)).collect();
+        let boxes: Vec<Vec<PixelBox>> = in_view.iter().map(|v| v.iter().map(|&(_, b)| b).collect()).collect();
         let mut members: Vec<Vec<(usize, usize)>> = vec![Vec::new(); groups];
         for (u, &l) in labels.iter().enumerate() {
             members[l].push(lay.nodes[u]);
         }
         let positions: Vec<Option<[f64; 2]>> =
             members.iter().map(|m| fused_ground(m.iter().map(|&(k, i)| (&ds.cameras[cameras[k].0], &boxes[k][i])), &model)).collect();
-        let person_of: Vec<Vec<usize>> = cameras.iter().map(|&c| ann.boxes_in(c).into_iter().map(|(p, _)| p).collect()).collect();
         for (m, x) in members.iter().zip(&positions) {
-            let mut persons = m.iter().map(|&(k, i)| &ann.persons[person_of[k][i]]);
+            let mut persons = m.iter().map(|&(k, i)| &ann.persons[in_view[k][i].0]);
             let Some(first) = persons.next() else { continue };
             if persons.all(|p| p.person_id == first.person_id) {
                 if let (Some(x), Some(truth)) = (x, ds.description.position_to_world(first.position_id)) {
@@ -347,7 +347,7 @@ fn fused_ground<'a>(views: impl IntoIterator<Item = (&'a Camera, &'a PixelBox)>,
     let mut weighted = Vector2::zeros();
     for (cam, b) in views {
         let foot = b.bottom_centre();
-        let (Some(w), Some(j)) = (cam.back_project_to_plane(&foot, 0.0), cam.ground_jacobian(&foot, 0.0)) else { continue };
+        let Some((w, j)) = cam.back_project_to_plane_with_jacobian(&foot, 0.0) else { continue };
         let f = 0.5 * (cam.k[(0, 0)] + cam.k[(1, 1)]);
         let h = (b.ymax - b.ymin).max(1.0);
         let px2 = (f * model.angle_deg.to_radians()).powi(2) + (model.relative * h).powi(2);
