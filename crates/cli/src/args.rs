@@ -286,16 +286,17 @@ impl RunArgs {
         };
         let ground = self.ground.settings()?;
         anyhow::ensure!(self.min_conf.is_finite(), "--min-conf {} is not a number", self.min_conf);
-        let detections = match &self.boxes {
+        let (detections, sources) = match &self.boxes {
             Some(dir) => {
                 let d = mvassoc_datasets::Detections::read_dir(dir, ds.num_cameras(), self.min_conf)?;
                 let unknown = d.frames_not_in(&ds.frames);
                 if unknown > 0 {
                     eprintln!("note: {}: {unknown} frames with detections have no annotation and are ignored", dir.display());
                 }
-                Some(d)
+                let sources = d.read_simulated_sources(dir, self.min_conf)?;
+                (Some(d), sources)
             }
-            None => None,
+            None => (None, None),
         };
         let loaded = if needs_matches && matcher.is_none() { Some(self.matcher.load()?) } else { None };
         let matcher = if needs_matches { matcher.or(loaded.as_deref()) } else { None };
@@ -311,6 +312,7 @@ impl RunArgs {
             matching: MatchingOptions { size: self.size, cache },
             ground,
             detections: detections.as_ref(),
+            detection_sources: sources.as_ref(),
         };
         let bar = crate::progress::bar(0, "matching");
         let prepared = prepare(&spec, &bar)?;

@@ -24,7 +24,9 @@ use std::path::{Path, PathBuf};
 /// and metrics.md (pooled F1 over all pairs, IPAA, cycle consistency, IDF1
 /// and ID switches, each pair solved alone beside; the fused positions'
 /// distance to the annotated ones; with --boxes, the detector's own F1, which
-/// bounds IDF1), map.png and `mosaic_FRAME.png`.
+/// bounds IDF1, and, when the folder has the `sources/` that `synth
+/// --detections` writes, the scores of a correct association of those boxes),
+/// map.png and `mosaic_FRAME.png`.
 #[derive(clap::Args, Debug)]
 pub struct AssociateArgs {
     #[command(flatten)]

@@ -117,3 +117,69 @@ fn bad_detection_files_are_one_line_errors() {
     assert!(!ok && err.contains("C7.txt") && err.contains("missing"), "{err}");
     assert!(!out.join("results.json").exists(), "nothing written on bad input");
 }
+
+/// Detections equal to the annotation boxes, with `sources/` giving each
+/// box's personID: a correct association scores exactly 1; swapping the
+/// sources of two people in one view of one frame costs exactly the pairs
+/// those two boxes make with the other views.
+#[test]
+fn associate_scores_a_correct_association_from_simulated_sources() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = Dataset::open(&fixture(), None).unwrap();
+    let boxes = tmp.path().join("boxes");
+    std::fs::create_dir_all(boxes.join("sources")).unwrap();
+    let first = ds.frames[0];
+    let ann0 = ds.annotations(first).unwrap();
+    // Two people of camera 1 in the first frame, whose sources are swapped.
+    let in_c1 = ann0.boxes_in(CameraIndex(0));
+    let (pa, pb) = (ann0.persons[in_c1[0].0].person_id, ann0.persons[in_c1[1].0].person_id);
+    let write = |swap: bool| {
+        for c in 0..ds.num_cameras() {
+            let (mut text, mut src) = (String::new(), String::new());
+            for &f in &ds.frames {
+                let ann = ds.annotations(f).unwrap();
+                for (p, b) in ann.boxes_in(CameraIndex(c)) {
+                    let line = |id: i64| format!("{},{id},{},{},{},{},0.9,-1,-1,-1\n", f.0, b.xmin, b.ymin, b.xmax - b.xmin, b.ymax - b.ymin);
+                    text.push_str(&line(-1));
+                    let mut id = ann.persons[p].person_id;
+                    if swap && c == 0 && f == first {
+                        id = if id == pa { pb } else if id == pb { pa } else { id };
+                    }
+                    src.push_str(&line(id));
+                }
+            }
+            std::fs::write(boxes.join(format!("C{}.txt", c + 1)), text).unwrap();
+            std::fs::write(boxes.join(format!("sources/C{}.txt", c + 1)), src).unwrap();
+        }
+    };
+    let run = |name: &str| -> (serde_json::Value, String) {
+        let out = tmp.path().join(name);
+        let (ok, _, err) = mvassoc(&[
+            "associate", "--dataset", fixture().to_str().unwrap(), "--method", "geometric", "--boxes", boxes.to_str().unwrap(), "--mosaic",
+            "none", "--out", out.to_str().unwrap(),
+        ]);
+        assert!(ok, "{err}");
+        let md = std::fs::read_to_string(out.join("metrics.md")).unwrap();
+        (serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap(), md)
+    };
+    write(false);
+    let (m, md) = run("right");
+    assert!(md.contains("A correct association"), "{md}");
+    let right = &m["correct_association"]["pooled"];
+    assert_eq!((right["precision"].as_f64(), right["recall"].as_f64()), (Some(1.0), Some(1.0)), "{m}");
+    write(true);
+    let (m, _) = run("swapped");
+    let c = &m["correct_association"]["pooled"];
+    // Each of the two boxes pairs with its swapped person's boxes in the views
+    // camera 1 overlaps (FPs) and loses its own (FNs).
+    let pairs: Vec<usize> = m["pairs"].as_array().unwrap().iter().filter(|p| p[0] == 1).map(|p| p[1].as_u64().unwrap() as usize).collect();
+    let seen = |id: i64| pairs.iter().filter(|&&c| ann0.persons.iter().any(|p| p.person_id == id && p.boxes[c - 1].is_some())).count() as u64;
+    let k = seen(pa) + seen(pb);
+    assert!(k > 0);
+    let n = |v: &serde_json::Value, f: &str| v[f].as_u64().unwrap();
+    assert_eq!((n(c, "tp"), n(c, "fp"), n(c, "fn")), (n(right, "tp") - k, k, k), "{c} against {right}");
+    // A folder without sources/ reports no correct association.
+    std::fs::remove_dir_all(boxes.join("sources")).unwrap();
+    let (m, md) = run("plain");
+    assert!(m.get("correct_association").is_none() && !md.contains("A correct association"));
+}

@@ -121,6 +121,41 @@ impl Detections {
     }
 }
 
+/// The folder inside a detections folder, written by `mvassoc synth`, whose
+/// `C1.txt …` repeat the detections line for line with the id column set to
+/// the personID of the simulated person each box was drawn round (-1 for a
+/// false alarm): the answer a correct association pairs, which §5.2's
+/// scoring may count differently (a visible-part box that misses its
+/// person's annotated box by IoU is background there).
+pub const SIMULATED_SOURCES_DIR: &str = "sources";
+
+impl Detections {
+    /// `dir/sources` when it exists ([`SIMULATED_SOURCES_DIR`]), read with the
+    /// same `min_conf` and checked to hold exactly these detections' boxes,
+    /// frame by frame and in order.
+    pub fn read_simulated_sources(&self, dir: &Path, min_conf: f64) -> Result<Option<Detections>, DatasetError> {
+        let sdir = dir.join(SIMULATED_SOURCES_DIR);
+        if !sdir.is_dir() {
+            return Ok(None);
+        }
+        let sources = Self::read_mot_dir(&sdir, self.per_camera.len(), min_conf)?;
+        for (c, (dets, srcs)) in self.per_camera.iter().zip(&sources.per_camera).enumerate() {
+            let file = sdir.join(format!("C{}.txt", c + 1));
+            let frames = dets.keys().chain(srcs.keys()).copied().collect::<std::collections::BTreeSet<u32>>();
+            for f in frames {
+                let (d, s) = (dets.get(&f).map_or(&[][..], Vec::as_slice), srcs.get(&f).map_or(&[][..], Vec::as_slice));
+                if d.len() != s.len() {
+                    return Err(DatasetError::new(&file, format!("frame {f}: {} boxes where {} has {}", s.len(), dir.join(format!("C{}.txt", c + 1)).display(), d.len())));
+                }
+                if let Some(k) = d.iter().zip(s).position(|(d, s)| d.bbox != s.bbox) {
+                    return Err(DatasetError::new(&file, format!("frame {f}: box {} is not the detection's box of the same line", k + 1)));
+                }
+            }
+        }
+        Ok(Some(sources))
+    }
+}
+
 /// Largest coordinate or size a box may have, pixels.
 pub const MAX_PIXEL: f64 = 1e7;
 
@@ -254,5 +289,28 @@ mod tests {
         assert!(d.in_frame(CameraIndex(1), FrameId(5)).is_empty());
         let empty = tempfile::tempdir().unwrap();
         assert!(Detections::read_dir(empty.path(), 2, 0.0).unwrap_err().to_string().contains("not a --boxes folder"));
+    }
+
+    #[test]
+    fn simulated_sources_must_repeat_the_detections_line_for_line() {
+        let t = tempfile::tempdir().unwrap();
+        write(t.path(), "C1.txt", "0,-1,10,20,30,60,0.9\n0,-1,50,20,30,60,0.3\n1,-1,10,20,30,60,0.9\n");
+        write(t.path(), "C2.txt", "");
+        let d = Detections::read_dir(t.path(), 2, 0.5).unwrap();
+        assert_eq!(d.read_simulated_sources(t.path(), 0.5).unwrap(), None, "no sources/ folder");
+        let src = t.path().join(SIMULATED_SOURCES_DIR);
+        std::fs::create_dir(&src).unwrap();
+        write(&src, "C1.txt", "0,7,10,20,30,60,0.9\n0,-1,50,20,30,60,0.3\n1,4,10,20,30,60,0.9\n");
+        write(&src, "C2.txt", "");
+        let s = d.read_simulated_sources(t.path(), 0.5).unwrap().unwrap();
+        let ids = |f| s.in_frame(CameraIndex(0), FrameId(f)).iter().map(|d| d.track_id).collect::<Vec<_>>();
+        assert_eq!((ids(0), ids(1)), (vec![7], vec![4]), "filtered by the same confidence");
+        write(&src, "C1.txt", "0,7,10,20,30,60,0.9\n1,4,11,20,30,60,0.9\n");
+        let e = d.read_simulated_sources(t.path(), 0.5).unwrap_err().to_string();
+        assert!(e.contains("sources") && e.contains("C1.txt") && e.contains("frame 1: box 1 is not"), "{e}");
+        write(&src, "C1.txt", "0,7,10,20,30,60,0.9\n");
+        let e = d.read_simulated_sources(t.path(), 0.5).unwrap_err().to_string();
+        assert!(e.contains("frame 1: 0 boxes where") && e.contains("has 1"), "{e}");
+        assert_eq!(e.lines().count(), 1);
     }
 }

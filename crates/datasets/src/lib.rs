@@ -26,5 +26,5 @@ pub use calibration::{
 pub use cameras_json::{read_cameras_json, write_cameras_json, GroundGrid, RigCalibration};
 pub use dataset::{intrinsic_dir, load_cameras, load_cameras_from, load_rgb, CameraIndex, Dataset, FrameId};
 pub use description::{DatasetDescription, DatasetKind};
-pub use detections::{parse_mot, Detection, Detections};
+pub use detections::{parse_mot, Detection, Detections, SIMULATED_SOURCES_DIR};
 pub use error::DatasetError;

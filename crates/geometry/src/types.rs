@@ -126,11 +126,15 @@ impl PixelBox {
     pub fn area(&self) -> f64 {
         (self.xmax - self.xmin).max(0.0) * (self.ymax - self.ymin).max(0.0)
     }
-    /// Intersection over union with another box (0 when both are empty).
-    pub fn iou(&self, o: &PixelBox) -> f64 {
+    /// The area both boxes cover.
+    pub fn intersection_area(&self, o: &PixelBox) -> f64 {
         let w = (self.xmax.min(o.xmax) - self.xmin.max(o.xmin)).max(0.0);
         let h = (self.ymax.min(o.ymax) - self.ymin.max(o.ymin)).max(0.0);
-        let inter = w * h;
+        w * h
+    }
+    /// Intersection over union with another box (0 when both are empty).
+    pub fn iou(&self, o: &PixelBox) -> f64 {
+        let inter = self.intersection_area(o);
         let union = self.area() + o.area() - inter;
         if union > 0.0 {
             inter / union

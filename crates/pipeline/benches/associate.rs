@@ -37,6 +37,7 @@ fn spec<'a>(ds: &'a Dataset, pairs: Vec<(CameraIndex, CameraIndex)>) -> RunSpec<
         matching: MatchingOptions { size, cache: None },
         ground: GroundSettings::default(),
         detections: None,
+        detection_sources: None,
     }
 }
 

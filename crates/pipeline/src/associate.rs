@@ -150,12 +150,30 @@ pub struct AssociationMetrics {
     /// pair paired, nothing else; `PairResult::end_to_end_bound`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub end_to_end_bound: Option<f64>,
+    /// With simulated detections that give their sources (`sources/`): the
+    /// scores of a correct association, which pairs exactly the boxes drawn
+    /// round one simulated person, under the same §5.2 scoring.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub correct_association: Option<CorrectAssociation>,
     /// How far the fused ground positions are from the annotated ones
     /// (`positionID`), when the annotations give positions.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ground_error: Option<GroundError>,
     /// The tracker's settings.
     pub tracker: TrackerOptions,
+}
+
+/// What a correct association of simulated detections scores: every pair of
+/// boxes drawn round the same simulated person paired, nothing else. Under
+/// §5.2 a box that misses its person's annotated box (IoU < 0.5) is
+/// background, so such a pair is an FP although it is right; the association
+/// F1 a method can reach while pairing what is true is this one.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct CorrectAssociation {
+    /// Association-only, pooled over pairs and frames.
+    pub pooled: Scores,
+    /// End-to-end, pooled.
+    pub pooled_end_to_end: Option<Scores>,
 }
 
 /// The distance between each group's fused ground position and its person's
@@ -284,6 +302,12 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
             Scores::of(frames.len(), total)
         }),
         end_to_end_bound: None,
+        correct_association: prepared.sources.as_ref().map(|src| {
+            let answers: Vec<Vec<Vec<(usize, usize)>>> =
+                (0..frames.len()).map(|t| prepared.pairs.iter().map(|p| same_source(&src[t][p.a.0], &src[t][p.b.0])).collect()).collect();
+            let m = method_metrics(&prepared.pairs, &answers);
+            CorrectAssociation { pooled: m.pooled, pooled_end_to_end: m.pooled_end_to_end }
+        }),
         ground_error: GroundError::of(ground_errors),
         tracker: opts.tracker,
     };
@@ -360,6 +384,13 @@ fn fused_ground<'a>(views: impl IntoIterator<Item = (&'a Camera, &'a PixelBox)>,
     }
     let x = information.try_inverse()? * weighted;
     (x.x.is_finite() && x.y.is_finite()).then_some([x.x, x.y])
+}
+
+/// The box pairs of two views drawn round the same simulated person
+/// (negative sources are false alarms, never paired).
+fn same_source(a: &[i64], b: &[i64]) -> Vec<(usize, usize)> {
+    let in_b: HashMap<i64, usize> = b.iter().enumerate().filter(|(_, &s)| s >= 0).map(|(j, &s)| (s, j)).collect();
+    a.iter().enumerate().filter_map(|(i, s)| in_b.get(s).map(|&j| (i, j))).collect()
 }
 
 /// Pooled, per-pair, IPAA and cycle metrics of per-frame, per-pair answers.
@@ -478,6 +509,15 @@ pub fn metrics_markdown(m: &AssociationMetrics) -> String {
         ));
         if let Some(b) = m.end_to_end_bound {
             s.push_str(&format!("The end-to-end F1 these detections allow (every person detected in both views of a pair paired, nothing else): {:.2} %.\n", 100.0 * b));
+        }
+        if let Some(c) = &m.correct_association {
+            s.push_str(&format!(
+                "A correct association (every two boxes drawn round one simulated person paired, from `sources/`) scores pooled P {:.2} %, R {:.2} %, F1 {:.2} %{} under the same scoring: a box that misses its person's annotated box by IoU counts as background.\n",
+                100.0 * c.pooled.precision,
+                100.0 * c.pooled.recall,
+                100.0 * c.pooled.f1,
+                c.pooled_end_to_end.map_or(String::new(), |e| format!(" (end-to-end F1 {:.2} %)", 100.0 * e.f1))
+            ));
         }
     }
     let det = |camera: usize| m.detector.as_ref().and_then(|d| d.iter().find(|x| x.camera == camera)).map_or(String::new(), |x| format!(" {:.2} |", 100.0 * x.scores.f1));

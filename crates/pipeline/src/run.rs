@@ -29,6 +29,10 @@ pub struct RunSpec<'a> {
     /// Detector boxes to associate instead of the annotations' boxes (which
     /// then only score them, docs/METHOD.md §5.2).
     pub detections: Option<&'a Detections>,
+    /// With simulated detections: the same boxes with the simulated person's
+    /// id (`Detections::read_simulated_sources`), to score what a correct
+    /// association of them gets.
+    pub detection_sources: Option<&'a Detections>,
 }
 
 /// Everything the evaluation of any configuration needs.
@@ -46,6 +50,10 @@ pub struct Prepared {
     /// With detections: per frame and camera (0-based), each box's confidence,
     /// in the order of that camera's boxes in `annotations`.
     pub confidences: Option<Vec<Vec<Vec<f64>>>>,
+    /// With simulated detections that give their sources: per frame and
+    /// camera, each box's simulated personID (-1: a false alarm), in the same
+    /// order.
+    pub sources: Option<Vec<Vec<Vec<i64>>>>,
     pub stats: MatchStats,
 }
 
@@ -75,6 +83,12 @@ pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
         truth
             .iter()
             .map(|gt| (0..n).map(|c| dets.in_frame(CameraIndex(c), gt.frame).iter().map(|d| d.confidence).collect()).collect())
+            .collect()
+    });
+    let sources = spec.detections.and(spec.detection_sources).map(|src| {
+        truth
+            .iter()
+            .map(|gt| (0..n).map(|c| src.in_frame(CameraIndex(c), gt.frame).iter().map(|d| d.track_id).collect()).collect())
             .collect()
     });
     let (annotations, ground_truth, detector) = match spec.detections {
@@ -118,7 +132,7 @@ pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
             Ok(p)
         })
         .collect::<Result<Vec<_>>>()?;
-    Ok(Prepared { geometries, pairs, annotations, ground_truth, detector, confidences, stats })
+    Ok(Prepared { geometries, pairs, annotations, ground_truth, detector, confidences, sources, stats })
 }
 
 /// At most this many boxes in one view of one frame (of the views a run

@@ -53,6 +53,9 @@ pub struct SynthArgs {
     /// MOT17, WILDTRACK), edges jittered by 3 % x (1 + 2 x hidden fraction).
     /// The scoring (IoU >= 0.5 against the full-body annotations) counts a
     /// visible-part box of a half-hidden person as background; compare both.
+    /// Each folder also gets `sources/C1.txt …`: the same lines with the
+    /// simulated person's personID as the id (-1 for a false alarm), from
+    /// which `associate --boxes` scores what a correct association gets.
     #[arg(long)]
     pub detections: bool,
     /// No progress bar.

@@ -4,6 +4,7 @@ use crate::calib::{wildtrack_calibration, wildtrack_cameras, NATIVE_SIZE, NUM_CA
 use crate::render::{actors_at, render_view, Actor, Photometry, ViewRender};
 use crate::scene::{build_scene, Scene, FRAME_ID_STEP};
 use mvassoc_datasets::io::{create_dir_all, write_atomic};
+use mvassoc_datasets::SIMULATED_SOURCES_DIR as SOURCES_DIR;
 use mvassoc_datasets::{write_annotations, write_extrinsics, write_intrinsics, DatasetDescription, DatasetKind, Person};
 use mvassoc_geometry::{perturb_rig, rotation_to_rvec, CalibrationError, Camera, ImageSize, PixelBox};
 use nalgebra::Vector3;
@@ -44,7 +45,8 @@ pub struct SynthConfig {
 }
 
 /// The folders of the simulated detections, one per [`crate::detector::BoxExtent`]:
-/// `(folder, extent)`.
+/// `(folder, extent)`. Each holds `C1.txt …` and `sources/C1.txt …`
+/// ([`mvassoc_datasets::SIMULATED_SOURCES_DIR`]).
 pub const DETECTION_DIRS: [(&str, crate::detector::BoxExtent); 2] =
     [("detections", crate::detector::BoxExtent::Visible), ("detections_full_body", crate::detector::BoxExtent::FullBody)];
 
@@ -340,13 +342,15 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
     }
     let scene = cfg.scene();
     let models = DETECTION_DIRS.map(|(_, extent)| crate::detector::DetectorModel { extent, ..Default::default() });
-    let mut mot: [Vec<String>; 2] = [vec![String::new(); NUM_CAMERAS], vec![String::new(); NUM_CAMERAS]];
+    // Per detection folder and camera: the MOTChallenge lines, and the same
+    // lines with the simulated person's id (`sources/`).
+    let mut mot: [Vec<[String; 2]>; 2] = [vec![Default::default(); NUM_CAMERAS], vec![Default::default(); NUM_CAMERAS]];
     progress(0, cfg.frames);
     for k in 0..cfg.frames {
         let fr = render_frame(cfg, &scene, &cameras, k, cfg.detections);
         if cfg.detections {
             let people = scene.looks.len();
-            let found: Vec<(usize, [String; 2])> = fr
+            let found: Vec<(usize, [[String; 2]; 2])> = fr
                 .views
                 .par_iter()
                 .map(|(c, v)| {
@@ -360,14 +364,16 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
                     let bodies: Vec<Option<PixelBox>> = fr.persons.iter().map(|p| p.boxes[*c]).collect();
                     let lines = models.map(|model| {
                         let dets = crate::detector::detect(v, &bodies, cfg.size.width, cfg.size.height, people, &heights, &model, seed);
-                        crate::detector::mot_lines(fr.frame_id, &dets)
+                        [crate::detector::mot_lines(fr.frame_id, &dets), crate::detector::source_lines(fr.frame_id, &dets)]
                     });
                     (*c, lines)
                 })
                 .collect();
-            for (c, [visible, full]) in found {
-                mot[0][c].push_str(&visible);
-                mot[1][c].push_str(&full);
+            for (c, lines) in found {
+                for (files, [boxes, sources]) in mot.iter_mut().zip(lines) {
+                    files[c][0].push_str(&boxes);
+                    files[c][1].push_str(&sources);
+                }
             }
         }
         fr.views.par_iter().try_for_each(|(c, v)| -> Result<(), SynthError> {
@@ -383,9 +389,10 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
         // Written at the end, each file whole: an interrupted run leaves none.
         for ((dir, _), files) in DETECTION_DIRS.iter().zip(&mot) {
             let dir = cfg.out.join(dir);
-            create_dir_all(&dir)?;
-            for (c, lines) in files.iter().enumerate() {
-                write_atomic(&dir.join(format!("C{}.txt", c + 1)), lines.as_bytes())?;
+            create_dir_all(&dir.join(SOURCES_DIR))?;
+            for (c, [boxes, sources]) in files.iter().enumerate() {
+                write_atomic(&dir.join(format!("C{}.txt", c + 1)), boxes.as_bytes())?;
+                write_atomic(&dir.join(SOURCES_DIR).join(format!("C{}.txt", c + 1)), sources.as_bytes())?;
             }
         }
     }

@@ -82,6 +82,10 @@ pub struct SimDetection {
     pub bbox: PixelBox,
     /// Confidence in (0, 1].
     pub confidence: f64,
+    /// The person (index into the scene's people, which is also its
+    /// personID) whose pixels the box was drawn round; `None` for a false
+    /// alarm. Never in the detector's output: only in the sources file.
+    pub person: Option<usize>,
 }
 
 /// A standard normal draw (Box-Muller; `rand` alone has no normal
@@ -171,7 +175,7 @@ pub fn detect(
             continue;
         }
         let confidence = (0.35 + 0.55 * visible.min(1.0) * (bh / 150.0).min(1.0) + 0.08 * n[4]).clamp(0.05, 1.0);
-        out.push(SimDetection { bbox: b, confidence });
+        out.push(SimDetection { bbox: b, confidence, person: Some(i) });
     }
     for _ in 0..poisson(&mut rng, model.false_alarms) {
         // A background pixel that is not sky, where a person could stand.
@@ -184,7 +188,7 @@ pub fn detect(
             let Some(ph) = heights(x as f64, y as f64).filter(|ph| *ph >= model.min_height_px) else { continue };
             let b = clip(PixelBox { xmin: x as f64 - 0.2 * ph, xmax: x as f64 + 0.2 * ph, ymin: y as f64 - ph, ymax: y as f64 });
             if b.xmax - b.xmin >= 2.0 && b.ymax - b.ymin >= 2.0 {
-                out.push(SimDetection { bbox: b, confidence: rng.random_range(0.2..0.7) });
+                out.push(SimDetection { bbox: b, confidence: rng.random_range(0.2..0.7), person: None });
             }
             break;
         }
@@ -194,12 +198,24 @@ pub fn detect(
 
 /// MOTChallenge lines (`frame,-1,x,y,w,h,conf,-1,-1,-1`) of one frame's detections.
 pub fn mot_lines(frame: u32, dets: &[SimDetection]) -> String {
+    lines(frame, dets, |_| -1)
+}
+
+/// The same lines with the simulated person's personID in the id column (-1
+/// for a false alarm): what a correct association of these detections pairs
+/// (`sources/` beside the detections; `mvassoc associate` scores it).
+pub fn source_lines(frame: u32, dets: &[SimDetection]) -> String {
+    lines(frame, dets, |d| d.person.map_or(-1, |p| p as i64))
+}
+
+fn lines(frame: u32, dets: &[SimDetection], id: impl Fn(&SimDetection) -> i64) -> String {
     let mut s = String::new();
     for d in dets {
         let b = d.bbox;
         let _ = writeln!(
             s,
-            "{frame},-1,{:.2},{:.2},{:.2},{:.2},{:.3},-1,-1,-1",
+            "{frame},{},{:.2},{:.2},{:.2},{:.2},{:.3},-1,-1,-1",
+            id(d),
             b.xmin,
             b.ymin,
             b.xmax - b.xmin,

@@ -409,4 +409,39 @@ fn full_body_detections_box_the_whole_person_and_differ_only_in_the_boxes_of_peo
     assert!(all_v > 30 && all_f > 30, "{all_v} and {all_f} detections");
     let (sv, sf) = (on_v as f64 / all_v as f64, on_f as f64 / all_f as f64);
     assert!(sf >= 0.9 && sf > sv + 0.05, "share on an annotation: visible {sv:.3} ({on_v}/{all_v}), full-body {sf:.3} ({on_f}/{all_f})");
+    // `sources/` names the person each box was drawn round: a full-body box
+    // overlaps that person's annotated box by IoU >= 0.5, a visible-part box
+    // lies (but for its jitter) inside it; each person once per view; false
+    // alarms -1.
+    let ds = Dataset::open(t.path(), None).unwrap();
+    for dir in ["detections", "detections_full_body"] {
+        let dets = mvassoc_datasets::Detections::read_dir(&t.path().join(dir), 7, 0.0).unwrap();
+        let src = dets.read_simulated_sources(&t.path().join(dir), 0.0).unwrap().expect("sources/ written");
+        let (mut fits, mut people, mut alarms) = (0, 0, 0);
+        for &c in &cams {
+            for &f in &ds.frames {
+                let ann = ds.annotations(f).unwrap();
+                let mut seen = std::collections::HashSet::new();
+                for d in src.in_frame(CameraIndex(c), f) {
+                    if d.track_id < 0 {
+                        alarms += 1;
+                        continue;
+                    }
+                    assert!(seen.insert(d.track_id), "{dir}: person {} twice in C{} frame {}", d.track_id, c + 1, f.0);
+                    people += 1;
+                    let body = ann.persons.iter().find(|p| p.person_id == d.track_id).and_then(|p| p.boxes[c]);
+                    let fit = body.is_some_and(|b| {
+                        if dir == "detections" {
+                            d.bbox.intersection_area(&b) >= 0.8 * d.bbox.area()
+                        } else {
+                            d.bbox.iou(&b) >= 0.5
+                        }
+                    });
+                    fits += usize::from(fit);
+                }
+            }
+        }
+        assert!(people > 30 && fits as f64 >= 0.9 * people as f64, "{dir}: {fits} of {people} boxes fit their source person");
+        assert!(alarms as f64 <= 0.2 * people as f64, "{dir}: {alarms} false alarms");
+    }
 }
