@@ -21,8 +21,14 @@ use std::collections::{HashMap, HashSet};
 /// `i` of a and `j` of b pair when they carry the same id (ids are unique
 /// within a view).
 pub fn pairs_from_ids(ids_a: &[u64], ids_b: &[u64]) -> Vec<(usize, usize)> {
-    let in_b: HashMap<u64, usize> = ids_b.iter().enumerate().map(|(j, &id)| (id, j)).collect();
-    ids_a.iter().enumerate().filter_map(|(i, id)| in_b.get(id).map(|&j| (i, j))).collect()
+    pairs_of_equal_ids(ids_a, ids_b, |_| true)
+}
+
+/// [`pairs_from_ids`] over the ids that `pairs` accepts (the others, e.g.
+/// the -1 of a false alarm, pair with nothing).
+pub fn pairs_of_equal_ids<T: Copy + Eq + std::hash::Hash>(ids_a: &[T], ids_b: &[T], pairs: impl Fn(T) -> bool) -> Vec<(usize, usize)> {
+    let in_b: HashMap<T, usize> = ids_b.iter().enumerate().filter(|&(_, &id)| pairs(id)).map(|(j, &id)| (id, j)).collect();
+    ids_a.iter().enumerate().filter(|&(_, &id)| pairs(id)).filter_map(|(i, id)| in_b.get(id).map(|&j| (i, j))).collect()
 }
 
 /// One (frame, camera pair) sample's IPAA score: `truth_a`, `truth_b` the

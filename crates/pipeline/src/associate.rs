@@ -14,7 +14,7 @@ use crate::run::Prepared;
 use anyhow::Result;
 use mvassoc_assoc::detection::DetectionScores;
 use mvassoc_assoc::eval::{end_to_end_bound, CameraPair, Counts, Scores};
-use mvassoc_assoc::global_eval::{identity_scores, ipaa_sample, pair_counts, pairs_from_ids, IdentityScores, Ipaa, TrackFrame};
+use mvassoc_assoc::global_eval::{identity_scores, ipaa_sample, pair_counts, pairs_from_ids, pairs_of_equal_ids, IdentityScores, Ipaa, TrackFrame};
 use mvassoc_assoc::global_tracking::{GroundTracker, TrackerOptions};
 use mvassoc_assoc::ground::GroundModel;
 use mvassoc_assoc::multiview::{cluster, cycle_inconsistent, Graph};
@@ -304,7 +304,7 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
         end_to_end_bound: None,
         correct_association: prepared.sources.as_ref().map(|src| {
             let answers: Vec<Vec<Vec<(usize, usize)>>> =
-                (0..frames.len()).map(|t| prepared.pairs.iter().map(|p| same_source(&src[t][p.a.0], &src[t][p.b.0])).collect()).collect();
+                (0..frames.len()).map(|t| prepared.pairs.iter().map(|p| pairs_of_equal_ids(&src[t][p.a.0], &src[t][p.b.0], |s| s >= 0)).collect()).collect();
             let m = method_metrics(&prepared.pairs, &answers);
             CorrectAssociation { pooled: m.pooled, pooled_end_to_end: m.pooled_end_to_end }
         }),
@@ -384,13 +384,6 @@ fn fused_ground<'a>(views: impl IntoIterator<Item = (&'a Camera, &'a PixelBox)>,
     }
     let x = information.try_inverse()? * weighted;
     (x.x.is_finite() && x.y.is_finite()).then_some([x.x, x.y])
-}
-
-/// The box pairs of two views drawn round the same simulated person
-/// (negative sources are false alarms, never paired).
-fn same_source(a: &[i64], b: &[i64]) -> Vec<(usize, usize)> {
-    let in_b: HashMap<i64, usize> = b.iter().enumerate().filter(|(_, &s)| s >= 0).map(|(j, &s)| (s, j)).collect();
-    a.iter().enumerate().filter_map(|(i, s)| in_b.get(s).map(|&j| (i, j))).collect()
 }
 
 /// Pooled, per-pair, IPAA and cycle metrics of per-frame, per-pair answers.

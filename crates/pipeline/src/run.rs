@@ -9,7 +9,7 @@ use anyhow::{bail, Result};
 use indicatif::ProgressBar;
 use mvassoc_assoc::detection::{label_frame, persons_in_both};
 use mvassoc_assoc::eval::Counts;
-use mvassoc_datasets::{CameraIndex, Dataset, Detections, FrameAnnotations, FrameId};
+use mvassoc_datasets::{CameraIndex, Dataset, Detection, Detections, FrameAnnotations, FrameId};
 use mvassoc_geometry::{ImageSize, PixelBox};
 use mvassoc_correspondence::Matcher;
 use rayon::prelude::*;
@@ -79,18 +79,12 @@ pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
             truth.iter().map(|gt| (0..n).map(|c| dets.in_frame(CameraIndex(c), gt.frame).len()).collect()).collect();
         check_boxes_per_view(&spec.pairs, &counts, |t| format!("--boxes: the detections of frame {}", truth[t].frame))?;
     }
-    let confidences = spec.detections.map(|dets| {
-        truth
-            .iter()
-            .map(|gt| (0..n).map(|c| dets.in_frame(CameraIndex(c), gt.frame).iter().map(|d| d.confidence).collect()).collect())
-            .collect()
-    });
-    let sources = spec.detections.and(spec.detection_sources).map(|src| {
-        truth
-            .iter()
-            .map(|gt| (0..n).map(|c| src.in_frame(CameraIndex(c), gt.frame).iter().map(|d| d.track_id).collect()).collect())
-            .collect()
-    });
+    // Per frame and camera, one value of each detection, in the boxes' order.
+    fn per_box<T>(truth: &[FrameAnnotations], n: usize, dets: &Detections, value: fn(&Detection) -> T) -> Vec<Vec<Vec<T>>> {
+        truth.iter().map(|gt| (0..n).map(|c| dets.in_frame(CameraIndex(c), gt.frame).iter().map(value).collect()).collect()).collect()
+    }
+    let confidences = spec.detections.map(|dets| per_box(&truth, n, dets, |d| d.confidence));
+    let sources = spec.detections.and(spec.detection_sources).map(|src| per_box(&truth, n, src, |d| d.track_id));
     let (annotations, ground_truth, detector) = match spec.detections {
         None => (truth, None, None),
         Some(dets) => {
