@@ -26,6 +26,8 @@
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashMap};
 
+use crate::AffinityMatrix;
+
 /// One frame's association graph: nodes are boxes (each of one camera),
 /// weighted edges join boxes of cameras that overlap.
 #[derive(Clone, Debug, Default)]
@@ -91,6 +93,39 @@ impl Graph {
         }
         total
     }
+}
+
+/// One camera pair's scores for the clustering, made to respect the pair's
+/// own one-to-one answer (docs/METHOD.md §9.1, "each pair's exclusivity"): a
+/// box pair (i, j) whose boxes that answer gives to other partners (i to
+/// some j' ≠ j, or j to some i' ≠ i) scores at most 0. Box pairs of the
+/// answer, and those of boxes it leaves unmatched, keep their scores.
+///
+/// Why: within one camera pair a box is at most one of the other view's
+/// boxes, and the pair's assignment has weighed the rivals; the sum
+/// objective does not see that, so a box within the gate of two persons
+/// could join the one seen in more views (more pairs, each fair) against
+/// what every pair that sees both persons says. Capped at 0, such a pair
+/// abstains: it no longer counts for the group its answer rejects, and its
+/// evidence against stays. It is not a cannot-link: where the other views
+/// agree, a group still overrides one pair's wrong answer.
+pub fn respect_pair_answer(scores: &AffinityMatrix, answer: &[(usize, usize)]) -> AffinityMatrix {
+    let (rows, cols) = (scores.rows(), scores.cols());
+    let mut partner_of_row = vec![None; rows];
+    let mut partner_of_col = vec![None; cols];
+    for &(i, j) in answer {
+        partner_of_row[i] = Some(j);
+        partner_of_col[j] = Some(i);
+    }
+    AffinityMatrix::from_fn(rows, cols, |i, j| {
+        let elsewhere = partner_of_row[i].is_some_and(|p| p != j) || partner_of_col[j].is_some_and(|p| p != i);
+        let s = scores.get(i, j);
+        if elsewhere {
+            s.min(0.0)
+        } else {
+            s
+        }
+    })
 }
 
 /// The group of every node: labels `0..k`, numbered in order of each group's
@@ -349,6 +384,90 @@ mod tests {
         let labels = cluster(&g);
         assert_eq!(labels, vec![0, 1, 0, 1, 0, 1]);
         assert!(!cycle_inconsistent(&[(0, 0), (1, 1)], &[(0, 0), (1, 1)], &[(0, 0), (1, 1)]));
+    }
+
+    /// Adds one camera pair's matrix of scores to `g` as the product does:
+    /// the pair's own answer respected (or not), then the floor.
+    fn add_pair(g: &mut Graph, rows: &[usize], cols: &[usize], s: &AffinityMatrix, floor: f64, exclusive: bool) {
+        let answer: Vec<(usize, usize)> =
+            crate::assign_with_unmatched(s, &vec![0.0; s.rows()], &vec![0.0; s.cols()]).unwrap().iter().map(|x| (x.i, x.j)).collect();
+        let s = if exclusive { respect_pair_answer(s, &answer) } else { s.clone() };
+        for (i, &u) in rows.iter().enumerate() {
+            for (j, &v) in cols.iter().enumerate() {
+                g.add_edge(u, v, s.get(i, j).max(floor));
+            }
+        }
+    }
+
+    #[test]
+    fn respect_pair_answer_caps_only_the_pairs_the_answer_contradicts() {
+        // Rows r0 r1 r2, columns c0 c1; the answer pairs r0-c1; r2 and c0 are unmatched.
+        let s = AffinityMatrix::from_row_major(3, 2, vec![2.0, 4.0, 1.5, 3.0, 0.5, -1.0]);
+        let capped = respect_pair_answer(&s, &[(0, 1)]);
+        // r0-c0: r0 is given to c1; r1-c1: c1 is given to r0 (r2-c1 too, already below 0).
+        assert_eq!(capped.as_slice(), &[0.0, 4.0, 1.5, 0.0, 0.5, -1.0]);
+        // Without an answer nothing changes.
+        assert_eq!(respect_pair_answer(&s, &[]), s);
+    }
+
+    #[test]
+    fn a_box_near_two_persons_follows_the_pairs_that_see_both() {
+        // The failure of the sum objective (seed 7, frame 40 of the benchmarks): box x
+        // (camera 0) is person Q, seen also in cameras 1 and 2. Person P, 1 m behind Q
+        // along camera 0's ray and without a box there, is seen in cameras 1-4. x fits
+        // Q well (4.0) and P fairly (2.5, depth along the ray poorly known), so four
+        // fair scores outweigh two good ones. The pairs (0, 1) and (0, 2) see both
+        // persons and give x to Q, so x's scores with P there count 0: 2 x 2.5 < 2 x 4.0.
+        let floor = -2.25;
+        let cams = vec![0, 1, 1, 2, 2, 3, 4];
+        let (x, q1, p1, q2, p2, p3, p4) = (0, 1, 2, 3, 4, 5, 6);
+        let build = |exclusive: bool| {
+            let mut g = Graph::new(cams.clone());
+            // Camera 0 against cameras 1 and 2 (columns Q, P), then 3 and 4 (P only).
+            let s = AffinityMatrix::from_row_major(1, 2, vec![4.0, 2.5]);
+            add_pair(&mut g, &[x], &[q1, p1], &s, floor, exclusive);
+            add_pair(&mut g, &[x], &[q2, p2], &s, floor, exclusive);
+            let s = AffinityMatrix::from_row_major(1, 1, vec![2.5]);
+            add_pair(&mut g, &[x], &[p3], &s, floor, exclusive);
+            add_pair(&mut g, &[x], &[p4], &s, floor, exclusive);
+            // Cameras 1 and 2 (rows and columns Q, P): the persons apart.
+            let s = AffinityMatrix::from_row_major(2, 2, vec![4.5, -9.0, -9.0, 4.5]);
+            add_pair(&mut g, &[q1, p1], &[q2, p2], &s, floor, exclusive);
+            // P's views agree with each other.
+            for (a, b) in [(p1, p3), (p1, p4), (p2, p3), (p2, p4), (p3, p4)] {
+                let s = AffinityMatrix::from_row_major(1, 1, vec![4.5]);
+                add_pair(&mut g, &[a], &[b], &s, floor, exclusive);
+            }
+            // Q against P's boxes in cameras 3 and 4: far apart.
+            for (a, b) in [(q1, p3), (q1, p4), (q2, p3), (q2, p4)] {
+                let s = AffinityMatrix::from_row_major(1, 1, vec![-9.0]);
+                add_pair(&mut g, &[a], &[b], &s, floor, exclusive);
+            }
+            g
+        };
+        // The sum alone: x joins P (4 x 2.5 > 2 x 4.0).
+        let labels = cluster(&build(false));
+        assert_eq!(labels[x], labels[p1]);
+        // With each pair's answer respected: x is Q.
+        let labels = cluster(&build(true));
+        assert_eq!(labels, vec![0, 0, 1, 0, 1, 1, 1]);
+    }
+
+    #[test]
+    fn other_views_still_override_one_pairs_wrong_answer() {
+        // resolves_a_pairwise_cycle_conflict's scene, built as the product builds it,
+        // with the (b, c) pair confidently wrong: alone it pairs b0-c1 and b1-c0 (3.0)
+        // over the true b0-c0 and b1-c1 (2.5), which are then capped at 0; the four
+        // good links of (a, b) and (a, c) still make the two persons.
+        let floor = -2.25;
+        let mut g = Graph::new(vec![0, 0, 1, 1, 2, 2]);
+        let (a, b, c) = ([0, 1], [2, 3], [4, 5]);
+        let good = AffinityMatrix::from_row_major(2, 2, vec![4.0, -5.0, -5.0, 4.0]);
+        add_pair(&mut g, &a, &b, &good, floor, true);
+        add_pair(&mut g, &a, &c, &good, floor, true);
+        add_pair(&mut g, &b, &c, &AffinityMatrix::from_row_major(2, 2, vec![2.5, 3.0, 3.0, 2.5]), floor, true);
+        assert_eq!((g.score(2, 4), g.score(2, 5)), (0.0, 3.0));
+        assert_eq!(cluster(&g), vec![0, 1, 0, 1, 0, 1]);
     }
 
     #[test]

@@ -139,6 +139,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         method: Method::Fused,
         cfg,
         tracker: mvassoc_assoc::global_tracking::TrackerOptions::for_units(ds.description.units_per_cm),
+        pair_exclusivity: true,
     };
     let first_frame = prepared_all.annotations[0].frame;
     let assoc = crate::cmd_associate::associate_and_write(&ds, &prepared_all, &cams, &opts, &report.join("associate"), &[first_frame])?;

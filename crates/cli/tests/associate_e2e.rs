@@ -159,6 +159,21 @@ fn associate_writes_consistent_identities_and_every_output() {
     let m3: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(sub.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(m3["pairs"], serde_json::json!([[1, 4], [1, 7], [4, 7]]));
     assert!(sub.join("mot/C4.txt").is_file() && !sub.join("mot/C2.txt").exists());
+
+    // Each pair's exclusivity is on by default and recorded; off on request.
+    assert_eq!(m["pair_exclusivity"], true);
+    let plain = tmp.path().join("plain");
+    let (ok, md, err) = mvassoc(&[
+        "associate", "--dataset", s(&ds), "--method", "geometric", "--size", "640x360", "--no-pair-exclusivity", "--mosaic", "none", "--out",
+        s(&plain),
+    ]);
+    assert!(ok, "{err}");
+    assert!(md.contains("camera pairs, without pair exclusivity)"), "{md}");
+    let m4: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(plain.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(m4["pair_exclusivity"], false);
+    assert_eq!(m4["multiview"]["inconsistent_triplets"], 0);
+    // The same pairwise baseline either way: only the clustering's scores change.
+    assert_eq!(m4["pairwise"], m["pairwise"]);
 }
 
 #[test]

@@ -17,7 +17,7 @@ use mvassoc_assoc::eval::{end_to_end_bound, CameraPair, Counts, Scores};
 use mvassoc_assoc::global_eval::{identity_scores, ipaa_sample, pair_counts, pairs_from_ids, pairs_of_equal_ids, IdentityScores, Ipaa, TrackFrame};
 use mvassoc_assoc::global_tracking::{GroundTracker, TrackerOptions};
 use mvassoc_assoc::ground::GroundModel;
-use mvassoc_assoc::multiview::{cluster, cycle_inconsistent, Graph};
+use mvassoc_assoc::multiview::{cluster, cycle_inconsistent, respect_pair_answer, Graph};
 use mvassoc_datasets::identities::{GlobalPerson, IdentityFrame, Identities};
 use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations};
 use mvassoc_geometry::{Camera, PixelBox};
@@ -35,6 +35,9 @@ pub struct AssociateOptions {
     pub cfg: Config,
     /// How identities are carried over time.
     pub tracker: TrackerOptions,
+    /// Whether each pair's scores respect the pair's own one-to-one answer
+    /// (docs/METHOD.md §9.1; [`respect_pair_answer`]). On by default.
+    pub pair_exclusivity: bool,
 }
 
 /// The lowest score one camera pair may give a box pair in the clustering,
@@ -161,6 +164,9 @@ pub struct AssociationMetrics {
     pub ground_error: Option<GroundError>,
     /// The tracker's settings.
     pub tracker: TrackerOptions,
+    /// Whether the pairs' scores respected each pair's own answer
+    /// (`--no-pair-exclusivity` turns it off).
+    pub pair_exclusivity: bool,
 }
 
 /// What a correct association of simulated detections scores: every pair of
@@ -225,7 +231,7 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
             let mut pairwise = Vec::with_capacity(prepared.pairs.len());
             for (p, lambda) in prepared.pairs.iter().zip(&lambdas) {
                 let (oa, ob) = (lay.offsets[pos[&p.a]], lay.offsets[pos[&p.b]]);
-                let (s, alone) = edge_scores(p, t, method, cfg, *lambda);
+                let (s, alone) = edge_scores(p, t, method, cfg, *lambda, opts.pair_exclusivity);
                 for i in 0..s.rows() {
                     for j in 0..s.cols() {
                         g.add_edge(oa + i, ob + j, s.get(i, j));
@@ -310,6 +316,7 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
         }),
         ground_error: GroundError::of(ground_errors),
         tracker: opts.tracker,
+        pair_exclusivity: opts.pair_exclusivity,
     };
     metrics.end_to_end_bound = metrics.multiview.pooled_end_to_end.and_then(|e| end_to_end_bound(&metrics.multiview.pooled, &e));
     let mut a = Association { identities, ids, metrics };
@@ -320,25 +327,29 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
 /// The scores of every box pair of pair `p` at frame `t` for the clustering:
 /// the robust methods' log-likelihood ratios (with fused's evidence), the
 /// paper's affinities as `ln(A / tau)` (so the gate tau is the break-even
-/// point), each bounded below by the floor of [`FLOOR_IN_MAX_SCORES`]; and
-/// the pair's own assignment (the pairwise baseline), from the same scores.
+/// point), when `exclusive` capped at 0 where the pair's own answer gives
+/// either box to another ([`respect_pair_answer`]), then bounded below by the
+/// floor of [`FLOOR_IN_MAX_SCORES`]; and that answer (the pairwise baseline),
+/// from the same scores.
 fn edge_scores(
     p: &PreparedPair,
     t: usize,
     method: Method,
     cfg: &Config,
     lambda: Option<f64>,
+    exclusive: bool,
 ) -> (mvassoc_assoc::AffinityMatrix, Vec<(usize, usize)>) {
     if p.is_robust(method, cfg) {
         let g = p.final_model().gate;
         let floor = -FLOOR_IN_MAX_SCORES * 0.5 * g * g;
         let s = p.scores(t, lambda.map(|l| (l, cfg)));
         // What PreparedPair::associate_with does with these scores, without computing them twice.
-        let alone = mvassoc_assoc::assign_with_unmatched(&s, &vec![0.0; s.rows()], &vec![0.0; s.cols()])
+        let alone: Vec<(usize, usize)> = mvassoc_assoc::assign_with_unmatched(&s, &vec![0.0; s.rows()], &vec![0.0; s.cols()])
             .expect("scores are finite")
             .into_iter()
             .map(|x| (x.i, x.j))
             .collect();
+        let s = if exclusive { respect_pair_answer(&s, &alone) } else { s };
         return (mvassoc_assoc::AffinityMatrix::from_fn(s.rows(), s.cols(), |i, j| s.get(i, j).max(floor)), alone);
     }
     let alone = p.associate_with(t, method, cfg, lambda);
@@ -354,6 +365,7 @@ fn edge_scores(
             (a.get(i, j) / tau).ln().max(floor)
         }
     });
+    let s = if exclusive { respect_pair_answer(&s, &alone) } else { s };
     (s, alone)
 }
 
@@ -471,10 +483,11 @@ fn identity_metrics(prepared: &Prepared, cameras: &[CameraIndex], a: &mut Associ
 /// `metrics.md`: the multi-view result beside the pairwise baseline.
 pub fn metrics_markdown(m: &AssociationMetrics) -> String {
     let mut s = format!(
-        "## All-camera association ({}, {} frames, {} camera pairs)\n\n| | pooled P % | pooled R % | pooled F1 % |{} IPAA-100 % | IPAA-90 % | IPAA-80 % | cycle-inconsistent triplets |\n|---|---|---|---|{}---|---|---|---|\n",
+        "## All-camera association ({}, {} frames, {} camera pairs{})\n\n| | pooled P % | pooled R % | pooled F1 % |{} IPAA-100 % | IPAA-90 % | IPAA-80 % | cycle-inconsistent triplets |\n|---|---|---|---|{}---|---|---|---|\n",
         m.method,
         m.frames,
         m.pairs.len(),
+        if m.pair_exclusivity { "" } else { ", without pair exclusivity" },
         if m.multiview.pooled_end_to_end.is_some() { " end-to-end F1 % |" } else { "" },
         if m.multiview.pooled_end_to_end.is_some() { "---|" } else { "" },
     );
