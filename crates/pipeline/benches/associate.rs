@@ -9,7 +9,8 @@
 //!   associating; with a matcher, matching comes on top, and `fused` adds M5's
 //!   evidence from the cached correspondences);
 //! - `associate`: the multi-view clustering of every frame, ground positions,
-//!   tracking, identities and every metric (multi-view and pairwise).
+//!   tracking, identities and every metric (multi-view and pairwise);
+//! - `associate_without_pair_exclusivity`: the same with `--no-pair-exclusivity`.
 //!
 //! `cargo bench -p mvassoc-pipeline --bench associate`
 
@@ -61,6 +62,9 @@ fn bench(c: &mut Criterion) {
     let prepared: Prepared = prepare(&spec(&ds, pairs.clone()), &ProgressBar::hidden()).unwrap();
     let opts = AssociateOptions { method: Method::Geometric, cfg: Config::default(), tracker: TrackerOptions::for_units(1.0), pair_exclusivity: true };
     g.bench_function("associate", |b| b.iter(|| associate(&ds, &prepared, &cams, &opts).unwrap()));
+    // The same without each pair's exclusivity (`--no-pair-exclusivity`): what the cap costs.
+    let plain = AssociateOptions { pair_exclusivity: false, ..opts };
+    g.bench_function("associate_without_pair_exclusivity", |b| b.iter(|| associate(&ds, &prepared, &cams, &plain).unwrap()));
     g.finish();
 }
 
