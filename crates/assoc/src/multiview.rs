@@ -20,6 +20,11 @@
 //! constraint: move one box to another group (or alone), or swap two boxes of
 //! the same camera between groups, while the total improves.
 //!
+//! The product passes each camera pair's scores through
+//! [`respect_pair_answer`] before adding them to the graph: the sum alone
+//! counts a group's shared evidence once per pair and would let a box near
+//! two persons join the one seen in more views.
+//!
 //! Hand-written: the crates for correlation clustering we know of neither
 //! take cannot-link constraints nor work on sparse graphs of this size.
 

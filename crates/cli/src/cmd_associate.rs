@@ -19,8 +19,8 @@ use std::path::{Path, PathBuf};
 /// most one box per camera, by clustering the pairwise scores of all
 /// overlapping camera pairs (so the answer is consistent around every cycle
 /// of cameras), where a pair's score counts nothing for two boxes that the
-/// pair's own one-to-one answer gives to others; persons are then tracked on the ground plane so each keeps
-/// one id from frame to frame. Writes to --out: identities.json, mot/C1.txt
+/// pair's own one-to-one answer gives to others; persons are then tracked on
+/// the ground plane so each keeps one id from frame to frame. Writes to --out: identities.json, mot/C1.txt
 /// ... (MOTChallenge, the global ids), ground.csv (frame, id, X, Y), metrics.json
 /// and metrics.md (pooled F1 over all pairs, IPAA, cycle consistency, IDF1
 /// and ID switches, each pair solved alone beside; the fused positions'
@@ -55,11 +55,11 @@ pub struct AssociateArgs {
     #[arg(long, default_value_t = 10, value_name = "FRAMES")]
     pub track_window: usize,
     /// Score each box pair as its camera pair's method does, without
-    /// capping at the floor the box pairs that pair's own one-to-one answer
-    /// contradicts (a box it gives to another box of the other view). Off,
-    /// a box within the gate of two persons can join the one seen in more
-    /// views against what every pair seeing both says (docs/METHOD.md §9.1);
-    /// for comparison only.
+    /// capping at 0 (no evidence) the box pairs that pair's own one-to-one
+    /// answer contradicts (a box it gives to another box of the other view).
+    /// Then a box within the gate of two persons can join the one seen in
+    /// more views against what every pair seeing both says (docs/METHOD.md
+    /// §9.1); for comparison with the results of before.
     #[arg(long)]
     pub no_pair_exclusivity: bool,
     /// Frames to draw as mosaics of the views (ids, e.g. 0,50); the first
