@@ -339,9 +339,8 @@ fn edge_scores(
     lambda: Option<f64>,
     exclusive: bool,
 ) -> (mvassoc_assoc::AffinityMatrix, Vec<(usize, usize)>) {
-    if p.is_robust(method, cfg) {
+    let (s, floor, alone) = if p.is_robust(method, cfg) {
         let g = p.final_model().gate;
-        let floor = -FLOOR_IN_MAX_SCORES * 0.5 * g * g;
         let s = p.scores(t, lambda.map(|l| (l, cfg)));
         // What PreparedPair::associate_with does with these scores, without computing them twice.
         let alone: Vec<(usize, usize)> = mvassoc_assoc::assign_with_unmatched(&s, &vec![0.0; s.rows()], &vec![0.0; s.cols()])
@@ -349,24 +348,25 @@ fn edge_scores(
             .into_iter()
             .map(|x| (x.i, x.j))
             .collect();
-        let s = if exclusive { respect_pair_answer(&s, &alone) } else { s };
-        return (mvassoc_assoc::AffinityMatrix::from_fn(s.rows(), s.cols(), |i, j| s.get(i, j).max(floor)), alone);
-    }
-    let alone = p.associate_with(t, method, cfg, lambda);
-    let (a, w) = p.affinity(t, method, cfg);
-    let tau = cfg.tau.max(1e-6);
-    let floor = -FLOOR_IN_MAX_SCORES * (1.0 / tau).ln();
-    let nb = a.cols();
-    let s = mvassoc_assoc::AffinityMatrix::from_fn(a.rows(), nb, |i, j| {
-        let gated = w.as_ref().is_some_and(|w| w[i * nb + j] <= 0.0);
-        if gated {
-            floor
-        } else {
-            (a.get(i, j) / tau).ln().max(floor)
-        }
-    });
+        (s, -FLOOR_IN_MAX_SCORES * 0.5 * g * g, alone)
+    } else {
+        let alone = p.associate_with(t, method, cfg, lambda);
+        let (a, w) = p.affinity(t, method, cfg);
+        let tau = cfg.tau.max(1e-6);
+        let floor = -FLOOR_IN_MAX_SCORES * (1.0 / tau).ln();
+        let nb = a.cols();
+        let s = mvassoc_assoc::AffinityMatrix::from_fn(a.rows(), nb, |i, j| {
+            let gated = w.as_ref().is_some_and(|w| w[i * nb + j] <= 0.0);
+            if gated {
+                floor
+            } else {
+                (a.get(i, j) / tau).ln()
+            }
+        });
+        (s, floor, alone)
+    };
     let s = if exclusive { respect_pair_answer(&s, &alone) } else { s };
-    (s, alone)
+    (mvassoc_assoc::AffinityMatrix::from_fn(s.rows(), s.cols(), |i, j| s.get(i, j).max(floor)), alone)
 }
 
 /// The ground position of a group: each foot (bottom-centre of a box, native
