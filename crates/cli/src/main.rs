@@ -59,9 +59,11 @@ enum Command {
     /// frame (consistent around every cycle of cameras), kept over time;
     /// identities.json, MOT files, ground tracks, metrics and figures.
     Associate(cmd_associate::AssociateArgs),
-    /// Correspondences between two images with a learned matcher (XFeat or LoFTR), as JSON.
+    /// Correspondences between two images with a learned matcher (XFeat, LoFTR, or a
+    /// LightGlue over XFeat, ALIKED or DISK features), as JSON.
     Match(cmd_match::MatchArgs),
-    /// Pretrained weights: `models fetch xfeat` downloads them and prints the path.
+    /// Pretrained weights: `models fetch xfeat` (or xfeat-lighterglue, aliked-lightglue,
+    /// disk-lightglue) downloads them and prints the path.
     Models(cmd_models::ModelsArgs),
 }
 

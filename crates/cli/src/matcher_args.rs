@@ -42,7 +42,7 @@ pub enum XFeatModeArg {
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct MatcherArgs {
-    /// The dense matcher that produces the correspondences.
+    /// The learned matcher that produces the correspondences (dense, semi-dense or sparse).
     #[arg(long, value_enum, default_value_t = MatcherChoice::Xfeat)]
     pub matcher: MatcherChoice,
     /// Weights file (LoFTR: a Lightning checkpoint or plain state dict; XFeat: xfeat.pt;
