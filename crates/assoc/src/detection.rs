@@ -8,7 +8,7 @@
 //! count every person with a ground-truth box in both views that is not a TP
 //! pair; the association-only ones only those detected in both views.
 
-use crate::eval::{Counts, Scores};
+use crate::counts::{Counts, Scores};
 use crate::{assign_with_unmatched, AffinityMatrix};
 use mvassoc_datasets::{CameraIndex, FrameAnnotations, Person};
 use mvassoc_geometry::PixelBox;

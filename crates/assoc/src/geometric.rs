@@ -101,7 +101,7 @@ pub fn evaluate_pair(
         .map(|ann| {
             let pf = crate::eval::PairFrame::new(ann, pair.0, pair.1);
             let pairs = associate_frame(ca, cb, &pf, sigma, params.tau);
-            crate::eval::FrameCounts { frame: ann.frame.0, counts: pf.score(&pairs) }
+            crate::counts::FrameCounts { frame: ann.frame.0, counts: pf.score(&pairs) }
         })
         .collect();
     crate::eval::PairResult::new(pair, "geometric", serde_json::to_value(params).unwrap(), per_frame)

@@ -11,7 +11,7 @@
 //! threshold.
 
 use crate::detection::MIN_IOU;
-use crate::eval::Counts;
+use crate::counts::Counts;
 use crate::{assign_with_unmatched, hungarian_max, AffinityMatrix};
 use mvassoc_geometry::PixelBox;
 use serde::Serialize;

@@ -18,10 +18,10 @@
 //! positions, which is what makes the multi-view association worth having.
 
 use crate::{assign_with_unmatched, AffinityMatrix};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// How tracks are continued.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrackerOptions {
     /// Gate around a track's predicted position, world units.
     pub gate: f64,
@@ -68,7 +68,7 @@ fn claim(hits: usize, gap: usize) -> f64 {
     confirmed * MISSED_STEP_DECAY.powi(gap.saturating_sub(1) as i32)
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 struct Track {
     id: u64,
     pos: [f64; 2],
@@ -78,7 +78,11 @@ struct Track {
 }
 
 /// Gives ids to each frame's persons so that the same person keeps one.
-#[derive(Clone, Debug)]
+///
+/// Online: a step sees only its own frame and the tracks of the frames before.
+/// Its whole state serialises (the live service checkpoints it), so a tracker
+/// read back continues exactly as the one written would have.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GroundTracker {
     options: TrackerOptions,
     tracks: Vec<Track>,

@@ -7,6 +7,7 @@
 mod affinity;
 mod assignment;
 pub mod bayes;
+pub mod counts;
 pub mod detection;
 pub mod eval;
 pub mod geometric;

@@ -80,7 +80,7 @@ pub fn table2_markdown(results: &[PairResult]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::{Counts, FrameCounts};
+    use crate::counts::{Counts, FrameCounts};
     use mvassoc_datasets::CameraIndex;
 
     #[test]

@@ -62,6 +62,14 @@ pub struct AssociateArgs {
     /// §9.1); for comparison with the results of before.
     #[arg(long)]
     pub no_pair_exclusivity: bool,
+    /// Associate online, as the live service (`mvassoc serve`) does: each
+    /// frame from itself and the frames before it, never a later one, with
+    /// each pair's geometry re-estimated as frames accumulate (after 5
+    /// frames, then 10, 20, ... and every 200; docs/METHOD.md §10). For a
+    /// replayed dataset the identities equal those `serve` publishes.
+    /// `geometric` only, for now.
+    #[arg(long)]
+    pub online: bool,
     /// Frames to draw as mosaics of the views (ids, e.g. 0,50); the first
     /// frame when omitted, none with `none`.
     #[arg(long, value_name = "FRAMES")]
@@ -104,6 +112,7 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
         anyhow::ensure!(v.is_finite() && v > 0.0, "{name} {v} must be a positive number");
     }
     let method = Method::from(args.method);
+    anyhow::ensure!(!args.online || method == Method::Geometric, "--online: the online association runs --method geometric (not {method}) for now");
     let ds = args.run.dataset.open()?;
     let cams = cameras(args.cameras.as_deref(), &ds)?;
     let pairs = match &args.run.pairs {
@@ -128,6 +137,7 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
             window: args.track_window,
         },
         pair_exclusivity: !args.no_pair_exclusivity,
+        online: args.online.then(mvassoc_pipeline::online::RefitSchedule::default),
     };
     let mosaic = match args.mosaic.as_deref() {
         Some("none") => Vec::new(),

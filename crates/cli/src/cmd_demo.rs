@@ -140,6 +140,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         cfg,
         tracker: mvassoc_assoc::global_tracking::TrackerOptions::for_units(ds.description.units_per_cm),
         pair_exclusivity: true,
+        online: None,
     };
     let first_frame = prepared_all.annotations[0].frame;
     let assoc = crate::cmd_associate::associate_and_write(&ds, &prepared_all, &cams, &opts, &report.join("associate"), &[first_frame])?;

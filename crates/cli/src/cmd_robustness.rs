@@ -76,7 +76,7 @@ pub struct RobustnessRow {
 /// Evaluates every variant on prepared pairs (refinement on) at one level:
 /// the fixed-scale G (docs/METHOD.md §4, with tau), the robust geometry
 /// without and with refinement, M5, and fused.
-fn evaluate(pairs: &[PreparedPair], cfg: &Config, with_matches: bool) -> Vec<(String, [usize; 2], mvassoc_assoc::eval::Scores)> {
+fn evaluate(pairs: &[PreparedPair], cfg: &Config, with_matches: bool) -> Vec<(String, [usize; 2], mvassoc_assoc::counts::Scores)> {
     use rayon::prelude::*;
     let robust = Config { ground_kind: GroundKind::Robust, ..*cfg };
     let fixed = Config { ground_kind: GroundKind::Fixed, ..*cfg };

@@ -2,7 +2,7 @@
 //! object per person (`personID`, `positionID`, and a box per view, all -1
 //! where the person is not visible).
 
-use crate::dataset::{CameraIndex, FrameId};
+use crate::ids::{CameraIndex, FrameId};
 use crate::io::{read_text, write_atomic};
 use crate::DatasetError;
 use mvassoc_geometry::PixelBox;

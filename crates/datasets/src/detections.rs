@@ -8,7 +8,7 @@
 //! (one `<frame>.json` per frame, `personID` -1 allowed).
 
 use crate::annotations::parse_annotations;
-use crate::dataset::{CameraIndex, FrameId};
+use crate::ids::{CameraIndex, FrameId};
 use crate::io::read_text;
 use crate::DatasetError;
 use mvassoc_geometry::PixelBox;

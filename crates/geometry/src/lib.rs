@@ -14,7 +14,7 @@ mod homography;
 mod perturb;
 mod types;
 
-pub use camera::{rodrigues, rotation_to_rvec, Camera};
+pub use camera::{rodrigues, rotation_to_rvec, Camera, MAX_INTRINSIC};
 pub use distortion::Distortion;
 pub use homography::{
     find_homography, find_homography_with, fit_homography_weighted, homography_from_4, max_transfer_difference,

@@ -60,7 +60,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| prepare(&spec(&ds, pairs.clone()), &ProgressBar::hidden()).unwrap())
     });
     let prepared: Prepared = prepare(&spec(&ds, pairs.clone()), &ProgressBar::hidden()).unwrap();
-    let opts = AssociateOptions { method: Method::Geometric, cfg: Config::default(), tracker: TrackerOptions::for_units(1.0), pair_exclusivity: true };
+    let opts = AssociateOptions { method: Method::Geometric, cfg: Config::default(), tracker: TrackerOptions::for_units(1.0), pair_exclusivity: true, online: None };
     g.bench_function("associate", |b| b.iter(|| associate(&ds, &prepared, &cams, &opts).unwrap()));
     // The same without each pair's exclusivity (`--no-pair-exclusivity`): what the cap costs.
     let plain = AssociateOptions { pair_exclusivity: false, ..opts };

@@ -10,10 +10,12 @@
 //! [`Identities`] and [`AssociationMetrics`].
 
 use crate::method::{Config, Method, PreparedPair};
+use crate::online::{OnlineAssociator, OnlineOptions, RefitSchedule};
 use crate::run::Prepared;
 use anyhow::Result;
 use mvassoc_assoc::detection::DetectionScores;
-use mvassoc_assoc::eval::{end_to_end_bound, CameraPair, Counts, Scores};
+use mvassoc_assoc::counts::{Counts, Scores};
+use mvassoc_assoc::eval::{end_to_end_bound, CameraPair};
 use mvassoc_assoc::global_eval::{identity_scores, ipaa_sample, pair_counts, pairs_from_ids, pairs_of_equal_ids, IdentityScores, Ipaa, TrackFrame};
 use mvassoc_assoc::global_tracking::{GroundTracker, TrackerOptions};
 use mvassoc_assoc::ground::GroundModel;
@@ -38,6 +40,10 @@ pub struct AssociateOptions {
     /// Whether each pair's scores respect the pair's own one-to-one answer
     /// (docs/METHOD.md §9.1; [`respect_pair_answer`]). On by default.
     pub pair_exclusivity: bool,
+    /// Online (docs/METHOD.md §10): each frame from itself and the frames
+    /// before, with the geometry refined as frames accumulate, by the engine
+    /// the live service runs ([`crate::online`]); `None`: batch.
+    pub online: Option<RefitSchedule>,
 }
 
 /// The lowest score one camera pair may give a box pair in the clustering,
@@ -217,6 +223,58 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
     for p in &prepared.pairs {
         anyhow::ensure!(pos.contains_key(&p.a) && pos.contains_key(&p.b), "pair ({},{}) is not among the cameras associated", p.a.one_based(), p.b.one_based());
     }
+    let method = opts.method;
+    let frames = &prepared.annotations;
+    let (ids, out_frames, pairwise_pairs, ground_errors) = match opts.online {
+        None => solve_batch(ds, prepared, cameras, &pos, opts),
+        Some(schedule) => solve_online(ds, prepared, cameras, opts, schedule)?,
+    };
+    let identities = Identities { method: method.to_string(), cameras: cameras.iter().map(|c| c.one_based()).collect(), frames: out_frames };
+    let multiview_pairs: Vec<Vec<Vec<(usize, usize)>>> = (0..frames.len())
+        .map(|t| prepared.pairs.iter().map(|p| pairs_from_ids(&ids[t][pos[&p.a]], &ids[t][pos[&p.b]])).collect())
+        .collect();
+    let mut metrics = AssociationMetrics {
+        method,
+        frames: frames.len(),
+        pairs: prepared.pairs.iter().map(|p| CameraPair::new(p.a, p.b)).collect(),
+        multiview: method_metrics(&prepared.pairs, &multiview_pairs),
+        pairwise: method_metrics(&prepared.pairs, &pairwise_pairs),
+        identity: Vec::new(),
+        idf1: 0.0,
+        id_switches: 0,
+        detector: prepared.detector.as_ref().map(|d| cameras.iter().map(|&c| DetectionScores::new(c, frames.len(), d[c.0])).collect()),
+        detector_pooled: prepared.detector.as_ref().map(|d| {
+            let mut total = Counts::default();
+            for &c in cameras {
+                total.add(d[c.0]);
+            }
+            Scores::of(frames.len(), total)
+        }),
+        end_to_end_bound: None,
+        correct_association: prepared.sources.as_ref().map(|src| {
+            let answers: Vec<Vec<Vec<(usize, usize)>>> =
+                (0..frames.len()).map(|t| prepared.pairs.iter().map(|p| pairs_of_equal_ids(&src[t][p.a.0], &src[t][p.b.0], |s| s >= 0)).collect()).collect();
+            let m = method_metrics(&prepared.pairs, &answers);
+            CorrectAssociation { pooled: m.pooled, pooled_end_to_end: m.pooled_end_to_end }
+        }),
+        ground_error: GroundError::of(ground_errors),
+        tracker: opts.tracker,
+        pair_exclusivity: opts.pair_exclusivity,
+    };
+    metrics.end_to_end_bound = metrics.multiview.pooled_end_to_end.and_then(|e| end_to_end_bound(&metrics.multiview.pooled, &e));
+    let mut a = Association { identities, ids, metrics };
+    identity_metrics(prepared, cameras, &mut a);
+    Ok(a)
+}
+
+/// Per frame the ids of every box (per camera position, per box), the
+/// identity frames, each pair's own answers, and the fused positions' errors
+/// against the annotated ones (cm).
+type Solution = (Vec<Vec<Vec<u64>>>, Vec<IdentityFrame>, Vec<Vec<Vec<(usize, usize)>>>, Vec<f64>);
+
+/// The batch association: every frame clustered from the pairs as prepared
+/// (refined from all frames), then tracked.
+fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: &HashMap<CameraIndex, usize>, opts: &AssociateOptions) -> Solution {
     let (method, cfg) = (opts.method, &opts.cfg);
     // Fitted once per pair (the evidence weight of `fused`).
     let lambdas: Vec<Option<f64>> = prepared.pairs.par_iter().map(|p| (method == Method::Fused).then(|| p.evidence_weight(cfg))).collect();
@@ -285,43 +343,47 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
         out_frames.push(IdentityFrame { frame: ann.frame.0, people });
         ids.push(frame_ids);
     }
-    let identities = Identities { method: method.to_string(), cameras: cameras.iter().map(|c| c.one_based()).collect(), frames: out_frames };
-    let multiview_pairs: Vec<Vec<Vec<(usize, usize)>>> = (0..frames.len())
-        .map(|t| prepared.pairs.iter().map(|p| pairs_from_ids(&ids[t][pos[&p.a]], &ids[t][pos[&p.b]])).collect())
-        .collect();
     let pairwise_pairs: Vec<Vec<Vec<(usize, usize)>>> = solved.into_iter().map(|s| s.1).collect();
-    let mut metrics = AssociationMetrics {
-        method,
-        frames: frames.len(),
-        pairs: prepared.pairs.iter().map(|p| CameraPair::new(p.a, p.b)).collect(),
-        multiview: method_metrics(&prepared.pairs, &multiview_pairs),
-        pairwise: method_metrics(&prepared.pairs, &pairwise_pairs),
-        identity: Vec::new(),
-        idf1: 0.0,
-        id_switches: 0,
-        detector: prepared.detector.as_ref().map(|d| cameras.iter().map(|&c| DetectionScores::new(c, frames.len(), d[c.0])).collect()),
-        detector_pooled: prepared.detector.as_ref().map(|d| {
-            let mut total = Counts::default();
-            for &c in cameras {
-                total.add(d[c.0]);
+    (ids, out_frames, pairwise_pairs, ground_errors)
+}
+
+/// The online association ([`crate::online`]): the frames in order through
+/// the engine the live service runs.
+fn solve_online(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opts: &AssociateOptions, schedule: RefitSchedule) -> Result<Solution> {
+    anyhow::ensure!(
+        opts.method == Method::Geometric && opts.cfg.ground_kind == crate::method::GroundKind::Robust,
+        "--online runs the robust geometric method (method {} is batch only for now)",
+        opts.method
+    );
+    let ground = prepared.pairs.first().map_or_else(crate::method::GroundSettings::default, |p| p.ground);
+    let pairs: Vec<(CameraIndex, CameraIndex)> = prepared.pairs.iter().map(|p| (p.a, p.b)).collect();
+    let online = OnlineOptions { ground, tracker: opts.tracker, pair_exclusivity: opts.pair_exclusivity, schedule };
+    let mut engine = OnlineAssociator::new(ds.cameras.clone(), &pairs, online)?;
+    let n = ds.cameras.len();
+    let (mut ids, mut out_frames, mut pairwise, mut ground_errors) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for ann in &prepared.annotations {
+        let in_view: Vec<Option<Vec<(usize, PixelBox)>>> = (0..n).map(|c| cameras.contains(&CameraIndex(c)).then(|| ann.boxes_in(CameraIndex(c)))).collect();
+        let boxes: Vec<Option<Vec<PixelBox>>> = in_view.iter().map(|v| v.as_ref().map(|v| v.iter().map(|&(_, b)| b).collect())).collect();
+        let f = engine.step(ann.frame.0, &boxes)?;
+        // The fused positions against the annotated ones, over groups of one person.
+        for person in &f.identity.people {
+            let mut who = person.boxes.keys().map(|k| {
+                let c = k.parse::<usize>().expect("camera keys are numbers") - 1;
+                let i = f.ids[c].iter().position(|&id| id == person.id).expect("each box of a person has its id");
+                &ann.persons[in_view[c].as_ref().expect("present")[i].0]
+            });
+            let Some(first) = who.next() else { continue };
+            if who.all(|p| p.person_id == first.person_id) {
+                if let (Some(x), Some(truth)) = (person.ground, ds.description.position_to_world(first.position_id)) {
+                    ground_errors.push((x[0] - truth.x).hypot(x[1] - truth.y) / ds.description.units_per_cm);
+                }
             }
-            Scores::of(frames.len(), total)
-        }),
-        end_to_end_bound: None,
-        correct_association: prepared.sources.as_ref().map(|src| {
-            let answers: Vec<Vec<Vec<(usize, usize)>>> =
-                (0..frames.len()).map(|t| prepared.pairs.iter().map(|p| pairs_of_equal_ids(&src[t][p.a.0], &src[t][p.b.0], |s| s >= 0)).collect()).collect();
-            let m = method_metrics(&prepared.pairs, &answers);
-            CorrectAssociation { pooled: m.pooled, pooled_end_to_end: m.pooled_end_to_end }
-        }),
-        ground_error: GroundError::of(ground_errors),
-        tracker: opts.tracker,
-        pair_exclusivity: opts.pair_exclusivity,
-    };
-    metrics.end_to_end_bound = metrics.multiview.pooled_end_to_end.and_then(|e| end_to_end_bound(&metrics.multiview.pooled, &e));
-    let mut a = Association { identities, ids, metrics };
-    identity_metrics(prepared, cameras, &mut a);
-    Ok(a)
+        }
+        ids.push(cameras.iter().map(|c| f.ids[c.0].clone()).collect());
+        pairwise.push(f.pairwise);
+        out_frames.push(f.identity);
+    }
+    Ok((ids, out_frames, pairwise, ground_errors))
 }
 
 /// The scores of every box pair of pair `p` at frame `t` for the clustering:
@@ -339,34 +401,46 @@ fn edge_scores(
     lambda: Option<f64>,
     exclusive: bool,
 ) -> (mvassoc_assoc::AffinityMatrix, Vec<(usize, usize)>) {
-    let (s, floor, alone) = if p.is_robust(method, cfg) {
-        let g = p.final_model().gate;
+    if p.is_robust(method, cfg) {
         let s = p.scores(t, lambda.map(|l| (l, cfg)));
-        // What PreparedPair::associate_with does with these scores, without computing them twice.
-        let alone: Vec<(usize, usize)> = mvassoc_assoc::assign_with_unmatched(&s, &vec![0.0; s.rows()], &vec![0.0; s.cols()])
-            .expect("scores are finite")
-            .into_iter()
-            .map(|x| (x.i, x.j))
-            .collect();
-        (s, -FLOOR_IN_MAX_SCORES * 0.5 * g * g, alone)
-    } else {
-        let alone = p.associate_with(t, method, cfg, lambda);
-        let (a, w) = p.affinity(t, method, cfg);
-        let tau = cfg.tau.max(1e-6);
-        let floor = -FLOOR_IN_MAX_SCORES * (1.0 / tau).ln();
-        let nb = a.cols();
-        let s = mvassoc_assoc::AffinityMatrix::from_fn(a.rows(), nb, |i, j| {
-            let gated = w.as_ref().is_some_and(|w| w[i * nb + j] <= 0.0);
-            if gated {
-                floor
-            } else {
-                (a.get(i, j) / tau).ln()
-            }
-        });
-        (s, floor, alone)
-    };
-    let s = if exclusive { respect_pair_answer(&s, &alone) } else { s };
-    (mvassoc_assoc::AffinityMatrix::from_fn(s.rows(), s.cols(), |i, j| s.get(i, j).max(floor)), alone)
+        return robust_edges(s, p.final_model().gate, exclusive);
+    }
+    let alone = p.associate_with(t, method, cfg, lambda);
+    let (a, w) = p.affinity(t, method, cfg);
+    let tau = cfg.tau.max(1e-6);
+    let floor = -FLOOR_IN_MAX_SCORES * (1.0 / tau).ln();
+    let nb = a.cols();
+    let s = mvassoc_assoc::AffinityMatrix::from_fn(a.rows(), nb, |i, j| {
+        let gated = w.as_ref().is_some_and(|w| w[i * nb + j] <= 0.0);
+        if gated {
+            floor
+        } else {
+            (a.get(i, j) / tau).ln()
+        }
+    });
+    (clustering_edges(s, floor, &alone, exclusive), alone)
+}
+
+/// [`edge_scores`] for a robust method's log-likelihood ratios `s` under a
+/// gate of `gate` standard deviations: the pair's own answer (what
+/// `PreparedPair::associate_with` does with these scores, without computing
+/// them twice) and the clustering's edges. The online associator scores its
+/// pairs with this too, so batch and live build the same graph.
+pub(crate) fn robust_edges(s: mvassoc_assoc::AffinityMatrix, gate: f64, exclusive: bool) -> (mvassoc_assoc::AffinityMatrix, Vec<(usize, usize)>) {
+    let alone: Vec<(usize, usize)> = mvassoc_assoc::assign_with_unmatched(&s, &vec![0.0; s.rows()], &vec![0.0; s.cols()])
+        .expect("scores are finite")
+        .into_iter()
+        .map(|x| (x.i, x.j))
+        .collect();
+    (clustering_edges(s, -FLOOR_IN_MAX_SCORES * 0.5 * gate * gate, &alone, exclusive), alone)
+}
+
+/// A pair's scores as the clustering takes them: when `exclusive` capped at 0
+/// where the pair's own answer gives either box to another, then bounded below
+/// by `floor`.
+fn clustering_edges(s: mvassoc_assoc::AffinityMatrix, floor: f64, alone: &[(usize, usize)], exclusive: bool) -> mvassoc_assoc::AffinityMatrix {
+    let s = if exclusive { respect_pair_answer(&s, alone) } else { s };
+    mvassoc_assoc::AffinityMatrix::from_fn(s.rows(), s.cols(), |i, j| s.get(i, j).max(floor))
 }
 
 /// The ground position of a group: each foot (bottom-centre of a box, native
@@ -378,7 +452,7 @@ fn edge_scores(
 /// across it, so views from different directions pin each other's depth
 /// (an isotropic weight per view would let one view's depth error through).
 /// One box: its own back-projected foot.
-fn fused_ground<'a>(views: impl IntoIterator<Item = (&'a Camera, &'a PixelBox)>, model: &GroundModel) -> Option<[f64; 2]> {
+pub(crate) fn fused_ground<'a>(views: impl IntoIterator<Item = (&'a Camera, &'a PixelBox)>, model: &GroundModel) -> Option<[f64; 2]> {
     let mut information = Matrix2::zeros();
     let mut weighted = Vector2::zeros();
     for (cam, b) in views {

@@ -320,7 +320,7 @@ mod tests {
                 metric: crate::method::Method::M4,
                 theta: t,
                 sigma: s,
-                scores: mvassoc_assoc::eval::Scores { frames: 3, tp: 1, fp: 0, fn_: 0, precision: 1.0, recall: 1.0, f1: (t + s / 40.0) / 2.0 },
+                scores: mvassoc_assoc::counts::Scores { frames: 3, tp: 1, fp: 0, fn_: 0, precision: 1.0, recall: 1.0, f1: (t + s / 40.0) / 2.0 },
             }))
             .collect();
         let d = tempfile::tempdir().unwrap();

@@ -14,6 +14,7 @@ pub mod cache;
 pub mod figures;
 pub mod matching;
 pub mod method;
+pub mod online;
 pub mod pair;
 pub mod run;
 pub mod sweep;

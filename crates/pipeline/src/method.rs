@@ -7,7 +7,8 @@
 use crate::pair::PairGeometry;
 use crate::views::boxes_at;
 use mvassoc_assoc::bayes::BoxedMatches;
-use mvassoc_assoc::eval::{Counts, FrameCounts, PairFrame, PairResult, Scores};
+use mvassoc_assoc::counts::{Counts, FrameCounts, Scores};
+use mvassoc_assoc::eval::{PairFrame, PairResult};
 use mvassoc_assoc::geometric::foot_points;
 use mvassoc_assoc::ground::{self, Feet, GroundModel, GroundTransfer};
 use mvassoc_assoc::refine::{self, FrameFeet, RefineOptions, Refinement};

@@ -8,7 +8,7 @@ use crate::pair::PairGeometry;
 use anyhow::{bail, Result};
 use indicatif::ProgressBar;
 use mvassoc_assoc::detection::{label_frame, persons_in_both};
-use mvassoc_assoc::eval::Counts;
+use mvassoc_assoc::counts::Counts;
 use mvassoc_datasets::{CameraIndex, Dataset, Detection, Detections, FrameAnnotations, FrameId};
 use mvassoc_geometry::{ImageSize, PixelBox};
 use mvassoc_correspondence::Matcher;

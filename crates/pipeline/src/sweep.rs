@@ -3,7 +3,7 @@
 //! configuration per pair by micro F1 (the paper's Table 2).
 
 use crate::method::{Config, Method, PreparedPair};
-use mvassoc_assoc::eval::Scores;
+use mvassoc_assoc::counts::Scores;
 use mvassoc_assoc::report::paper_row;
 use rayon::prelude::*;
 use serde::Serialize;

@@ -239,7 +239,7 @@ fn mutual_nn(dev: &Device, f0: &[f32], n0: usize, f1: &[f32], n1: usize, min_sim
 
 /// What XFeat computes from one image alone, for [`Matcher::prepare`]: the network's
 /// output reduced to every feature the masks may choose from, best first. Choosing
-/// ([`Self::select`]) is what depends on the pair.
+/// ([`Features::select`]) is what depends on the pair.
 #[derive(Clone, Debug)]
 pub enum ViewFeatures {
     /// Sparse mode: every keypoint candidate of the NMS, sorted by score (descending, ties in

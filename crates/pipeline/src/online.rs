@@ -1,0 +1,344 @@
+//! The all-camera association online (docs/METHOD.md §10): one frame at a
+//! time, each answer from that frame and the frames before it, never a later
+//! one. The live service (`mvassoc serve`) and `mvassoc associate --online`
+//! both drive this one engine, so a replayed dataset gets the same identities
+//! either way.
+//!
+//! Per frame: each overlapping pair present scores its box pairs with the
+//! robust ground model under the pair's current ground transfer
+//! ([`crate::associate::robust_edges`], the batch graph's edges); the boxes are
+//! clustered across the cameras ([`cluster`]); each group's ground position is
+//! fused ([`crate::associate::fused_ground`]) and the ground tracker continues
+//! the ids ([`GroundTracker`], already online).
+//!
+//! **Refinement online.** Batch refines each pair's ground homography from all
+//! frames at once; online it is re-estimated, by the same
+//! [`refine::refine`], from the frames seen so far: first after
+//! [`RefitSchedule::bootstrap`] frames, then each time the count doubles, then
+//! every [`RefitSchedule::max_interval`] frames. The frames it learns from are
+//! an evenly spaced sample of everything seen, at most
+//! [`RefitSchedule::history`] of them (when full, every other one is dropped
+//! and the spacing doubles), so memory stays flat however long the stream.
+//! Until the first refit a pair uses the calibration's homography.
+//!
+//! The whole state ([`OnlineState`]) serialises: the live service checkpoints
+//! it and a restarted service continues exactly where the old one stopped.
+
+use crate::associate::{fused_ground, robust_edges};
+use crate::method::GroundSettings;
+use anyhow::{Context, Result};
+use mvassoc_assoc::global_tracking::{GroundTracker, TrackerOptions};
+use mvassoc_assoc::ground::{self, Feet, GroundTransfer};
+use mvassoc_assoc::multiview::{cluster, Graph};
+use mvassoc_assoc::refine::{self, FrameFeet};
+use mvassoc_datasets::identities::{GlobalPerson, IdentityFrame};
+use mvassoc_datasets::CameraIndex;
+use mvassoc_geometry::{plane_homography, Camera, Homography, PixelBox};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// When each pair's geometry is re-estimated, and from how many frames.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RefitSchedule {
+    /// Frames before the first refinement (the bootstrap).
+    pub bootstrap: u64,
+    /// At most this many frames are kept to learn from (an evenly spaced
+    /// sample of all frames seen).
+    pub history: usize,
+    /// Once the count of frames seen has doubled up to this interval, the
+    /// geometry is re-estimated every this many frames.
+    pub max_interval: u64,
+}
+
+impl Default for RefitSchedule {
+    /// 5 frames (2.5 s at WILDTRACK's rate) before the first estimate; 60
+    /// frames to learn from, as many as batch refinement's search uses
+    /// (`RefineOptions::search_frames`); then every 200 frames (100 s).
+    fn default() -> Self {
+        Self { bootstrap: 5, history: 60, max_interval: 200 }
+    }
+}
+
+impl RefitSchedule {
+    /// Whether the geometry is re-estimated after the `seen`-th frame (1-based):
+    /// at `b`, `2b`, `4b`, ... while the step is below the interval `m`, then
+    /// every `m` frames.
+    pub fn refits_at(&self, seen: u64) -> bool {
+        let (b, m) = (self.bootstrap.max(1), self.max_interval.max(1));
+        // The end of the doubling phase: the first b·2^k at or past m.
+        let mut end = b;
+        while end < m {
+            if end == seen {
+                return true;
+            }
+            end *= 2;
+        }
+        seen >= end && (seen - end) % m == 0
+    }
+}
+
+/// What the online association takes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OnlineOptions {
+    /// The robust ground model and whether (and how) each pair is refined.
+    pub ground: GroundSettings,
+    /// How identities are carried over time.
+    pub tracker: TrackerOptions,
+    /// Whether each pair's scores respect the pair's own one-to-one answer.
+    pub pair_exclusivity: bool,
+    /// When the geometry is re-estimated.
+    pub schedule: RefitSchedule,
+}
+
+/// One frame's answer.
+#[derive(Clone, Debug)]
+pub struct OnlineFrame {
+    /// The frame's persons, as `identities.json` holds a frame.
+    pub identity: IdentityFrame,
+    /// Per camera of the rig (0-based order), the global id of each of its boxes
+    /// (empty for a camera without boxes or absent).
+    pub ids: Vec<Vec<u64>>,
+    /// Per pair of the associator (its order), the pair's own one-to-one
+    /// answer (pairs of box indices); empty where a camera is absent.
+    pub pairwise: Vec<Vec<(usize, usize)>>,
+}
+
+/// A pair's geometry as it stands.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct PairState {
+    a: usize,
+    b: usize,
+    /// The current ground homography a → b (row-major), oriented.
+    h_ab: [f64; 9],
+    /// Whether `h_ab` was estimated (false: the calibration's, orientation
+    /// still chosen per frame from the frames seen).
+    refined: bool,
+    /// Scale of the model's deviations the last refinement measured.
+    uncertainty_scale: f64,
+}
+
+/// One remembered frame: each camera's boxes (`None`: the camera was absent).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct HistoryFrame {
+    boxes: Vec<Option<Vec<[f64; 4]>>>,
+}
+
+/// Everything the online association carries from frame to frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OnlineState {
+    /// Frames stepped so far.
+    pub seen: u64,
+    pairs: Vec<PairState>,
+    history: Vec<HistoryFrame>,
+    /// Every `spacing`-th frame joins the history.
+    spacing: u64,
+    tracker: GroundTracker,
+}
+
+/// The online association of one rig.
+pub struct OnlineAssociator {
+    cameras: Vec<Camera>,
+    /// The calibration's ground homography of each pair (a → b).
+    initial: Vec<Homography>,
+    opts: OnlineOptions,
+    state: OnlineState,
+}
+
+fn to_box(b: &[f64; 4]) -> PixelBox {
+    PixelBox { xmin: b[0], ymin: b[1], xmax: b[2], ymax: b[3] }
+}
+
+impl OnlineAssociator {
+    /// An associator over `cameras` (the rig's, native resolution, 0-based
+    /// order) taking evidence from `pairs`.
+    pub fn new(cameras: Vec<Camera>, pairs: &[(CameraIndex, CameraIndex)], opts: OnlineOptions) -> Result<Self> {
+        let mut initial = Vec::with_capacity(pairs.len());
+        let mut states = Vec::with_capacity(pairs.len());
+        for &(a, b) in pairs {
+            anyhow::ensure!(a.0 < cameras.len() && b.0 < cameras.len() && a != b, "pair ({a},{b}) is not a pair of the rig's {} cameras", cameras.len());
+            let h = plane_homography(&cameras[a.0], &cameras[b.0], 0.0).with_context(|| format!("pair ({a},{b}): the ground plane homography"))?;
+            initial.push(h);
+            states.push(PairState { a: a.0, b: b.0, h_ab: h.row_major(), refined: false, uncertainty_scale: 1.0 });
+        }
+        let state = OnlineState { seen: 0, pairs: states, history: Vec::new(), spacing: 1, tracker: GroundTracker::new(opts.tracker) };
+        Ok(Self { cameras, initial, opts, state })
+    }
+
+    /// The state to checkpoint.
+    pub fn state(&self) -> &OnlineState {
+        &self.state
+    }
+
+    /// Continues from a checkpointed state (of an associator with the same
+    /// cameras, pairs and options).
+    pub fn restore(&mut self, state: OnlineState) -> Result<()> {
+        let same_pairs = state.pairs.len() == self.state.pairs.len()
+            && state.pairs.iter().zip(&self.state.pairs).all(|(x, y)| (x.a, x.b) == (y.a, y.b));
+        anyhow::ensure!(same_pairs, "the checkpoint's camera pairs differ from this rig's");
+        anyhow::ensure!(
+            state.history.iter().all(|h| h.boxes.len() == self.cameras.len()),
+            "the checkpoint's frames have another number of cameras than this rig's {}",
+            self.cameras.len()
+        );
+        self.state = state;
+        Ok(())
+    }
+
+    /// The camera pairs (0-based), in the associator's order.
+    pub fn pairs(&self) -> Vec<(CameraIndex, CameraIndex)> {
+        self.state.pairs.iter().map(|p| (CameraIndex(p.a), CameraIndex(p.b))).collect()
+    }
+
+    /// Associates the next frame. `boxes`: per camera of the rig, its boxes in
+    /// native pixels, `None` when the camera sent nothing for this frame.
+    pub fn step(&mut self, frame: u32, boxes: &[Option<Vec<PixelBox>>]) -> Result<OnlineFrame> {
+        anyhow::ensure!(boxes.len() == self.cameras.len(), "frame {frame}: {} cameras given, the rig has {}", boxes.len(), self.cameras.len());
+        self.remember(boxes);
+        if self.opts.ground.refine && self.opts.schedule.refits_at(self.state.seen) {
+            self.refit();
+        }
+        let model = self.opts.ground.model;
+        let feet: Vec<Option<Feet>> =
+            boxes.iter().zip(&self.cameras).map(|(b, cam)| b.as_ref().map(|b| Feet::seen_by(cam, b))).collect();
+        // Nodes: every box of every present camera, camera by camera.
+        let mut offsets = vec![0usize];
+        let mut nodes = Vec::new();
+        for (k, b) in boxes.iter().enumerate() {
+            let n = b.as_ref().map_or(0, Vec::len);
+            nodes.extend((0..n).map(|i| (k, i)));
+            offsets.push(nodes.len());
+        }
+        let mut g = Graph::new(nodes.iter().map(|n| n.0).collect());
+        let mut pairwise = Vec::with_capacity(self.state.pairs.len());
+        for p in &self.state.pairs {
+            let (Some(fa), Some(fb)) = (&feet[p.a], &feet[p.b]) else {
+                pairwise.push(Vec::new());
+                continue;
+            };
+            let gt = self.transfer(p, fa);
+            let m = model.scaled(p.uncertainty_scale);
+            let s = ground::scores(fa.len(), fb.len(), &gt.d2_matrix(fa, fb, &m), m.gate);
+            let (edges, alone) = robust_edges(s, m.gate, self.opts.pair_exclusivity);
+            for i in 0..edges.rows() {
+                for j in 0..edges.cols() {
+                    g.add_edge(offsets[p.a] + i, offsets[p.b] + j, edges.get(i, j));
+                }
+            }
+            pairwise.push(alone);
+        }
+        let labels = cluster(&g);
+        let groups = labels.iter().copied().max().map_or(0, |m| m + 1);
+        let mut members: Vec<Vec<(usize, usize)>> = vec![Vec::new(); groups];
+        for (u, &l) in labels.iter().enumerate() {
+            members[l].push(nodes[u]);
+        }
+        let view_box = |k: usize, i: usize| -> &PixelBox { &boxes[k].as_ref().expect("a node's camera is present")[i] };
+        let positions: Vec<Option<[f64; 2]>> =
+            members.iter().map(|m| fused_ground(m.iter().map(|&(k, i)| (&self.cameras[k], view_box(k, i))), &model)).collect();
+        let track_ids = self.state.tracker.step(&positions);
+        let mut ids: Vec<Vec<u64>> = boxes.iter().map(|b| vec![0; b.as_ref().map_or(0, Vec::len)]).collect();
+        let mut people = Vec::with_capacity(groups);
+        for (l, m) in members.iter().enumerate() {
+            let mut bx = BTreeMap::new();
+            for &(k, i) in m {
+                ids[k][i] = track_ids[l];
+                let b = view_box(k, i);
+                bx.insert((k + 1).to_string(), [b.xmin, b.ymin, b.xmax, b.ymax]);
+            }
+            people.push(GlobalPerson { id: track_ids[l], ground: positions[l], boxes: bx });
+        }
+        people.sort_by_key(|p| p.id);
+        Ok(OnlineFrame { identity: IdentityFrame { frame, people }, ids, pairwise })
+    }
+
+    /// The pair's ground transfer now: the refined one, or the calibration's
+    /// oriented by the feet of view a seen so far (as batch orients it by all
+    /// its frames' feet).
+    fn transfer(&self, p: &PairState, current: &Feet) -> GroundTransfer {
+        let h = Homography::from_row_major(p.h_ab);
+        if p.refined {
+            if let Some(gt) = GroundTransfer::new(h, &[]) {
+                return gt;
+            }
+        }
+        let mut hint: Vec<_> = current.points.clone();
+        for f in &self.state.history {
+            if let (Some(a), Some(_)) = (&f.boxes[p.a], &f.boxes[p.b]) {
+                hint.extend(a.iter().map(|b| to_box(b).bottom_centre()));
+            }
+        }
+        GroundTransfer::new(h, &hint).expect("the calibration's ground homography is invertible (checked when built)")
+    }
+
+    /// Adds the frame to the evenly spaced history (dropping every other one
+    /// and doubling the spacing when it is full).
+    fn remember(&mut self, boxes: &[Option<Vec<PixelBox>>]) {
+        let s = &mut self.state;
+        let index = s.seen;
+        s.seen += 1;
+        if index % s.spacing != 0 {
+            return;
+        }
+        s.history.push(HistoryFrame {
+            boxes: boxes.iter().map(|b| b.as_ref().map(|b| b.iter().map(|x| [x.xmin, x.ymin, x.xmax, x.ymax]).collect())).collect(),
+        });
+        if s.history.len() > self.opts.schedule.history.max(2) {
+            // Keep the frames whose index is a multiple of the doubled spacing:
+            // the history's entries are the frames 0, s, 2s, ... in order.
+            let kept: Vec<HistoryFrame> = std::mem::take(&mut s.history).into_iter().step_by(2).collect();
+            s.history = kept;
+            s.spacing *= 2;
+        }
+    }
+
+    /// Re-estimates every pair's geometry from the history (in parallel; each
+    /// pair's refinement is deterministic, so the result is the same on any
+    /// number of threads).
+    fn refit(&mut self) {
+        let model = self.opts.ground.model;
+        let options = self.opts.ground.options;
+        let history = &self.state.history;
+        let cameras = &self.cameras;
+        let refined: Vec<(Homography, f64)> = self
+            .state
+            .pairs
+            .par_iter()
+            .zip(&self.initial)
+            .map(|(p, h0)| {
+                let frames: Vec<FrameFeet> = history
+                    .iter()
+                    .filter_map(|f| match (&f.boxes[p.a], &f.boxes[p.b]) {
+                        (Some(a), Some(b)) => Some(FrameFeet {
+                            a: Feet::seen_by(&cameras[p.a], &a.iter().map(to_box).collect::<Vec<_>>()),
+                            b: Feet::seen_by(&cameras[p.b], &b.iter().map(to_box).collect::<Vec<_>>()),
+                        }),
+                        _ => None,
+                    })
+                    .collect();
+                let r = refine::refine(h0, &frames, &model, &options);
+                (r.transfer.h_ab, r.uncertainty_scale)
+            })
+            .collect();
+        for (p, (h, scale)) in self.state.pairs.iter_mut().zip(refined) {
+            p.h_ab = h.row_major();
+            p.refined = true;
+            p.uncertainty_scale = scale;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_schedule_doubles_then_keeps_an_interval() {
+        let s = RefitSchedule { bootstrap: 5, history: 60, max_interval: 200 };
+        let at: Vec<u64> = (1..=1000).filter(|&n| s.refits_at(n)).collect();
+        assert_eq!(at, vec![5, 10, 20, 40, 80, 160, 320, 520, 720, 920]);
+        let t = RefitSchedule { bootstrap: 1, history: 4, max_interval: 4 };
+        let at: Vec<u64> = (1..=20).filter(|&n| t.refits_at(n)).collect();
+        assert_eq!(at, vec![1, 2, 4, 8, 12, 16, 20]);
+    }
+}

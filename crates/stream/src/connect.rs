@@ -1,0 +1,87 @@
+//! How every mvassoc process reaches the broker: one set of options
+//! (`--nats URL`, credentials, a CA for TLS), one connect with a one-line
+//! error, and the streams and buckets of a rig created where missing.
+
+use crate::names::Rig;
+use anyhow::{Context, Result};
+use async_nats::jetstream::{self, kv, stream};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Where the broker is and who we are to it.
+#[derive(Clone, Debug, Default)]
+pub struct Connection {
+    /// `nats://host:port` (several comma-separated for a cluster).
+    pub url: String,
+    /// A NATS credentials file (JWT + NKey seed; decentralised auth).
+    pub creds: Option<PathBuf>,
+    /// User and password (server-configured users).
+    pub user: Option<String>,
+    /// The user's password.
+    pub password: Option<String>,
+    /// A PEM file of CAs to verify the server's TLS certificate with.
+    pub tls_ca: Option<PathBuf>,
+    /// The client's name as the server lists it (`serve plaza`, ...).
+    pub name: String,
+}
+
+/// How long a first connect may take before it fails.
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Connects; after that the client reconnects by itself for as long as the
+/// process runs (what is sent meanwhile is retried by the callers).
+pub async fn connect(c: &Connection) -> Result<async_nats::Client> {
+    let mut o = async_nats::ConnectOptions::new().name(&c.name).connection_timeout(CONNECT_TIMEOUT).max_reconnects(None);
+    if let Some(p) = &c.creds {
+        o = o.credentials_file(p).await.with_context(|| format!("{}: --creds file cannot be read", p.display()))?;
+    }
+    match (&c.user, &c.password) {
+        (Some(u), Some(p)) => o = o.user_and_password(u.clone(), p.clone()),
+        (None, None) => {}
+        _ => anyhow::bail!("--user and --password go together"),
+    }
+    if let Some(ca) = &c.tls_ca {
+        anyhow::ensure!(ca.is_file(), "{}: --tls-ca file not found", ca.display());
+        o = o.add_root_certificates(ca.clone()).require_tls(true);
+    }
+    o.connect(c.url.as_str()).await.map_err(|e| anyhow::anyhow!("--nats {}: cannot connect: {e}", c.url))
+}
+
+/// How long the identities stream remembers message ids: a restarted
+/// associator that answers frames again within this window is deduplicated.
+pub const DEDUP_WINDOW: Duration = Duration::from_secs(3600);
+
+/// Creates the rig's streams and state bucket where missing (idempotent;
+/// `serve` and `replay` both call it, whichever starts first).
+pub async fn ensure_rig(js: &jetstream::Context, rig: &Rig) -> Result<()> {
+    let streams = [
+        (rig.frames_stream(), rig.frames_wildcard(), Duration::from_secs(120)),
+        (rig.identities_stream(), rig.identities_subject(), DEDUP_WINDOW),
+        (rig.dead_stream(), rig.dead_subject(), Duration::from_secs(120)),
+    ];
+    for (name, subject, window) in streams {
+        js.get_or_create_stream(stream::Config {
+            name: name.clone(),
+            subjects: vec![subject],
+            storage: stream::StorageType::File,
+            duplicate_window: window,
+            // A day of a rig's history; a deployment sets its own limits.
+            max_age: Duration::from_secs(24 * 3600),
+            ..Default::default()
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("stream {name}: {e}"))?;
+    }
+    let bucket = rig.state_bucket();
+    if js.get_key_value(&bucket).await.is_err() {
+        js.create_key_value(kv::Config { bucket: bucket.clone(), history: 1, storage: stream::StorageType::File, ..Default::default() })
+            .await
+            .map_err(|e| anyhow::anyhow!("key-value bucket {bucket}: {e}"))?;
+    }
+    Ok(())
+}
+
+/// Waits before the `attempt`-th retry (0-based): 50 ms doubling to 2 s.
+pub async fn backoff(attempt: u32) {
+    tokio::time::sleep(Duration::from_millis((50u64 << attempt.min(6)).min(2000))).await;
+}

@@ -1,0 +1,76 @@
+//! Reading a rig's identities and dead letters back (the tests', the demo's
+//! and a dashboard's view of the output streams).
+
+use crate::connect::{connect, Connection};
+use crate::names::Rig;
+use crate::schema::IdentitiesMessage;
+use anyhow::{Context, Result};
+use async_nats::jetstream::{self, consumer};
+use futures::StreamExt;
+use std::time::Duration;
+
+/// One stored message: its stream sequence, headers as (name, value) and body.
+pub type Stored = (u64, Vec<(String, String)>, Vec<u8>);
+
+/// Every message of stream `name` now (an ephemeral ordered read from the start).
+pub async fn read_stream(js: &jetstream::Context, name: &str) -> Result<Vec<Stored>> {
+    let mut stream = js.get_stream(name).await.map_err(|e| anyhow::anyhow!("stream {name}: {e}"))?;
+    let last = stream.info().await.map_err(|e| anyhow::anyhow!("stream {name}: {e}"))?.state.last_sequence;
+    let mut out = Vec::new();
+    if last == 0 {
+        return Ok(out);
+    }
+    let c = stream
+        .create_consumer(consumer::pull::Config { ack_policy: consumer::AckPolicy::None, ..Default::default() })
+        .await
+        .map_err(|e| anyhow::anyhow!("consumer on {name}: {e}"))?;
+    'read: loop {
+        let mut batch = c.fetch().max_messages(1000).expires(Duration::from_millis(200)).messages().await.map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        let mut got = 0;
+        while let Some(m) = batch.next().await {
+            let m = m.map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+            let seq = m.info().map_err(|e| anyhow::anyhow!("{name}: {e}"))?.stream_sequence;
+            let headers = m
+                .headers
+                .iter()
+                .flat_map(|h| h.iter().flat_map(|(k, vs)| vs.iter().map(move |v| (k.to_string(), v.to_string()))))
+                .collect();
+            out.push((seq, headers, m.payload.to_vec()));
+            got += 1;
+            if seq >= last {
+                break 'read;
+            }
+        }
+        if got == 0 {
+            break;
+        }
+    }
+    Ok(out)
+}
+
+/// The rig's identities messages, in stream order.
+pub fn identities(connection: &Connection, rig: &Rig) -> Result<Vec<IdentitiesMessage>> {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async {
+        let js = jetstream::new(connect(connection).await?);
+        read_stream(&js, &rig.identities_stream())
+            .await?
+            .into_iter()
+            .map(|(seq, _, body)| serde_json::from_slice(&body).with_context(|| format!("identities message {seq}")))
+            .collect()
+    })
+}
+
+/// The rig's dead letters: (the `Mvassoc-Reason` header, the original subject).
+pub fn dead_letters(connection: &Connection, rig: &Rig) -> Result<Vec<(String, String)>> {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async {
+        let js = jetstream::new(connect(connection).await?);
+        let header = |h: &[(String, String)], k: &str| h.iter().find(|(n, _)| n == k).map(|(_, v)| v.clone()).unwrap_or_default();
+        Ok(read_stream(&js, &rig.dead_stream())
+            .await?
+            .into_iter()
+            .map(|(_, h, _)| (header(&h, "Mvassoc-Reason"), header(&h, "Mvassoc-Subject")))
+            .collect())
+    })
+}

@@ -1,0 +1,133 @@
+//! `mvassoc replay`: a dataset published as a live rig would publish it, one
+//! frame message per camera and frame (docs/METHOD.md §10.5). It is the
+//! demo's and the tests' camera, and the model for a rig's own adapter.
+
+use crate::connect::{backoff, connect, ensure_rig, Connection};
+use crate::names::Rig;
+use crate::schema::{BoxMessage, FrameMessage, FRAME_SCHEMA};
+use anyhow::{Context, Result};
+use async_nats::jetstream;
+use async_nats::HeaderMap;
+use mvassoc_geometry::{ImageSize, PixelBox};
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+/// One camera's part of a frame.
+#[derive(Clone, Debug)]
+pub struct CameraBoxes {
+    /// 1-based camera number.
+    pub camera: usize,
+    /// The boxes, native pixels.
+    pub boxes: Vec<PixelBox>,
+    /// Their confidences (`None`: annotation boxes, sent without `conf`).
+    pub conf: Option<Vec<f64>>,
+}
+
+/// What `replay` publishes.
+pub struct ReplayConfig {
+    /// The broker.
+    pub connection: Connection,
+    /// The rig.
+    pub rig: Rig,
+    /// Each camera's image size (0-based).
+    pub sizes: Vec<ImageSize>,
+    /// The frames in order: (frame number, its cameras).
+    pub frames: Vec<(u32, Vec<CameraBoxes>)>,
+    /// Frames per second to pace at; as fast as the broker takes them when `None`.
+    pub fps: Option<f64>,
+    /// Publish the sequence this many times, each pass with frame numbers
+    /// after the last pass's (a long stream from a short dataset).
+    pub repeat: u32,
+}
+
+/// The frame message of one camera and frame.
+pub fn frame_message(rig: &Rig, size: ImageSize, frame: u32, c: &CameraBoxes) -> FrameMessage {
+    FrameMessage {
+        schema: FRAME_SCHEMA.into(),
+        rig: rig.to_string(),
+        camera: c.camera,
+        frame,
+        time: None,
+        image_size: [size.width, size.height],
+        boxes: c
+            .boxes
+            .iter()
+            .enumerate()
+            .map(|(k, b)| BoxMessage { x0: b.xmin, y0: b.ymin, x1: b.xmax, y1: b.ymax, conf: c.conf.as_ref().map(|v| v[k]) })
+            .collect(),
+        image: None,
+    }
+}
+
+/// Publishes every frame; returns the number of messages the broker stored.
+pub fn replay(cfg: ReplayConfig) -> Result<u64> {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
+    rt.block_on(run(cfg))
+}
+
+/// Acknowledgements in flight at most (the broker stores in arrival order;
+/// a window keeps the link busy without waiting for each).
+const WINDOW: usize = 256;
+
+async fn run(cfg: ReplayConfig) -> Result<u64> {
+    let client = connect(&cfg.connection).await?;
+    let js = jetstream::new(client);
+    ensure_rig(&js, &cfg.rig).await?;
+    // Every message, in publication order: (subject, id, body).
+    let span = cfg.frames.iter().map(|f| f.0).max().map_or(0, |m| m + 1);
+    let mut messages = Vec::new();
+    let mut frame_of = Vec::new();
+    for pass in 0..cfg.repeat.max(1) {
+        for (k, (frame, cams)) in cfg.frames.iter().enumerate() {
+            let n = frame.checked_add(pass.checked_mul(span).context("--repeat: frame numbers beyond 2^32")?).context("--repeat: frame numbers beyond 2^32")?;
+            for c in cams {
+                let m = frame_message(&cfg.rig, cfg.sizes[c.camera - 1], n, c);
+                messages.push((cfg.rig.frames_subject(c.camera), cfg.rig.frame_msg_id(c.camera, n), serde_json::to_vec(&m)?));
+                frame_of.push(pass as usize * cfg.frames.len() + k);
+            }
+        }
+    }
+    let start = Instant::now();
+    let mut next = 0;
+    let mut acks: VecDeque<(usize, jetstream::context::PublishAckFuture)> = VecDeque::new();
+    let mut stored = 0u64;
+    let mut attempt = 0;
+    while next < messages.len() || !acks.is_empty() {
+        let mut failed = None;
+        if next < messages.len() && acks.len() < WINDOW {
+            if let Some(fps) = cfg.fps {
+                let due = start + Duration::from_secs_f64(frame_of[next] as f64 / fps);
+                tokio::time::sleep_until(due.into()).await;
+            }
+            let (subject, id, body) = &messages[next];
+            let mut h = HeaderMap::new();
+            h.insert("Nats-Msg-Id", id.as_str());
+            match js.publish_with_headers(subject.clone(), h, body.clone().into()).await {
+                Ok(ack) => {
+                    acks.push_back((next, ack));
+                    next += 1;
+                }
+                Err(e) => failed = Some((next, e.to_string())),
+            }
+        } else if let Some((k, ack)) = acks.pop_front() {
+            match ack.await {
+                Ok(_) => {
+                    stored += 1;
+                    attempt = 0;
+                }
+                Err(e) => failed = Some((k, e.to_string())),
+            }
+        }
+        if let Some((k, e)) = failed {
+            // Send again from the first message not known stored; the stream
+            // drops the ones it already has by their ids.
+            eprintln!("replay {}: {e}; sending again from message {k}", cfg.rig);
+            let first = acks.iter().map(|a| a.0).chain([k]).min().unwrap_or(k);
+            acks.clear();
+            next = first;
+            backoff(attempt).await;
+            attempt += 1;
+        }
+    }
+    Ok(stored)
+}
