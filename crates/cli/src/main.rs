@@ -7,6 +7,7 @@ mod cmd_associate;
 mod cmd_demo;
 mod cmd_eval;
 mod cmd_geometry;
+mod cmd_live;
 mod cmd_sweep;
 mod cmd_synth;
 mod cmd_match;
@@ -65,6 +66,8 @@ enum Command {
     /// Pretrained weights: `models fetch xfeat` (or xfeat-lighterglue, aliked-lightglue,
     /// disk-lightglue) downloads them and prints the path.
     Models(cmd_models::ModelsArgs),
+    Serve(cmd_live::ServeArgs),
+    Replay(cmd_live::ReplayArgs),
 }
 
 /// The matchers' stage spans (`tracing`) with their times on stderr when `MVASSOC_TRACE`
@@ -91,6 +94,8 @@ fn main() -> ExitCode {
         Command::Associate(a) => cmd_associate::run(a),
         Command::Match(a) => cmd_match::run(a),
         Command::Models(a) => cmd_models::run(a),
+        Command::Serve(a) => cmd_live::serve(a),
+        Command::Replay(a) => cmd_live::replay(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

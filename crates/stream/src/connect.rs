@@ -4,7 +4,7 @@
 
 use crate::names::Rig;
 use anyhow::{Context, Result};
-use async_nats::jetstream::{self, kv, stream};
+use async_nats::jetstream::{self, stream};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -72,12 +72,24 @@ pub async fn ensure_rig(js: &jetstream::Context, rig: &Rig) -> Result<()> {
         .await
         .map_err(|e| anyhow::anyhow!("stream {name}: {e}"))?;
     }
+    // The bucket's stream, made as the client's `create_key_value` makes it
+    // (async-nats 0.53, `kv_to_stream_config`) but without its account query,
+    // whose reply from nats-server 2.9 (Debian's) that client cannot read.
     let bucket = rig.state_bucket();
-    if js.get_key_value(&bucket).await.is_err() {
-        js.create_key_value(kv::Config { bucket: bucket.clone(), history: 1, storage: stream::StorageType::File, ..Default::default() })
-            .await
-            .map_err(|e| anyhow::anyhow!("key-value bucket {bucket}: {e}"))?;
-    }
+    js.get_or_create_stream(stream::Config {
+        name: format!("KV_{bucket}"),
+        subjects: vec![format!("$KV.{bucket}.>")],
+        max_messages_per_subject: 1,
+        storage: stream::StorageType::File,
+        allow_rollup: true,
+        deny_delete: true,
+        allow_direct: true,
+        discard: stream::DiscardPolicy::New,
+        num_replicas: 1,
+        ..Default::default()
+    })
+    .await
+    .map_err(|e| anyhow::anyhow!("key-value bucket {bucket}: {e}"))?;
     Ok(())
 }
 

@@ -131,3 +131,20 @@ async fn run(cfg: ReplayConfig) -> Result<u64> {
     }
     Ok(stored)
 }
+
+/// Publishes one message to a JetStream subject and waits until it is stored
+/// (a camera adapter's smallest building block; the tests send malformed
+/// messages with it). `msg_id`: the `Nats-Msg-Id` header, when given.
+pub fn publish(connection: &Connection, subject: &str, msg_id: Option<&str>, payload: Vec<u8>) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async {
+        let js = jetstream::new(connect(connection).await?);
+        let mut h = HeaderMap::new();
+        if let Some(id) = msg_id {
+            h.insert("Nats-Msg-Id", id);
+        }
+        let ack = js.publish_with_headers(subject.to_string(), h, payload.into()).await.map_err(|e| anyhow::anyhow!("publishing to {subject}: {e}"))?;
+        ack.await.map_err(|e| anyhow::anyhow!("publishing to {subject}: {e}"))?;
+        Ok(())
+    })
+}

@@ -17,6 +17,9 @@ pub const MAX_FRAME_BYTES: usize = 1 << 20;
 /// `mvassoc_pipeline::run::MAX_BOXES_PER_VIEW`).
 pub const MAX_BOXES: usize = mvassoc_pipeline::run::MAX_BOXES_PER_VIEW;
 
+/// How far past the image a box may reach, in image sizes.
+pub const MAX_BOX_EXTENT: f64 = 10.0;
+
 /// One detection box of a frame message: corners in the pixels of
 /// `image_size`, exactly as the detector gave them.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -146,9 +149,12 @@ pub fn parse_frame(rig: &Rig, sizes: &[ImageSize], subject: &str, payload: &[u8]
         if b.x1 < b.x0 || b.y1 < b.y0 {
             return Err(format!("box {k}: corners ({}, {}) - ({}, {}) are not top-left then bottom-right", b.x0, b.y0, b.x1, b.y1));
         }
-        // A box may be cut by the border (a person half out of the image), but
-        // it must cover part of the image and not reach past a whole image size.
-        if b.x1 < -0.5 || b.y1 < -0.5 || b.x0 > w - 0.5 || b.y0 > h - 0.5 || b.x0 < -w || b.y0 < -h || b.x1 > 2.0 * w || b.y1 > 2.0 * h {
+        // A box may reach past the border (a person close to the camera or
+        // half out of the image: WILDTRACK's annotations reach 2.4 image
+        // heights), but it must cover part of the image and stay within
+        // MAX_BOX_EXTENT image sizes of it.
+        let (ex, ey) = (MAX_BOX_EXTENT * w, MAX_BOX_EXTENT * h);
+        if b.x1 < -0.5 || b.y1 < -0.5 || b.x0 > w - 0.5 || b.y0 > h - 0.5 || b.x0 < -ex || b.y0 < -ey || b.x1 > w + ex || b.y1 > h + ey {
             return Err(format!("box {k}: ({}, {}) - ({}, {}) is beyond the {}x{} image", b.x0, b.y0, b.x1, b.y1, size.width, size.height));
         }
         let c = b.conf.unwrap_or(1.0);

@@ -1,0 +1,244 @@
+//! `mvassoc serve` and `mvassoc replay`: the live mode on NATS JetStream
+//! (docs/METHOD.md §10). The service itself is `mvassoc-stream`; this file
+//! turns flags into its configuration.
+
+use crate::args::GroundArgs;
+use crate::common::DatasetArgs;
+use anyhow::{Context, Result};
+use mvassoc_assoc::global_tracking::TrackerOptions;
+use mvassoc_datasets::{CameraIndex, Dataset, Detections};
+use mvassoc_pipeline::associate::overlapping_pairs;
+use mvassoc_pipeline::online::{OnlineOptions, RefitSchedule};
+use mvassoc_stream::replay::{CameraBoxes, ReplayConfig};
+use mvassoc_stream::serve::ServeConfig;
+use mvassoc_stream::{Connection, Rig};
+use std::path::PathBuf;
+
+/// How to reach the broker.
+#[derive(clap::Args, Debug, Clone)]
+pub struct NatsArgs {
+    /// The NATS server (JetStream enabled): `nats://HOST:PORT`, several
+    /// comma-separated for a cluster.
+    #[arg(long, value_name = "URL", env = "MVASSOC_NATS_URL")]
+    pub nats: String,
+    /// A NATS credentials file (JWT and NKey seed).
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["user", "password"])]
+    pub creds: Option<PathBuf>,
+    /// User name, for servers with configured users (with --password).
+    #[arg(long, value_name = "USER", requires = "password")]
+    pub user: Option<String>,
+    /// Password of --user (or MVASSOC_NATS_PASSWORD, which keeps it out of the process list).
+    #[arg(long, value_name = "PASSWORD", env = "MVASSOC_NATS_PASSWORD", hide_env_values = true, requires = "user")]
+    pub password: Option<String>,
+    /// A PEM file of the CAs that sign the server's certificate: TLS is then required.
+    #[arg(long, value_name = "FILE")]
+    pub tls_ca: Option<PathBuf>,
+}
+
+impl NatsArgs {
+    fn connection(&self, name: String) -> Connection {
+        Connection {
+            url: self.nats.clone(),
+            creds: self.creds.clone(),
+            user: self.user.clone(),
+            password: self.password.clone(),
+            tls_ca: self.tls_ca.clone(),
+            name,
+        }
+    }
+}
+
+fn rig(name: &str) -> Result<Rig> {
+    Rig::new(name).map_err(|e| anyhow::anyhow!("--rig: {e}"))
+}
+
+/// The associator of one rig: frames in, identities out, live.
+///
+/// Consumes the rig's camera messages (`mvassoc.RIG.frames.C<n>`, SPEC §6)
+/// through a durable JetStream consumer, gathers each frame from its cameras
+/// (it proceeds when every camera has arrived, or --max-wait-ms after its
+/// first camera with the cameras present, named in the output), associates
+/// it across all cameras online — no look-ahead, each pair's geometry
+/// re-estimated as frames accumulate — tracks identities on the ground and
+/// publishes one message per frame on `mvassoc.RIG.identities` (message id
+/// `RIG/FRAME`, so the stream keeps each frame once). The state is
+/// checkpointed in the key-value bucket `mvassoc_RIG_state`: a restarted
+/// `serve` continues exactly where it stopped. A malformed, oversized, late
+/// or duplicate message goes to `mvassoc.RIG.dead` with a one-line reason
+/// (header `Mvassoc-Reason`) and the service keeps running. Stop it with
+/// SIGINT or SIGTERM (it checkpoints first). The answers equal `mvassoc
+/// associate --online` on the same frames.
+#[derive(clap::Args, Debug)]
+pub struct ServeArgs {
+    #[command(flatten)]
+    pub nats: NatsArgs,
+    /// The rig's name: 1-64 letters, digits, '_' or '-'.
+    #[arg(long, value_name = "NAME")]
+    pub rig: String,
+    /// The rig's calibration: a dataset folder in the WILDTRACK layout (its
+    /// calibrations/ and ground grid; --calibration may override the cameras).
+    #[command(flatten)]
+    pub dataset: DatasetArgs,
+    /// The method: `geometric` (the calibration alone; the robust ground model).
+    /// `fused`, which needs the images and matching workers, is not in the live
+    /// service yet.
+    #[arg(long, default_value = "geometric", value_name = "METHOD")]
+    pub method: String,
+    /// How long a frame waits for its missing cameras after the first one
+    /// arrived, milliseconds (broker time).
+    #[arg(long, default_value_t = 500, value_name = "MS")]
+    pub max_wait_ms: u64,
+    /// Checkpoint every N frames (and after each frame the wait closed).
+    #[arg(long, default_value_t = 25, value_name = "N")]
+    pub checkpoint_every: u64,
+    /// Discard the rig's checkpoint and consume its frames from the start.
+    #[arg(long)]
+    pub reset: bool,
+    /// Stop after answering N frames (checkpointed); for benchmarks.
+    #[arg(long, value_name = "N", hide = true)]
+    pub stop_after: Option<u64>,
+    #[command(flatten)]
+    pub ground: GroundArgs,
+    /// Tracking: gate around a person's predicted ground position, centimetres.
+    #[arg(long, default_value_t = 75.0, value_name = "CM")]
+    pub track_gate_cm: f64,
+    /// Tracking: how far a person may walk per frame, centimetres.
+    #[arg(long, default_value_t = 100.0, value_name = "CM")]
+    pub track_speed_cm: f64,
+    /// Tracking: frames a person may be unseen and keep its id.
+    #[arg(long, default_value_t = 10, value_name = "FRAMES")]
+    pub track_window: usize,
+}
+
+pub fn serve(a: &ServeArgs) -> Result<()> {
+    let rig = rig(&a.rig)?;
+    anyhow::ensure!(a.method == "geometric", "--method {}: the live service runs `geometric` for now (fused needs the matching workers, not built yet)", a.method);
+    anyhow::ensure!(a.ground.kind() == mvassoc_pipeline::method::GroundKind::Robust, "--ground-model fixed: the live service runs the robust ground model");
+    for (name, v) in [("--track-gate-cm", a.track_gate_cm), ("--track-speed-cm", a.track_speed_cm)] {
+        anyhow::ensure!(v.is_finite() && v > 0.0, "{name} {v} must be a positive number");
+    }
+    let ds = a.dataset.open()?;
+    let cams: Vec<CameraIndex> = (0..ds.num_cameras()).map(CameraIndex).collect();
+    let pairs = overlapping_pairs(&ds, &cams);
+    anyhow::ensure!(!pairs.is_empty(), "{}: no two cameras see a common part of the ground", a.dataset.dataset.display());
+    let online = OnlineOptions {
+        ground: a.ground.settings()?,
+        tracker: TrackerOptions { gate: ds.description.cm(a.track_gate_cm), speed: ds.description.cm(a.track_speed_cm), window: a.track_window },
+        pair_exclusivity: true,
+        schedule: RefitSchedule::default(),
+    };
+    eprintln!("serve {rig}: {} cameras, {} overlapping pairs, wait {} ms", cams.len(), pairs.len(), a.max_wait_ms);
+    mvassoc_stream::serve::serve(ServeConfig {
+        connection: a.nats.connection(format!("mvassoc serve {rig}")),
+        rig,
+        cameras: ds.cameras.clone(),
+        pairs,
+        online,
+        max_wait_ms: a.max_wait_ms,
+        checkpoint_every: a.checkpoint_every,
+        reset: a.reset,
+        stop_after: a.stop_after,
+    })
+}
+
+/// Publishes a dataset as a live rig would: one frame message per camera and
+/// frame (SPEC §6) on `mvassoc.RIG.frames.C<n>`, with the message id
+/// `RIG/C<n>/FRAME`, so sending twice stores once.
+///
+/// The boxes are the annotations', or a detector's with --boxes (MOTChallenge
+/// files C1.txt ..., their confidences kept). It is the demo's and the tests'
+/// camera, and the model of a rig's own adapter: any program that publishes
+/// these messages is a camera (README "Live mode" has one in 20 lines).
+#[derive(clap::Args, Debug)]
+pub struct ReplayArgs {
+    #[command(flatten)]
+    pub nats: NatsArgs,
+    /// The rig to publish as.
+    #[arg(long, value_name = "NAME")]
+    pub rig: String,
+    #[command(flatten)]
+    pub dataset: DatasetArgs,
+    /// Detector boxes to send instead of the annotations' (MOTChallenge C1.txt ...).
+    #[arg(long, value_name = "DIR")]
+    pub boxes: Option<PathBuf>,
+    /// With --boxes: leave out detections below this confidence.
+    #[arg(long, default_value_t = 0.0, value_name = "C", requires = "boxes")]
+    pub min_conf: f64,
+    /// Frames to send (`0-100`, `0,5,10`, `first:N`); all when omitted.
+    #[arg(long, value_name = "RANGE")]
+    pub frames: Option<String>,
+    /// Frames per second (real-time pacing); as fast as the broker takes them when omitted.
+    #[arg(long, value_name = "F")]
+    pub fps: Option<f64>,
+    /// Send the frames this many times, each pass numbered after the last
+    /// (a long stream from a short dataset).
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub repeat: u32,
+    /// Leave these cameras out (1-based, e.g. 3 or 3,5): a camera that stopped.
+    #[arg(long, value_name = "LIST")]
+    pub drop_cameras: Option<String>,
+}
+
+/// The frames of a dataset as a rig would send them: per frame, per camera
+/// the boxes in the order the batch command reads them.
+pub fn dataset_frames(ds: &Dataset, frames: Option<&str>, boxes: Option<&std::path::Path>, min_conf: f64) -> Result<Vec<(u32, Vec<CameraBoxes>)>> {
+    let frames = match frames {
+        Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
+        None => ds.frames.clone(),
+    };
+    let detections = boxes.map(|d| Detections::read_dir(d, ds.num_cameras(), min_conf)).transpose()?;
+    let mut out = Vec::with_capacity(frames.len());
+    for f in frames {
+        let cams = match &detections {
+            Some(d) => (0..ds.num_cameras())
+                .map(|c| {
+                    let v = d.in_frame(CameraIndex(c), f);
+                    CameraBoxes { camera: c + 1, boxes: v.iter().map(|x| x.bbox).collect(), conf: Some(v.iter().map(|x| x.confidence).collect()) }
+                })
+                .collect(),
+            None => {
+                let ann = ds.annotations(f)?;
+                (0..ds.num_cameras())
+                    .map(|c| CameraBoxes { camera: c + 1, boxes: ann.boxes_in(CameraIndex(c)).into_iter().map(|(_, b)| b).collect(), conf: None })
+                    .collect()
+            }
+        };
+        out.push((f.0, cams));
+    }
+    Ok(out)
+}
+
+pub fn replay(a: &ReplayArgs) -> Result<()> {
+    let rig = rig(&a.rig)?;
+    if let Some(f) = a.fps {
+        anyhow::ensure!(f.is_finite() && f > 0.0, "--fps {f} must be a positive number");
+    }
+    anyhow::ensure!(a.min_conf.is_finite(), "--min-conf {} is not a number", a.min_conf);
+    let ds = a.dataset.open()?;
+    let mut frames = dataset_frames(&ds, a.frames.as_deref(), a.boxes.as_deref(), a.min_conf)?;
+    if let Some(list) = &a.drop_cameras {
+        let drop: Vec<usize> = list
+            .split(',')
+            .map(|x| x.trim().parse::<usize>().map_err(|_| anyhow::anyhow!("--drop-cameras '{list}': '{x}' is not a camera number")))
+            .collect::<Result<_>>()?;
+        for &c in &drop {
+            crate::common::camera(c, ds.num_cameras())?;
+        }
+        for (_, cams) in &mut frames {
+            cams.retain(|c| !drop.contains(&c.camera));
+        }
+    }
+    let n: usize = frames.iter().map(|f| f.1.len()).sum::<usize>() * a.repeat.max(1) as usize;
+    eprintln!("replay {rig}: {} frames x {} passes, {n} messages", frames.len(), a.repeat.max(1));
+    let stored = mvassoc_stream::replay::replay(ReplayConfig {
+        connection: a.nats.connection(format!("mvassoc replay {rig}")),
+        rig: rig.clone(),
+        sizes: ds.cameras.iter().map(|c| c.size).collect(),
+        frames,
+        fps: a.fps,
+        repeat: a.repeat,
+    })
+    .with_context(|| format!("replay {rig}"))?;
+    eprintln!("replay {rig}: {stored} messages stored");
+    Ok(())
+}
