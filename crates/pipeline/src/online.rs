@@ -6,9 +6,9 @@
 //!
 //! Per frame: each overlapping pair present scores its box pairs with the
 //! robust ground model under the pair's current ground transfer
-//! ([`crate::associate::robust_edges`], the batch graph's edges); the boxes are
+//! (`associate::robust_edges`, the batch graph's edges); the boxes are
 //! clustered across the cameras ([`cluster`]); each group's ground position is
-//! fused ([`crate::associate::fused_ground`]) and the ground tracker continues
+//! fused (`associate::fused_ground`) and the ground tracker continues
 //! the ids ([`GroundTracker`], already online).
 //!
 //! **Refinement online.** Batch refines each pair's ground homography from all
@@ -74,7 +74,7 @@ impl RefitSchedule {
             }
             end *= 2;
         }
-        seen >= end && (seen - end) % m == 0
+        seen >= end && (seen - end).is_multiple_of(m)
     }
 }
 
@@ -277,7 +277,7 @@ impl OnlineAssociator {
         let s = &mut self.state;
         let index = s.seen;
         s.seen += 1;
-        if index % s.spacing != 0 {
+        if !index.is_multiple_of(s.spacing) {
             return;
         }
         s.history.push(HistoryFrame {

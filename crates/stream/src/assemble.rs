@@ -25,6 +25,9 @@ use std::collections::BTreeMap;
 /// Frames in a row a camera may miss before frames stop waiting for it.
 pub const ABSENT_AFTER: u32 = 3;
 
+/// What one camera sent for a frame: its boxes `[x0, y0, x1, y1]` and their confidences.
+pub type Sent = (Vec<[f64; 4]>, Vec<f64>);
+
 /// A frame ready for the association.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Assembled {
@@ -32,7 +35,7 @@ pub struct Assembled {
     pub frame: u32,
     /// Per camera (0-based): its boxes and their confidences, `None` when it
     /// sent nothing for the frame.
-    pub cameras: Vec<Option<(Vec<[f64; 4]>, Vec<f64>)>>,
+    pub cameras: Vec<Option<Sent>>,
     /// Whether the frame closed because the wait ran out (some expected
     /// camera missing) rather than complete.
     pub timed_out: bool,
@@ -60,7 +63,7 @@ impl Assembled {
 struct Open {
     /// Broker time of the frame's first message, ms since the Unix epoch.
     first_ms: i64,
-    cameras: Vec<Option<(Vec<[f64; 4]>, Vec<f64>)>>,
+    cameras: Vec<Option<Sent>>,
 }
 
 /// The assembler's whole state (it is checkpointed with the associator's).

@@ -274,7 +274,7 @@ impl Service {
             Ok(closed) => {
                 for f in closed {
                     self.answer(f).await?;
-                    if self.answered % self.cfg.checkpoint_every.max(1) == 0 {
+                    if self.answered.is_multiple_of(self.cfg.checkpoint_every.max(1)) {
                         self.checkpoint().await;
                     }
                 }

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Live-mode throughput (BENCHMARKS.md "Live mode"): one `serve` end to end
+# through a real broker, geometric on annotation boxes, the fixture's 7 views
+# replayed with new frame numbers (--repeat). Starts its own nats-server on a
+# loopback port with JetStream in a temporary folder, publishes FRAMES frames
+# once, then times `serve --reset --stop-after FRAMES` (which consumes them
+# all from the stream's start) with farm-bench: frames/s = FRAMES / the
+# median wall time (start-up and the broker's round trips included).
+#   tools/live_bench.sh [BIN] [REPEAT]   (defaults: target/release/mvassoc, 25 = 1000 frames)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bin=${1:-target/release/mvassoc}
+repeat=${2:-25}
+frames=$((40 * repeat))
+eval "$(bash tools/ensure_nats_server.sh)"
+dir=$(mktemp -d)
+trap 'kill $(cat "$dir/pid") 2>/dev/null || true; rm -rf "$dir"' EXIT
+port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+"$MVASSOC_NATS_SERVER" -a 127.0.0.1 -p "$port" -js -sd "$dir/js" >"$dir/server.log" 2>&1 & echo $! >"$dir/pid"
+sleep 1
+url=nats://127.0.0.1:$port
+"$bin" replay --nats "$url" --rig bench --dataset fixtures/wildtrack-mini --repeat "$repeat"
+farm-bench -n "${RUNS:-3}" --timeout 1800 -- "$bin" serve --nats "$url" --rig bench --dataset fixtures/wildtrack-mini --reset --stop-after "$frames"
+echo "frames per run: $frames"
