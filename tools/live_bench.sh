@@ -22,3 +22,24 @@ url=nats://127.0.0.1:$port
 "$bin" replay --nats "$url" --rig bench --dataset fixtures/wildtrack-mini --repeat "$repeat"
 farm-bench -n "${RUNS:-3}" --timeout 1800 -- "$bin" serve --nats "$url" --rig bench --dataset fixtures/wildtrack-mini --reset --stop-after "$frames"
 echo "frames per run: $frames"
+
+# Latency at a live rate: serve running, the frames replayed at --fps 10;
+# latency_ms of each identities message (from its last camera message to
+# publication), percentiles by `mvassoc live-stats`.
+lat_frames=$((40 * ${LAT_REPEAT:-5}))
+"$bin" serve --nats "$url" --rig lat --dataset fixtures/wildtrack-mini --stop-after "$lat_frames" 2>"$dir/lat.log" &
+serve_pid=$!
+sleep 1
+"$bin" replay --nats "$url" --rig lat --dataset fixtures/wildtrack-mini --repeat "${LAT_REPEAT:-5}" --fps 10
+wait $serve_pid
+echo "latency at 10 frames/s over $lat_frames frames:"
+"$bin" live-stats --nats "$url" --rig lat --json
+
+# Memory over a long stream: the fixture looped to MEM_FRAMES frames; peak
+# resident memory of serve after 1,000 frames and after all of them.
+mem_frames=${MEM_FRAMES:-10000}
+"$bin" replay --nats "$url" --rig mem --dataset fixtures/wildtrack-mini --repeat $((mem_frames / 40))
+for n in 1000 "$mem_frames"; do
+  echo "serve over $n frames:"
+  /usr/bin/time -f "peak RSS %M KB, wall %e s" "$bin" serve --nats "$url" --rig mem --dataset fixtures/wildtrack-mini --reset --stop-after "$n" 2>&1 | grep 'peak RSS'
+done

@@ -151,11 +151,16 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         first_frame.0,
         first_frame.0
     );
+    eprintln!("live mode (replay -> serve through a local nats-server, when there is one) ...");
+    let live_md = crate::cmd_live::demo_live_step(&ds, &run)?;
+    write_output(&report.join("live.md"), &live_md)?;
+    let assoc_html = format!("{assoc_html}{}", md_table_to_html(&live_md));
     write_output(&report.join("index.html"), &index_html(&title, &best, &comparison, &robustness, &assoc_html, &figures, &report))?;
     println!("{}", std::fs::read_to_string(report.join("table2.md"))?);
     println!("{comparison}");
     println!("{robustness}");
     println!("{assoc_md}");
+    println!("{live_md}");
     println!("report: {}", report.join("index.html").display());
     eprintln!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
     Ok(())

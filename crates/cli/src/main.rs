@@ -68,6 +68,7 @@ enum Command {
     Models(cmd_models::ModelsArgs),
     Serve(cmd_live::ServeArgs),
     Replay(cmd_live::ReplayArgs),
+    LiveStats(cmd_live::LiveStatsArgs),
 }
 
 /// The matchers' stage spans (`tracing`) with their times on stderr when `MVASSOC_TRACE`
@@ -96,6 +97,7 @@ fn main() -> ExitCode {
         Command::Models(a) => cmd_models::run(a),
         Command::Serve(a) => cmd_live::serve(a),
         Command::Replay(a) => cmd_live::replay(a),
+        Command::LiveStats(a) => cmd_live::live_stats(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -271,18 +271,22 @@ fn bad_messages_go_to_the_dead_letter_subject_and_the_service_keeps_running() {
         ("mvassoc.d.frames.C1", body(1, 0, "").into_bytes()),
         ("mvassoc.d.frames.C9", body(9, 100, "").into_bytes()),
         ("mvassoc.d.frames.C2", body(2, 100, r#"{"x0": 5000, "y0": 0, "x1": 5100, "y1": 100}"#).into_bytes()),
+        ("mvassoc.d.frames.C3", body(3, 300, "").into_bytes()),
+        ("mvassoc.d.frames.C3", body(3, 300, "").into_bytes()),
     ];
     for (subject, payload) in sends {
         mvassoc_stream::replay::publish(&conn, subject, None, payload).unwrap();
     }
     // The service still answers: frames 10-15 come through after the bad ones.
     replay(&nats, "d", &["--frames", "10-15"]);
-    let live = wait_for(&nats, "d", 4, LIMIT);
+    // Frames 0, 5, 10, 15, and 300 with camera 3 alone once its wait is over.
+    let live = wait_for(&nats, "d", 5, LIMIT);
     let dead = read::dead_letters(&conn, &Rig::new("d").unwrap()).unwrap();
     stop(serve);
-    assert_eq!(live.last().unwrap().frame, 15);
+    assert_eq!(live.iter().map(|m| m.frame).collect::<Vec<_>>(), vec![0, 5, 10, 15, 300]);
+    assert_eq!(live[4].cameras_present, vec![3]);
     let reasons: Vec<&str> = dead.iter().map(|d| d.0.as_str()).collect();
-    for want in ["malformed:", "oversized:", "late: camera 1 frame 0", "subject 'mvassoc.d.frames.C9'", "box 0: (5000, 0) - (5100, 100) is beyond"] {
+    for want in ["malformed:", "oversized:", "late: camera 1 frame 0", "camera 9 does not exist: rig d has cameras 1..7", "duplicate: camera 3 already sent frame 300", "box 0: (5000, 0) - (5100, 100) is beyond"] {
         assert!(reasons.iter().any(|r| r.starts_with(want) || r.contains(want)), "no dead letter {want:?} in {reasons:?}");
     }
     assert!(reasons.iter().all(|r| !r.contains('\n')));

@@ -136,6 +136,13 @@ pub struct OnlineState {
     tracker: GroundTracker,
 }
 
+impl OnlineState {
+    /// Frames kept to learn the geometry from (at most the schedule's `history`).
+    pub fn history_len(&self) -> usize {
+        self.history.len()
+    }
+}
+
 /// The online association of one rig.
 pub struct OnlineAssociator {
     cameras: Vec<Camera>,
@@ -331,6 +338,87 @@ impl OnlineAssociator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mvassoc_datasets::{Dataset, FrameAnnotations};
+
+    fn mini() -> (Dataset, Vec<FrameAnnotations>) {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/wildtrack-mini");
+        let ds = Dataset::open(&root, None).unwrap();
+        let frames = ds.frames.iter().map(|&f| ds.annotations(f).unwrap()).collect();
+        (ds, frames)
+    }
+
+    fn engine(ds: &Dataset, schedule: RefitSchedule) -> OnlineAssociator {
+        let cams: Vec<CameraIndex> = (0..ds.num_cameras()).map(CameraIndex).collect();
+        let pairs = crate::associate::overlapping_pairs(ds, &cams);
+        let opts = OnlineOptions {
+            ground: GroundSettings::default(),
+            tracker: TrackerOptions::for_units(ds.description.units_per_cm),
+            pair_exclusivity: true,
+            schedule,
+        };
+        OnlineAssociator::new(ds.cameras.clone(), &pairs, opts).unwrap()
+    }
+
+    fn boxes(ds: &Dataset, ann: &FrameAnnotations) -> Vec<Option<Vec<PixelBox>>> {
+        (0..ds.num_cameras()).map(|c| Some(ann.boxes_in(CameraIndex(c)).into_iter().map(|(_, b)| b).collect())).collect()
+    }
+
+    #[test]
+    fn a_checkpointed_state_continues_exactly_and_the_history_stays_bounded() {
+        let (ds, frames) = mini();
+        // A small history and interval, so that thinning and late refits happen within 40 frames.
+        let schedule = RefitSchedule { bootstrap: 3, history: 8, max_interval: 8 };
+        let mut whole = engine(&ds, schedule);
+        let mut first = engine(&ds, schedule);
+        for ann in &frames[..17] {
+            let a = whole.step(ann.frame.0, &boxes(&ds, ann)).unwrap();
+            let b = first.step(ann.frame.0, &boxes(&ds, ann)).unwrap();
+            assert_eq!(a.identity, b.identity);
+        }
+        let text = serde_json::to_string(first.state()).unwrap();
+        drop(first);
+        let mut resumed = engine(&ds, schedule);
+        resumed.restore(serde_json::from_str(&text).unwrap()).unwrap();
+        for ann in &frames[17..] {
+            let a = whole.step(ann.frame.0, &boxes(&ds, ann)).unwrap();
+            let b = resumed.step(ann.frame.0, &boxes(&ds, ann)).unwrap();
+            assert_eq!(a.identity, b.identity, "frame {}", ann.frame.0);
+            assert!(whole.state().history_len() <= 8);
+        }
+        assert_eq!(whole.state(), resumed.state());
+        // Every input box is in exactly one person, and the annotation boxes are associated.
+        let f = whole.step(frames[0].frame.0, &boxes(&ds, &frames[0])).unwrap();
+        let n: usize = f.identity.people.iter().map(|p| p.boxes.len()).sum();
+        assert_eq!(n, (0..7).map(|c| frames[0].boxes_in(CameraIndex(c)).len()).sum::<usize>());
+    }
+
+    #[test]
+    fn a_frame_is_answered_without_looking_ahead_and_an_absent_camera_gives_no_box() {
+        let (ds, frames) = mini();
+        let run = |tamper: bool| {
+            let mut e = engine(&ds, RefitSchedule::default());
+            let mut out = Vec::new();
+            for (t, ann) in frames[..12].iter().enumerate() {
+                let mut b = boxes(&ds, ann);
+                if tamper && t == 10 {
+                    // Frame 10 changes: camera 3 absent, camera 1's boxes shifted.
+                    b[2] = None;
+                    for x in b[0].as_mut().unwrap() {
+                        x.xmin += 40.0;
+                        x.xmax += 40.0;
+                    }
+                }
+                out.push(e.step(ann.frame.0, &b).unwrap());
+            }
+            out
+        };
+        let (plain, tampered) = (run(false), run(true));
+        for t in 0..10 {
+            assert_eq!(plain[t].identity, tampered[t].identity, "frame index {t} saw a later frame");
+        }
+        assert!(tampered[10].identity.people.iter().all(|p| !p.boxes.contains_key("3")));
+        assert!(tampered[10].ids[2].is_empty());
+    }
 
     #[test]
     fn the_schedule_doubles_then_keeps_an_interval() {

@@ -12,6 +12,7 @@
 
 pub mod assemble;
 pub mod connect;
+pub mod local;
 pub mod names;
 pub mod read;
 pub mod replay;
