@@ -65,7 +65,8 @@ pub struct AssociateArgs {
     /// Associate online, as the live service (`mvassoc serve`) does: each
     /// frame from itself and the frames before it, never a later one, with
     /// each pair's geometry re-estimated as frames accumulate (after 5
-    /// frames, then 10, 20, ... and every 200; docs/METHOD.md §10). For a
+    /// frames, then 10, 20, ... and every 1,000, each refit taking effect 10
+    /// frames after it starts; docs/METHOD.md §10). For a
     /// replayed dataset the identities equal those `serve` publishes.
     /// `geometric` only, for now.
     #[arg(long)]

@@ -15,7 +15,11 @@
 //! frames at once; online it is re-estimated, by the same
 //! [`refine::refine`], from the frames seen so far: first after
 //! [`RefitSchedule::bootstrap`] frames, then each time the count doubles, then
-//! every [`RefitSchedule::max_interval`] frames. The frames it learns from are
+//! every [`RefitSchedule::max_interval`] frames. A refit runs on a thread of
+//! its own beside the association and takes effect exactly
+//! [`RefitSchedule::delay`] frames after it started (a refit due while one is
+//! under way is skipped), so no frame waits for it and the answers do not
+//! depend on the machine's speed. The frames it learns from are
 //! an evenly spaced sample of everything seen, at most
 //! [`RefitSchedule::history`] of them (when full, every other one is dropped
 //! and the spacing doubles), so memory stays flat however long the stream.
@@ -49,14 +53,23 @@ pub struct RefitSchedule {
     /// Once the count of frames seen has doubled up to this interval, the
     /// geometry is re-estimated every this many frames.
     pub max_interval: u64,
+    /// A refit started after frame `n` is used from frame `n + delay` on: it
+    /// runs beside the association meanwhile, so no frame waits for it
+    /// (unless it is not done by then), and the frame it takes effect at is
+    /// fixed, so every run gets the same answers whatever the machine's speed.
+    pub delay: u64,
 }
 
 impl Default for RefitSchedule {
     /// 5 frames (2.5 s at WILDTRACK's rate) before the first estimate; 60
     /// frames to learn from, as many as batch refinement's search uses
-    /// (`RefineOptions::search_frames`); then every 200 frames (100 s).
+    /// (`RefineOptions::search_frames`); then every 1,000 frames (8 min at
+    /// WILDTRACK's rate: a rig's geometry does not drift faster). Each refit
+    /// takes effect 10 frames after it starts: a refit of 21 pairs from 60
+    /// frames takes about 1.5 s on 2 cores, 10 frames at 10 frames/s, and the
+    /// bootstrap's, from 5 frames, much less.
     fn default() -> Self {
-        Self { bootstrap: 5, history: 60, max_interval: 200 }
+        Self { bootstrap: 5, history: 60, max_interval: 1000, delay: 10 }
     }
 }
 
@@ -134,6 +147,9 @@ pub struct OnlineState {
     /// Every `spacing`-th frame joins the history.
     spacing: u64,
     tracker: GroundTracker,
+    /// A refit under way: the frame count it takes effect at, and the frames
+    /// it learns from (the history when it started).
+    pending: Option<(u64, Vec<HistoryFrame>)>,
 }
 
 impl OnlineState {
@@ -143,6 +159,9 @@ impl OnlineState {
     }
 }
 
+/// Each pair's refined homography and the uncertainty scale it measured.
+type Refits = Vec<(Homography, f64)>;
+
 /// The online association of one rig.
 pub struct OnlineAssociator {
     cameras: Vec<Camera>,
@@ -150,6 +169,8 @@ pub struct OnlineAssociator {
     initial: Vec<Homography>,
     opts: OnlineOptions,
     state: OnlineState,
+    /// The thread computing `state.pending`'s refit.
+    refitting: Option<std::thread::JoinHandle<Refits>>,
 }
 
 fn to_box(b: &[f64; 4]) -> PixelBox {
@@ -168,8 +189,8 @@ impl OnlineAssociator {
             initial.push(h);
             states.push(PairState { a: a.0, b: b.0, h_ab: h.row_major(), refined: false, uncertainty_scale: 1.0 });
         }
-        let state = OnlineState { seen: 0, pairs: states, history: Vec::new(), spacing: 1, tracker: GroundTracker::new(opts.tracker) };
-        Ok(Self { cameras, initial, opts, state })
+        let state = OnlineState { seen: 0, pairs: states, history: Vec::new(), spacing: 1, tracker: GroundTracker::new(opts.tracker), pending: None };
+        Ok(Self { cameras, initial, opts, state, refitting: None })
     }
 
     /// The state to checkpoint.
@@ -189,6 +210,8 @@ impl OnlineAssociator {
             self.cameras.len()
         );
         self.state = state;
+        // A refit under way when the state was written starts again from its frames.
+        self.refitting = self.state.pending.as_ref().map(|(_, frames)| self.spawn_refit(frames.clone()));
         Ok(())
     }
 
@@ -202,8 +225,18 @@ impl OnlineAssociator {
     pub fn step(&mut self, frame: u32, boxes: &[Option<Vec<PixelBox>>]) -> Result<OnlineFrame> {
         anyhow::ensure!(boxes.len() == self.cameras.len(), "frame {frame}: {} cameras given, the rig has {}", boxes.len(), self.cameras.len());
         self.remember(boxes);
-        if self.opts.ground.refine && self.opts.schedule.refits_at(self.state.seen) {
-            self.refit();
+        if self.state.pending.as_ref().is_some_and(|p| p.0 == self.state.seen) {
+            self.apply_refit();
+        }
+        // A refit is due and none is under way (in the doubling phase one may
+        // still be: that one is skipped, the same way on every run).
+        if self.opts.ground.refine && self.opts.schedule.refits_at(self.state.seen) && self.state.pending.is_none() {
+            let frames = self.state.history.clone();
+            self.refitting = Some(self.spawn_refit(frames.clone()));
+            self.state.pending = Some((self.state.seen + self.opts.schedule.delay, frames));
+            if self.opts.schedule.delay == 0 {
+                self.apply_refit();
+            }
         }
         let model = self.opts.ground.model;
         let feet: Vec<Option<Feet>> =
@@ -299,39 +332,46 @@ impl OnlineAssociator {
         }
     }
 
-    /// Re-estimates every pair's geometry from the history (in parallel; each
-    /// pair's refinement is deterministic, so the result is the same on any
-    /// number of threads).
-    fn refit(&mut self) {
-        let model = self.opts.ground.model;
-        let options = self.opts.ground.options;
-        let history = &self.state.history;
-        let cameras = &self.cameras;
-        let refined: Vec<(Homography, f64)> = self
-            .state
-            .pairs
-            .par_iter()
-            .zip(&self.initial)
-            .map(|(p, h0)| {
-                let frames: Vec<FrameFeet> = history
-                    .iter()
-                    .filter_map(|f| match (&f.boxes[p.a], &f.boxes[p.b]) {
-                        (Some(a), Some(b)) => Some(FrameFeet {
-                            a: Feet::seen_by(&cameras[p.a], &a.iter().map(to_box).collect::<Vec<_>>()),
-                            b: Feet::seen_by(&cameras[p.b], &b.iter().map(to_box).collect::<Vec<_>>()),
-                        }),
-                        _ => None,
-                    })
-                    .collect();
-                let r = refine::refine(h0, &frames, &model, &options);
-                (r.transfer.h_ab, r.uncertainty_scale)
-            })
-            .collect();
-        for (p, (h, scale)) in self.state.pairs.iter_mut().zip(refined) {
+    /// Starts re-estimating every pair's geometry from `frames` on a thread of
+    /// its own (the pairs in parallel; each pair's refinement is
+    /// deterministic, so the result is the same on any number of threads).
+    fn spawn_refit(&self, frames: Vec<HistoryFrame>) -> std::thread::JoinHandle<Refits> {
+        let cameras = self.cameras.clone();
+        let initial = self.initial.clone();
+        let pairs: Vec<(usize, usize)> = self.state.pairs.iter().map(|p| (p.a, p.b)).collect();
+        let (model, options) = (self.opts.ground.model, self.opts.ground.options);
+        std::thread::spawn(move || {
+            pairs
+                .par_iter()
+                .zip(&initial)
+                .map(|(&(a, b), h0)| {
+                    let feet: Vec<FrameFeet> = frames
+                        .iter()
+                        .filter_map(|f| match (&f.boxes[a], &f.boxes[b]) {
+                            (Some(ba), Some(bb)) => Some(FrameFeet {
+                                a: Feet::seen_by(&cameras[a], &ba.iter().map(to_box).collect::<Vec<_>>()),
+                                b: Feet::seen_by(&cameras[b], &bb.iter().map(to_box).collect::<Vec<_>>()),
+                            }),
+                            _ => None,
+                        })
+                        .collect();
+                    let r = refine::refine(h0, &feet, &model, &options);
+                    (r.transfer.h_ab, r.uncertainty_scale)
+                })
+                .collect()
+        })
+    }
+
+    /// Takes the refit under way into use (waiting for it if it is not done).
+    fn apply_refit(&mut self) {
+        let handle = self.refitting.take().expect("a pending refit has its thread");
+        let refits = handle.join().expect("the refinement does not panic");
+        for (p, (h, scale)) in self.state.pairs.iter_mut().zip(refits) {
             p.h_ab = h.row_major();
             p.refined = true;
             p.uncertainty_scale = scale;
         }
+        self.state.pending = None;
     }
 }
 
@@ -367,19 +407,20 @@ mod tests {
     fn a_checkpointed_state_continues_exactly_and_the_history_stays_bounded() {
         let (ds, frames) = mini();
         // A small history and interval, so that thinning and late refits happen within 40 frames.
-        let schedule = RefitSchedule { bootstrap: 3, history: 8, max_interval: 8 };
+        let schedule = RefitSchedule { bootstrap: 3, history: 8, max_interval: 8, delay: 3 };
         let mut whole = engine(&ds, schedule);
         let mut first = engine(&ds, schedule);
-        for ann in &frames[..17] {
+        for ann in &frames[..21] {
             let a = whole.step(ann.frame.0, &boxes(&ds, ann)).unwrap();
             let b = first.step(ann.frame.0, &boxes(&ds, ann)).unwrap();
             assert_eq!(a.identity, b.identity);
         }
+        assert!(first.state().pending.is_some(), "the checkpoint is taken with a refit under way");
         let text = serde_json::to_string(first.state()).unwrap();
         drop(first);
         let mut resumed = engine(&ds, schedule);
         resumed.restore(serde_json::from_str(&text).unwrap()).unwrap();
-        for ann in &frames[17..] {
+        for ann in &frames[21..] {
             let a = whole.step(ann.frame.0, &boxes(&ds, ann)).unwrap();
             let b = resumed.step(ann.frame.0, &boxes(&ds, ann)).unwrap();
             assert_eq!(a.identity, b.identity, "frame {}", ann.frame.0);
@@ -422,10 +463,10 @@ mod tests {
 
     #[test]
     fn the_schedule_doubles_then_keeps_an_interval() {
-        let s = RefitSchedule { bootstrap: 5, history: 60, max_interval: 200 };
+        let s = RefitSchedule { bootstrap: 5, history: 60, max_interval: 200, delay: 0 };
         let at: Vec<u64> = (1..=1000).filter(|&n| s.refits_at(n)).collect();
         assert_eq!(at, vec![5, 10, 20, 40, 80, 160, 320, 520, 720, 920]);
-        let t = RefitSchedule { bootstrap: 1, history: 4, max_interval: 4 };
+        let t = RefitSchedule { bootstrap: 1, history: 4, max_interval: 4, delay: 0 };
         let at: Vec<u64> = (1..=20).filter(|&n| t.refits_at(n)).collect();
         assert_eq!(at, vec![1, 2, 4, 8, 12, 16, 20]);
     }
