@@ -14,7 +14,7 @@ repeat=${2:-25}
 frames=$((40 * repeat))
 eval "$(bash tools/ensure_nats_server.sh)"
 dir=$(mktemp -d)
-trap 'kill $(cat "$dir/pid") 2>/dev/null || true; rm -rf "$dir"' EXIT
+trap 'kill $(cat "$dir/pid") 2>/dev/null || true; sleep 1; rm -rf "$dir"' EXIT
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 "$MVASSOC_NATS_SERVER" -a 127.0.0.1 -p "$port" -js -sd "$dir/js" >"$dir/server.log" 2>&1 & echo $! >"$dir/pid"
 sleep 1

@@ -250,6 +250,9 @@ pub struct RunArgs {
     /// Match again and store nothing.
     #[arg(long)]
     pub no_cache: bool,
+    /// Workers to hand the matching to (set by `associate --nats`).
+    #[arg(skip)]
+    pub remote: Option<std::sync::Arc<dyn mvassoc_pipeline::remote::RemoteMatcher>>,
 }
 
 impl RunArgs {
@@ -309,7 +312,7 @@ impl RunArgs {
             size: self.size,
             plane_height_cm: self.plane_height_cm,
             matcher,
-            matching: MatchingOptions { size: self.size, cache },
+            matching: MatchingOptions { size: self.size, cache, remote: self.remote.clone() },
             ground,
             detections: detections.as_ref(),
             detection_sources: sources.as_ref(),

@@ -65,12 +65,23 @@ pub struct AssociateArgs {
     /// Associate online, as the live service (`mvassoc serve`) does: each
     /// frame from itself and the frames before it, never a later one, with
     /// each pair's geometry re-estimated as frames accumulate (after 5
-    /// frames, then 10, 20, ... and every 1,000, each refit taking effect 10
+    /// frames, then 10, 20, ... and every 1,000, each refit taking effect 25
     /// frames after it starts; docs/METHOD.md §10). For a
     /// replayed dataset the identities equal those `serve` publishes.
     /// `geometric` only, for now.
     #[arg(long)]
     pub online: bool,
+    /// Hand the matching to `mvassoc worker` processes through this NATS
+    /// server (JetStream): one job per frame, the images uploaded to the
+    /// object store `mvassoc_<--rig>_images`; the results equal the local run's.
+    #[arg(long, value_name = "URL")]
+    pub nats: Option<String>,
+    /// With --nats: a credentials file.
+    #[arg(long, value_name = "FILE", requires = "nats")]
+    pub nats_creds: Option<PathBuf>,
+    /// With --nats: the rig whose image store the frames go to.
+    #[arg(long, default_value = "batch", value_name = "NAME", requires = "nats")]
+    pub rig: String,
     /// Frames to draw as mosaics of the views (ids, e.g. 0,50); the first
     /// frame when omitted, none with `none`.
     #[arg(long, value_name = "FRAMES")]
@@ -128,7 +139,13 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
     };
     anyhow::ensure!(!pairs.is_empty(), "no two of the cameras {:?} see a common part of the ground", cams.iter().map(|c| c.one_based()).collect::<Vec<_>>());
     eprintln!("associating cameras {} over {} overlapping pairs", cams.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(" "), pairs.len());
-    let prepared = args.run.prepare_pairs(&ds, pairs, method.needs_matches(), None)?;
+    let mut run = args.run.clone();
+    if let Some(url) = &args.nats {
+        let rig = mvassoc_stream::Rig::new(&args.rig).map_err(|e| anyhow::anyhow!("--rig: {e}"))?;
+        let conn = mvassoc_stream::Connection { url: url.clone(), creds: args.nats_creds.clone(), name: "mvassoc associate".into(), ..Default::default() };
+        run.remote = Some(std::sync::Arc::new(mvassoc_stream::worker::NatsMatching::new(conn, &rig)));
+    }
+    let prepared = run.prepare_pairs(&ds, pairs, method.needs_matches(), None)?;
     let opts = AssociateOptions {
         method,
         cfg,

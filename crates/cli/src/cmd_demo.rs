@@ -80,6 +80,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         min_conf: 0.0,
         cache_dir: args.cache_dir.clone(),
         no_cache: false,
+        remote: None,
     };
     // One matcher for the run, the robustness levels and the detections.
     let ds = run.dataset.open()?;

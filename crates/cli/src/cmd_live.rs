@@ -345,3 +345,50 @@ pub fn live_stats(a: &LiveStatsArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// A stateless worker: pulls matching jobs from the broker's work queue
+/// (`mvassoc.jobs.match`, stream MVASSOC_JOBS), runs them with its matcher
+/// and stores each result under the job's content hash (object store
+/// `mvassoc_results`).
+///
+/// Start any number, on any machines that reach the broker: each job goes to
+/// one worker; a job whose worker dies is given to another after the ack wait.
+/// A result is a pure function of its job (the same bytes wherever it runs),
+/// and the same as matching locally. `mvassoc associate --nats URL` hands its
+/// matching to the workers. The worker must run the matcher the jobs name
+/// (same --matcher, weights and mode); a job for another matcher is left for
+/// another worker.
+#[derive(clap::Args, Debug)]
+pub struct WorkerArgs {
+    #[command(flatten)]
+    pub nats: NatsArgs,
+    #[command(flatten)]
+    pub matcher: crate::matcher_args::MatcherArgs,
+    /// Threads the matcher may use (default: all cores).
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// Seconds a job may go unacknowledged before another worker gets it
+    /// (set on the shared consumer by the first worker that creates it).
+    #[arg(long, default_value_t = 60, value_name = "S")]
+    pub ack_wait_s: u64,
+    /// Stop after N jobs; for benchmarks.
+    #[arg(long, value_name = "N", hide = true)]
+    pub stop_after: Option<u64>,
+}
+
+pub fn worker(a: &WorkerArgs) -> Result<()> {
+    if let Some(n) = a.threads {
+        anyhow::ensure!(n >= 1, "--threads {n} must be at least 1");
+        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("--threads: the thread pool")?;
+    }
+    anyhow::ensure!(a.ack_wait_s >= 1, "--ack-wait-s {} must be at least 1", a.ack_wait_s);
+    let matcher = a.matcher.load()?;
+    mvassoc_stream::worker::work(
+        mvassoc_stream::worker::WorkerConfig {
+            connection: a.nats.connection("mvassoc worker".into()),
+            ack_wait: std::time::Duration::from_secs(a.ack_wait_s),
+            stop_after: a.stop_after,
+        },
+        matcher.as_ref(),
+    )
+}

@@ -69,6 +69,7 @@ enum Command {
     Serve(cmd_live::ServeArgs),
     Replay(cmd_live::ReplayArgs),
     LiveStats(cmd_live::LiveStatsArgs),
+    Worker(cmd_live::WorkerArgs),
 }
 
 /// The matchers' stage spans (`tracing`) with their times on stderr when `MVASSOC_TRACE`
@@ -98,6 +99,7 @@ fn main() -> ExitCode {
         Command::Serve(a) => cmd_live::serve(a),
         Command::Replay(a) => cmd_live::replay(a),
         Command::LiveStats(a) => cmd_live::live_stats(a),
+        Command::Worker(a) => cmd_live::worker(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

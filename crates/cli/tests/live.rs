@@ -324,3 +324,97 @@ fn command_line_errors_are_one_line() {
         assert!(last.starts_with(want), "{args:?}: {err}");
     }
 }
+
+/// A small rendered scene (3 frames, 8 people) for the matching workers.
+fn scene(dir: &Path) -> PathBuf {
+    let ds = dir.join("scene");
+    ok(&["synth", "--out", ds.to_str().unwrap(), "--frames", "3", "--people", "8", "--quiet"]);
+    ds
+}
+
+/// `associate --method fused` at 640x360, locally or through workers; returns
+/// identities.json and metrics.json.
+fn fused(ds: &Path, out: &Path, nats: Option<&str>) -> (Vec<u8>, Vec<u8>) {
+    let mut args = vec!["associate", "--dataset", ds.to_str().unwrap(), "--method", "fused", "--size", "640x360", "--no-cache", "--mosaic", "none", "--out", out.to_str().unwrap()];
+    if let Some(url) = nats {
+        args.extend(["--nats", url]);
+    }
+    // Waits at most LIMIT: without workers the command would wait for them for ever.
+    let mut child = Command::new(BIN).args(&args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let t = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t.elapsed() > LIMIT {
+            let _ = child.kill();
+            panic!("associate {args:?} did not finish within {LIMIT:?}");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(status.success(), "associate {args:?} failed");
+    (std::fs::read(out.join("identities.json")).unwrap(), std::fs::read(out.join("metrics.json")).unwrap())
+}
+
+fn worker(nats: &Nats, extra: &[&str]) -> Child {
+    let url = nats.url();
+    let mut args = vec!["worker", "--nats", url.as_str(), "--threads", "1"];
+    args.extend(extra);
+    Command::new(BIN).args(&args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+fn xfeat_weights() {
+    mvassoc_matchers::weights::ensure_xfeat(None).unwrap_or_else(|e| panic!("no XFeat weights and fetching them failed: {e}"));
+}
+
+#[test]
+#[ignore = "needs nats-server and XFeat's weights (.ci/run has both)"]
+fn workers_match_exactly_as_the_local_run_with_one_and_three_workers() {
+    let _one = serial();
+    xfeat_weights();
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = scene(tmp.path());
+    let local = fused(&ds, &tmp.path().join("local"), None);
+    for n in [1, 3] {
+        // A fresh broker each time: results are kept by job hash and would be reused.
+        let nats = Nats::start("");
+        let workers: Vec<Child> = (0..n).map(|_| worker(&nats, &[])).collect();
+        let remote = fused(&ds, &tmp.path().join(format!("remote{n}")), Some(&nats.url()));
+        for mut w in workers {
+            let _ = w.kill();
+            let _ = w.wait();
+        }
+        assert!(remote == local, "{n} workers: identities.json or metrics.json differ from the local run's");
+    }
+}
+
+#[test]
+#[ignore = "needs nats-server and XFeat's weights (.ci/run has both)"]
+fn a_worker_killed_mid_job_has_its_job_redelivered_with_the_same_result() {
+    use std::io::BufRead;
+    let _one = serial();
+    xfeat_weights();
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = scene(tmp.path());
+    let local = fused(&ds, &tmp.path().join("local"), None);
+    let nats = Nats::start("");
+    // The first worker creates the shared consumer with a 2 s ack wait.
+    let mut first = worker(&nats, &["--ack-wait-s", "2"]);
+    let url = nats.url();
+    let out = tmp.path().join("remote");
+    let (ds2, out2) = (ds.clone(), out.clone());
+    let batch = std::thread::spawn(move || fused(&ds2, &out2, Some(&url)));
+    let lines = std::io::BufReader::new(first.stderr.take().unwrap());
+    for line in lines.lines() {
+        if line.unwrap().starts_with("worker: taking job") {
+            break;
+        }
+    }
+    first.kill().unwrap(); // SIGKILL mid-job: no acknowledgement
+    first.wait().unwrap();
+    let mut second = worker(&nats, &[]);
+    let remote = batch.join().unwrap();
+    let _ = second.kill();
+    let _ = second.wait();
+    assert!(remote == local, "the redelivered job's result differs from the local run's");
+}

@@ -35,7 +35,7 @@ fn spec<'a>(ds: &'a Dataset, pairs: Vec<(CameraIndex, CameraIndex)>) -> RunSpec<
         size,
         plane_height_cm: 100.0,
         matcher: None,
-        matching: MatchingOptions { size, cache: None },
+        matching: MatchingOptions { size, cache: None, remote: None },
         ground: GroundSettings::default(),
         detections: None,
         detection_sources: None,

@@ -132,7 +132,7 @@ fn main() {
         overlapping_pairs(&ds, &cams).into_iter().map(|(a, b)| PairGeometry::new(&ds, a, b, size, 100.0).unwrap()).collect();
     let fids = ds.frames.clone();
     let ann: Vec<_> = fids.iter().map(|&f| ds.annotations(f).unwrap()).collect();
-    let opts = MatchingOptions { size, cache: None };
+    let opts = MatchingOptions { size, cache: None, remote: None };
     let run = |m: &dyn Matcher| -> (f64, PairCorrespondences) {
         let t = Instant::now();
         let (c, _) = match_all(&ds, &pairs, &fids, Some(&ann), m, &opts, &ProgressBar::hidden()).unwrap();

@@ -16,6 +16,7 @@ pub mod matching;
 pub mod method;
 pub mod online;
 pub mod pair;
+pub mod remote;
 pub mod run;
 pub mod sweep;
 pub mod views;

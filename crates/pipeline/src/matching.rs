@@ -8,6 +8,7 @@
 
 use crate::cache::{file_stamp, hex, CacheKey, CorrespondenceCache, Lookup};
 use crate::pair::PairGeometry;
+use crate::remote::{FrameJob, JobCamera, JobFiles, JobPair, JobView, RemoteMatcher, FRAME_JOB_SCHEMA};
 use crate::views::{boxes_at, load_view};
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
@@ -25,7 +26,12 @@ pub struct MatchingOptions {
     pub size: ImageSize,
     /// `None`: no cache (`--no-cache`).
     pub cache: Option<CorrespondenceCache>,
+    /// Workers to hand the frames to instead of matching here
+    /// (`associate --nats`; docs/METHOD.md §10.6).
+    pub remote: Option<std::sync::Arc<dyn RemoteMatcher>>,
 }
+
+
 
 /// What the matching stage did.
 #[derive(Clone, Debug, Default, serde::Serialize)]
@@ -63,6 +69,27 @@ fn pair_boxes(ds: &Dataset, g: &PairGeometry, ann: &FrameAnnotations) -> PairBox
     (grow(g.a), grow(g.b))
 }
 
+/// The cache key of every pair of frame `f`: both images' stamps, the
+/// matcher, the pair's geometry and, when given, its boxes.
+fn frame_keys(ds: &Dataset, pairs: &[PairGeometry], stamps: &[String], fingerprint: &str, f: FrameId, boxes: &[Option<PairBoxes>]) -> Vec<CacheKey> {
+    pairs
+        .iter()
+        .zip(stamps)
+        .zip(boxes)
+        .map(|((g, stamp), bx)| {
+            let ia = file_stamp(&ds.image_path(g.a, f));
+            let ib = file_stamp(&ds.image_path(g.b, f));
+            match bx {
+                Some((a, b)) => {
+                    let h = Sha256::digest(format!("{a:?}|{b:?}").as_bytes());
+                    CacheKey::new([&ia, &ib], fingerprint, &format!("{stamp}|boxes={}", &hex(&h)[..16]))
+                }
+                None => CacheKey::new([&ia, &ib], fingerprint, stamp),
+            }
+        })
+        .collect()
+}
+
 /// Matches every pair on every frame. Frames run in parallel; within a
 /// frame each needed view is loaded once and shared by its pairs.
 /// `annotations` (one per frame, in `frames` order): keep only the
@@ -85,6 +112,9 @@ pub fn match_all(
     // image (docs/METHOD.md §1.4, §7.4).
     let fingerprint = format!("{};input={}", matcher.fingerprint(), matcher.grayscale().name());
     let stamps: Vec<String> = pairs.iter().map(|g| geometry_stamp(g, opts.size)).collect();
+    if let Some(remote) = &opts.remote {
+        return match_remote(ds, pairs, frames, annotations, remote.as_ref(), opts, &fingerprint, &stamps, progress);
+    }
     let (computed, reused, invalid) = (AtomicUsize::new(0), AtomicUsize::new(0), AtomicUsize::new(0));
     let per_frame: Vec<Vec<Vec<Correspondence>>> = frames
         .par_iter()
@@ -92,22 +122,7 @@ pub fn match_all(
         .map(|(fi, &f)| -> Result<Vec<Vec<Correspondence>>> {
             let boxes: Vec<Option<PairBoxes>> =
                 pairs.iter().map(|g| annotations.map(|a| pair_boxes(ds, g, &a[fi]))).collect();
-            let keys: Vec<CacheKey> = pairs
-                .iter()
-                .zip(&stamps)
-                .zip(&boxes)
-                .map(|((g, stamp), bx)| {
-                    let ia = file_stamp(&ds.image_path(g.a, f));
-                    let ib = file_stamp(&ds.image_path(g.b, f));
-                    match bx {
-                        Some((a, b)) => {
-                            let h = Sha256::digest(format!("{a:?}|{b:?}").as_bytes());
-                            CacheKey::new([&ia, &ib], &fingerprint, &format!("{stamp}|boxes={}", &hex(&h)[..16]))
-                        }
-                        None => CacheKey::new([&ia, &ib], &fingerprint, stamp),
-                    }
-                })
-                .collect();
+            let keys = frame_keys(ds, pairs, &stamps, &fingerprint, f, &boxes);
             let mut out: Vec<Option<Vec<Correspondence>>> = vec![None; pairs.len()];
             if let Some(cache) = &opts.cache {
                 for (k, key) in keys.iter().enumerate() {
@@ -197,5 +212,116 @@ pub fn match_all(
         reused: reused.into_inner(),
         invalid: invalid.into_inner(),
     };
+    Ok((by_pair, stats))
+}
+
+/// The file's content hash, hex: its object's name in the workers' store.
+fn file_sha256(p: &std::path::Path) -> Result<String> {
+    let bytes = std::fs::read(p).with_context(|| format!("{}: cannot read the image", p.display()))?;
+    Ok(hex(&Sha256::digest(&bytes)))
+}
+
+/// [`match_all`] with the frames the cache lacks handed to workers as frame
+/// jobs (docs/METHOD.md §10.6); what comes back is cached as if computed here.
+#[allow(clippy::too_many_arguments)]
+fn match_remote(
+    ds: &Dataset,
+    pairs: &[PairGeometry],
+    frames: &[FrameId],
+    annotations: Option<&[FrameAnnotations]>,
+    remote: &dyn RemoteMatcher,
+    opts: &MatchingOptions,
+    fingerprint: &str,
+    stamps: &[String],
+    progress: &ProgressBar,
+) -> Result<(PairCorrespondences, MatchStats)> {
+    let mut stats = MatchStats::default();
+    let mut out: Vec<Vec<Option<Vec<Correspondence>>>> = vec![vec![None; pairs.len()]; frames.len()];
+    let mut keys_of = Vec::with_capacity(frames.len());
+    let mut jobs = Vec::new();
+    // Per job: (frame index, the pairs it holds).
+    let mut holds: Vec<(usize, Vec<usize>)> = Vec::new();
+    for (fi, &f) in frames.iter().enumerate() {
+        let boxes: Vec<Option<PairBoxes>> = pairs.iter().map(|g| annotations.map(|a| pair_boxes(ds, g, &a[fi]))).collect();
+        let keys = frame_keys(ds, pairs, stamps, fingerprint, f, &boxes);
+        let mut missing = Vec::new();
+        for (k, key) in keys.iter().enumerate() {
+            match opts.cache.as_ref().map(|c| c.get(key)) {
+                Some(Lookup::Hit(c)) => {
+                    out[fi][k] = Some(c);
+                    stats.reused += 1;
+                    progress.inc(1);
+                }
+                Some(Lookup::Invalid(why)) => {
+                    progress.println(format!("recomputing an unusable cache entry: {why}"));
+                    stats.invalid += 1;
+                    missing.push(k);
+                }
+                _ => missing.push(k),
+            }
+        }
+        keys_of.push(keys);
+        if missing.is_empty() {
+            continue;
+        }
+        let mut cams: Vec<CameraIndex> = missing.iter().flat_map(|&k| [pairs[k].a, pairs[k].b]).collect();
+        cams.sort();
+        cams.dedup();
+        let mut views = Vec::new();
+        let mut files = Vec::new();
+        for c in cams {
+            let path = ds.image_path(c, f);
+            let sha = file_sha256(&path)?;
+            let object = format!("sha256/{sha}");
+            files.push((object.clone(), path));
+            views.push(JobView { camera: c.one_based(), object, sha256: sha });
+        }
+        let job_pairs = missing
+            .iter()
+            .map(|&k| {
+                let g = &pairs[k];
+                let b = |v: &[PixelBox]| v.iter().map(|b| [b.xmin, b.ymin, b.xmax, b.ymax]).collect::<Vec<_>>();
+                JobPair {
+                    a: g.a.one_based(),
+                    b: g.b.one_based(),
+                    cam_a: JobCamera::of(&g.cam_a),
+                    cam_b: JobCamera::of(&g.cam_b),
+                    h_ab: g.h_ab.row_major(),
+                    plane_height: g.plane_height,
+                    boxes: boxes[k].as_ref().map(|(a, bb)| [b(a), b(bb)]),
+                }
+            })
+            .collect();
+        let job = FrameJob {
+            schema: FRAME_JOB_SCHEMA.into(),
+            matcher: fingerprint.to_string(),
+            store: remote.store(),
+            size: [opts.size.width, opts.size.height],
+            frame: f.0,
+            views,
+            pairs: job_pairs,
+        };
+        jobs.push(JobFiles { job, files });
+        holds.push((fi, missing));
+    }
+    if !jobs.is_empty() {
+        let results = remote.run(jobs, progress)?;
+        for ((fi, ks), per_pair) in holds.into_iter().zip(results) {
+            anyhow::ensure!(per_pair.len() == ks.len(), "a worker's result for frame {} has {} pairs, the job {}", frames[fi].0, per_pair.len(), ks.len());
+            for (k, c) in ks.into_iter().zip(per_pair) {
+                if let Some(cache) = &opts.cache {
+                    cache.put(&keys_of[fi][k], &c)?;
+                }
+                stats.computed += 1;
+                out[fi][k] = Some(c);
+            }
+        }
+    }
+    let mut by_pair: PairCorrespondences = vec![Vec::with_capacity(frames.len()); pairs.len()];
+    for frame in out {
+        for (k, c) in frame.into_iter().enumerate() {
+            by_pair[k].push(c.expect("every pair of every frame is filled"));
+        }
+    }
     Ok((by_pair, stats))
 }

@@ -65,11 +65,11 @@ impl Default for RefitSchedule {
     /// frames to learn from, as many as batch refinement's search uses
     /// (`RefineOptions::search_frames`); then every 1,000 frames (8 min at
     /// WILDTRACK's rate: a rig's geometry does not drift faster). Each refit
-    /// takes effect 10 frames after it starts: a refit of 21 pairs from 60
-    /// frames takes about 1.5 s on 2 cores, 10 frames at 10 frames/s, and the
-    /// bootstrap's, from 5 frames, much less.
+    /// takes effect 25 frames after it starts: a refit of 21 pairs from 60
+    /// frames takes about 1.5 s on 2 cores (measured: with 10 frames, one
+    /// frame in 400 waited 1.7 s for it at 10 frames/s).
     fn default() -> Self {
-        Self { bootstrap: 5, history: 60, max_interval: 1000, delay: 10 }
+        Self { bootstrap: 5, history: 60, max_interval: 1000, delay: 25 }
     }
 }
 

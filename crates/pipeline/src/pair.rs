@@ -39,6 +39,13 @@ impl PairGeometry {
         Ok(Self { a, b, cam_a, cam_b, h_ab, h_ba, masks: OnceLock::new(), plane_height: h })
     }
 
+    /// A pair from its parts (a matching job's): both cameras at working
+    /// resolution, the paper's homography a → b for the plane, its height.
+    pub fn from_parts(a: CameraIndex, b: CameraIndex, cam_a: Camera, cam_b: Camera, h_ab: Homography, plane_height: f64) -> Result<Self> {
+        let h_ba = h_ab.inverse().context("the pair's homography is not invertible")?;
+        Ok(Self { a, b, cam_a, cam_b, h_ab, h_ba, masks: OnceLock::new(), plane_height })
+    }
+
     /// The overlap masks of views a and b (docs/METHOD.md §1.3), computed once.
     pub fn masks(&self) -> (&Mask, &Mask) {
         let (a, b) = self.masks.get_or_init(|| {

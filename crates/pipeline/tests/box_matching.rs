@@ -55,7 +55,7 @@ fn box_restricted_matching_keeps_every_correspondence_with_mass() {
         .collect();
     let frames = ds.frames.clone();
     let ann: Vec<_> = frames.iter().map(|&f| ds.annotations(f).unwrap()).collect();
-    let opts = MatchingOptions { size, cache: Some(CorrespondenceCache::new(tmp.path().join("cache"))) };
+    let opts = MatchingOptions { size, cache: Some(CorrespondenceCache::new(tmp.path().join("cache"))), remote: None };
     let pb = ProgressBar::hidden();
     let (all, _) = match_all(&ds, &pairs, &frames, None, &Grid, &opts, &pb).unwrap();
     let (boxed, s1) = match_all(&ds, &pairs, &frames, Some(&ann), &Grid, &opts, &pb).unwrap();

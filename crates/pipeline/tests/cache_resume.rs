@@ -47,7 +47,7 @@ fn interrupted_run_resumes_without_recomputing() {
     let ds = Dataset::open(&root, None).unwrap();
     let size = ImageSize::new(320, 180);
     let pairs = vec![PairGeometry::new(&ds, CameraIndex(0), CameraIndex(3), size, 100.0).unwrap()];
-    let opts = MatchingOptions { size, cache: Some(CorrespondenceCache::new(tmp.path().join("cache"))) };
+    let opts = MatchingOptions { size, cache: Some(CorrespondenceCache::new(tmp.path().join("cache"))), remote: None };
     let frames = ds.frames.clone();
     assert_eq!(frames.len(), 4);
 

@@ -64,7 +64,7 @@ fn run(ds_root: &Path, cache: &Path, matcher: &Tagged) -> (Vec<Vec<Vec<Correspon
     assert_eq!(ds.frames.len(), FRAMES);
     let pairs: Vec<PairGeometry> =
         PAIRS.iter().map(|&(a, b)| PairGeometry::new(&ds, CameraIndex(a), CameraIndex(b), SIZE, 100.0).unwrap()).collect();
-    let opts = MatchingOptions { size: SIZE, cache: Some(CorrespondenceCache::new(cache)) };
+    let opts = MatchingOptions { size: SIZE, cache: Some(CorrespondenceCache::new(cache)), remote: None };
     match_all(&ds, &pairs, &ds.frames, None, matcher, &opts, &ProgressBar::hidden()).unwrap()
 }
 

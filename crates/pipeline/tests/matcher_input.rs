@@ -44,7 +44,7 @@ fn each_matcher_gets_its_conversion_and_the_cache_keeps_them_apart() {
     let ds = Dataset::open(&root, None).unwrap();
     let pairs = vec![PairGeometry::new(&ds, CameraIndex(0), CameraIndex(3), SIZE, 0.0).unwrap()];
     let frames = ds.frames.clone();
-    let opts = MatchingOptions { size: SIZE, cache: Some(CorrespondenceCache::new(tmp.path().join("cache"))) };
+    let opts = MatchingOptions { size: SIZE, cache: Some(CorrespondenceCache::new(tmp.path().join("cache"))), remote: None };
     let pb = ProgressBar::hidden();
     let rgb = load_view(&ds, CameraIndex(0), frames[0], SIZE).unwrap().rgb;
     let mut seen = vec![];
@@ -107,7 +107,7 @@ fn each_view_is_prepared_once_per_frame_for_all_its_pairs() {
         [(0, 1), (0, 2), (1, 2)].iter().map(|&(i, j)| PairGeometry::new(&ds, cams[i], cams[j], SIZE, 0.0).unwrap()).collect();
     let frames = ds.frames.clone();
     let m = Counting { prepared: Default::default() };
-    let (c, s) = match_all(&ds, &pairs, &frames, None, &m, &MatchingOptions { size: SIZE, cache: None }, &ProgressBar::hidden()).unwrap();
+    let (c, s) = match_all(&ds, &pairs, &frames, None, &m, &MatchingOptions { size: SIZE, cache: None, remote: None }, &ProgressBar::hidden()).unwrap();
     assert_eq!(s.computed, 6);
     assert_eq!(m.prepared.into_inner(), 6, "3 views x 2 frames, not 2 per pair");
     let sum = |cam: CameraIndex, f| Grayscale::MeanRgb.convert(&load_view(&ds, cam, f, SIZE).unwrap().rgb).as_slice().iter().map(|&v| f64::from(v)).sum::<f64>() as f32;

@@ -18,6 +18,7 @@ pub mod read;
 pub mod replay;
 pub mod schema;
 pub mod serve;
+pub mod worker;
 
 pub use connect::Connection;
 pub use names::Rig;
