@@ -20,7 +20,21 @@ port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); p
 sleep 1
 url=nats://127.0.0.1:$port
 "$bin" replay --nats "$url" --rig bench --dataset fixtures/wildtrack-mini --repeat "$repeat"
-farm-bench -n "${RUNS:-3}" --timeout 1800 -- "$bin" serve --nats "$url" --rig bench --dataset fixtures/wildtrack-mini --reset --stop-after "$frames"
+# The yardstick: the same frames as a dataset on disk (the fixture's annotations
+# numbered as replay numbers them) through `associate --online`, no broker.
+mkdir -p "$dir/long/annotations_positions"
+cp -r fixtures/wildtrack-mini/calibrations "$dir/long/"
+python3 - "$dir/long/annotations_positions" "$repeat" <<'PY'
+import os, shutil, sys
+src = "fixtures/wildtrack-mini/annotations_positions"
+names = sorted(os.listdir(src))
+span = max(int(n.split(".")[0]) for n in names) + 1
+for k in range(int(sys.argv[2])):
+    for n in names:
+        shutil.copy(os.path.join(src, n), os.path.join(sys.argv[1], "%08d.json" % (int(n.split(".")[0]) + k * span)))
+PY
+farm-bench -n "${RUNS:-3}" --timeout 1800 --vs "$bin associate --dataset $dir/long --method geometric --online --mosaic none --out $dir/batch" \
+  -- "$bin" serve --nats "$url" --rig bench --dataset fixtures/wildtrack-mini --reset --stop-after "$frames"
 echo "frames per run: $frames"
 
 # Latency at a live rate: serve running, the frames replayed at --fps 10;

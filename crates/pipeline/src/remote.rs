@@ -127,9 +127,42 @@ fn to_boxes(v: &[[f64; 4]]) -> Vec<PixelBox> {
     v.iter().map(|b| PixelBox { xmin: b[0], ymin: b[1], xmax: b[2], ymax: b[3] }).collect()
 }
 
+/// The pairs a worker has set up, by their geometry: the overlap masks are
+/// most of a pair's set-up (two back-projections per working pixel) and the
+/// same for every frame of a rig, so a worker computes them once.
+#[derive(Default)]
+pub struct PairCache(std::collections::HashMap<String, std::sync::Arc<PairGeometry>>);
+
+/// Pairs a [`PairCache`] keeps at most (a few rigs' worth) before it starts afresh.
+const PAIR_CACHE_LEN: usize = 512;
+
+impl PairCache {
+    fn get(&mut self, p: &JobPair) -> Result<std::sync::Arc<PairGeometry>> {
+        let key = serde_json::to_string(&(&p.cam_a, &p.cam_b, p.h_ab, p.plane_height, p.a, p.b)).expect("a pair serialises");
+        if let Some(g) = self.0.get(&key) {
+            return Ok(g.clone());
+        }
+        let g = PairGeometry::from_parts(
+            CameraIndex(p.a - 1),
+            CameraIndex(p.b - 1),
+            p.cam_a.camera()?,
+            p.cam_b.camera()?,
+            Homography::from_row_major(p.h_ab),
+            p.plane_height,
+        )?;
+        g.masks();
+        if self.0.len() >= PAIR_CACHE_LEN {
+            self.0.clear();
+        }
+        let g = std::sync::Arc::new(g);
+        self.0.insert(key, g.clone());
+        Ok(g)
+    }
+}
+
 /// Runs a job: `images` are the decoded native images by 1-based camera.
 /// The steps are the local matching stage's (`matching::match_all`).
-pub fn run_frame_job(job: &FrameJob, images: &BTreeMap<usize, RgbImage>, matcher: &dyn Matcher) -> Result<Vec<Vec<Correspondence>>> {
+pub fn run_frame_job(job: &FrameJob, images: &BTreeMap<usize, RgbImage>, matcher: &dyn Matcher, pairs: &mut PairCache) -> Result<Vec<Vec<Correspondence>>> {
     anyhow::ensure!(job.schema == FRAME_JOB_SCHEMA, "job schema '{}' is not {FRAME_JOB_SCHEMA}", job.schema);
     let fingerprint = format!("{};input={}", matcher.fingerprint(), matcher.grayscale().name());
     anyhow::ensure!(job.matcher == fingerprint, "the job needs the matcher '{}', this worker runs '{fingerprint}'", job.matcher);
@@ -148,14 +181,7 @@ pub fn run_frame_job(job: &FrameJob, images: &BTreeMap<usize, RgbImage>, matcher
     job.pairs
         .iter()
         .map(|p| {
-            let g = PairGeometry::from_parts(
-                CameraIndex(p.a - 1),
-                CameraIndex(p.b - 1),
-                p.cam_a.camera()?,
-                p.cam_b.camera()?,
-                Homography::from_row_major(p.h_ab),
-                p.plane_height,
-            )?;
+            let g = pairs.get(p)?;
             let (va, vb) = (
                 views.get(&p.a).with_context(|| format!("pair {},{}: view C{} is not in the job", p.a, p.b, p.a))?,
                 views.get(&p.b).with_context(|| format!("pair {},{}: view C{} is not in the job", p.a, p.b, p.b))?,

@@ -21,7 +21,7 @@ use async_nats::HeaderMap;
 use futures::StreamExt;
 use indicatif::ProgressBar;
 use mvassoc_correspondence::{Correspondence, Matcher};
-use mvassoc_pipeline::remote::{decode_result, encode_result, job_hash, run_frame_job, FrameJob, JobFiles, RemoteMatcher};
+use mvassoc_pipeline::remote::{decode_result, encode_result, job_hash, run_frame_job, FrameJob, JobFiles, PairCache, RemoteMatcher};
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
 use std::time::Duration;
@@ -33,6 +33,10 @@ pub const JOBS_STREAM: &str = "MVASSOC_JOBS";
 pub const MATCH_SUBJECT: &str = "mvassoc.jobs.match";
 /// The results' object store.
 pub const RESULTS_STORE: &str = "mvassoc_results";
+/// Chunks of uploaded images: 512 KiB, under the 1 MiB a default server takes
+/// per message (the client's default, 128 KiB, made uploads of 1080p PNGs the
+/// slowest part of a run).
+const UPLOAD_CHUNK: usize = 512 * 1024;
 /// The workers' shared durable consumer.
 pub const WORKERS_CONSUMER: &str = "workers";
 
@@ -114,6 +118,7 @@ async fn run_worker(cfg: WorkerConfig, matcher: &dyn Matcher) -> Result<()> {
     let mut done = 0u64;
     let mut attempt = 0;
     let mut stores: HashMap<String, object_store::ObjectStore> = HashMap::new();
+    let mut pairs = PairCache::default();
     loop {
         if cfg.stop_after.is_some_and(|n| done >= n) {
             return Ok(());
@@ -139,12 +144,13 @@ async fn run_worker(cfg: WorkerConfig, matcher: &dyn Matcher) -> Result<()> {
             attempt = 0;
             let hash = job_hash(&m.payload);
             eprintln!("worker: taking job {hash}");
-            let outcome = run_one(&js, &results, &mut stores, &hash, &m.payload, matcher).await;
+            let t = std::time::Instant::now();
+            let outcome = run_one(&js, &results, &mut stores, &mut pairs, &hash, &m.payload, matcher).await;
             match outcome {
                 Ok(()) => {
                     client.publish(format!("mvassoc.results.{hash}"), bytes::Bytes::new()).await.ok();
                     m.double_ack().await.map_err(|e| anyhow::anyhow!("acknowledging job {hash}: {e}"))?;
-                    eprintln!("worker: done job {hash}");
+                    eprintln!("worker: done job {hash} in {:.3} s", t.elapsed().as_secs_f64());
                     done += 1;
                 }
                 Err(e) => {
@@ -162,6 +168,7 @@ async fn run_one(
     js: &jetstream::Context,
     results: &object_store::ObjectStore,
     stores: &mut HashMap<String, object_store::ObjectStore>,
+    pairs: &mut PairCache,
     hash: &str,
     payload: &[u8],
     matcher: &dyn Matcher,
@@ -182,7 +189,7 @@ async fn run_one(
         images.insert(v.camera, img);
     }
     // The matcher runs on this thread (its own rayon pool inside).
-    let per_pair = run_frame_job(&job, &images, matcher)?;
+    let per_pair = run_frame_job(&job, &images, matcher, pairs)?;
     let bytes = encode_result(hash, &per_pair);
     results.put(hash, &mut bytes.as_slice()).await.map_err(|e| anyhow::anyhow!("storing result {hash}: {e}"))?;
     Ok(())
@@ -229,7 +236,8 @@ impl NatsMatching {
             for (object, path) in &jf.files {
                 if uploaded.insert(object.clone()) && images.info(object).await.is_err() {
                     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the image", path.display()))?;
-                    images.put(object.as_str(), &mut bytes.as_slice()).await.map_err(|e| anyhow::anyhow!("uploading {}: {e}", path.display()))?;
+                    let meta = object_store::ObjectMetadata { name: object.clone(), chunk_size: Some(UPLOAD_CHUNK), ..Default::default() };
+                    images.put(meta, &mut bytes.as_slice()).await.map_err(|e| anyhow::anyhow!("uploading {}: {e}", path.display()))?;
                 }
             }
             let bytes = jf.job.to_bytes();
