@@ -23,7 +23,7 @@ url=nats://127.0.0.1:$port
 # The yardstick: the same frames as a dataset on disk (the fixture's annotations
 # numbered as replay numbers them) through `associate --online`, no broker.
 mkdir -p "$dir/long/annotations_positions"
-cp -r fixtures/wildtrack-mini/calibrations "$dir/long/"
+cp -rL fixtures/wildtrack-mini/calibrations "$dir/long/"
 python3 - "$dir/long/annotations_positions" "$repeat" <<'PY'
 import os, shutil, sys
 src = "fixtures/wildtrack-mini/annotations_positions"

@@ -345,3 +345,32 @@ mod tests {
         assert_eq!(PairsArg::All.resolve(7).unwrap().len(), 21);
     }
 }
+
+/// How identities are carried over time on the ground (`associate`, `serve`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrackArgs {
+    /// Tracking: gate around a person's predicted ground position, centimetres.
+    #[arg(long, default_value_t = 75.0, value_name = "CM", allow_hyphen_values = true)]
+    pub track_gate_cm: f64,
+    /// Tracking: how far a person may walk per frame of the run, centimetres.
+    #[arg(long, default_value_t = 100.0, value_name = "CM", allow_hyphen_values = true)]
+    pub track_speed_cm: f64,
+    /// Tracking: frames a person may be unseen and keep its id.
+    #[arg(long, default_value_t = 10, value_name = "FRAMES")]
+    pub track_window: usize,
+}
+
+impl TrackArgs {
+    /// Rejects what the tracker cannot take (one line, naming the flag).
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [("--track-gate-cm", self.track_gate_cm), ("--track-speed-cm", self.track_speed_cm)] {
+            anyhow::ensure!(v.is_finite() && v > 0.0, "{name} {v} must be a positive number");
+        }
+        Ok(())
+    }
+
+    /// The tracker's options in the dataset's world unit.
+    pub fn options(&self, desc: &mvassoc_datasets::DatasetDescription) -> mvassoc_assoc::global_tracking::TrackerOptions {
+        mvassoc_assoc::global_tracking::TrackerOptions { gate: desc.cm(self.track_gate_cm), speed: desc.cm(self.track_speed_cm), window: self.track_window }
+    }
+}

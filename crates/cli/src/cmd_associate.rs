@@ -3,10 +3,9 @@
 //! camera, ground.csv, metrics.json / metrics.md, a bird's-eye map and
 //! mosaics of the views.
 
-use crate::args::{BayesArgs, MethodArg, RunArgs, ThetaSigmaArgs};
+use crate::args::{BayesArgs, MethodArg, RunArgs, ThetaSigmaArgs, TrackArgs};
 use crate::common::{camera, write_output};
 use anyhow::{Context, Result};
-use mvassoc_assoc::global_tracking::TrackerOptions;
 use mvassoc_datasets::{CameraIndex, Dataset, FrameId};
 use mvassoc_pipeline::associate::{associate, ground_csv, metrics_markdown, overlapping_pairs, AssociateOptions, Association};
 use mvassoc_pipeline::method::{Config, Method};
@@ -45,15 +44,8 @@ pub struct AssociateArgs {
     pub theta_sigma: ThetaSigmaArgs,
     #[command(flatten)]
     pub bayes: BayesArgs,
-    /// Tracking: gate around a person's predicted ground position, centimetres.
-    #[arg(long, default_value_t = 75.0, value_name = "CM", allow_hyphen_values = true)]
-    pub track_gate_cm: f64,
-    /// Tracking: how far a person may walk per frame of the run, centimetres.
-    #[arg(long, default_value_t = 100.0, value_name = "CM", allow_hyphen_values = true)]
-    pub track_speed_cm: f64,
-    /// Tracking: frames a person may be unseen and keep its id.
-    #[arg(long, default_value_t = 10, value_name = "FRAMES")]
-    pub track_window: usize,
+    #[command(flatten)]
+    pub track: TrackArgs,
     /// Score each box pair as its camera pair's method does, without
     /// capping at 0 (no evidence) the box pairs that pair's own one-to-one
     /// answer contradicts (a box it gives to another box of the other view).
@@ -120,9 +112,7 @@ fn cameras(spec: Option<&str>, ds: &Dataset) -> Result<Vec<CameraIndex>> {
 pub fn run(args: &AssociateArgs) -> Result<()> {
     let cfg = args.config();
     cfg.validate().map_err(anyhow::Error::msg)?;
-    for (name, v) in [("--track-gate-cm", args.track_gate_cm), ("--track-speed-cm", args.track_speed_cm)] {
-        anyhow::ensure!(v.is_finite() && v > 0.0, "{name} {v} must be a positive number");
-    }
+    args.track.validate()?;
     let method = Method::from(args.method);
     anyhow::ensure!(!args.online || method == Method::Geometric, "--online: the online association runs --method geometric (not {method}) for now");
     let ds = args.run.dataset.open()?;
@@ -140,6 +130,15 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
     anyhow::ensure!(!pairs.is_empty(), "no two of the cameras {:?} see a common part of the ground", cams.iter().map(|c| c.one_based()).collect::<Vec<_>>());
     eprintln!("associating cameras {} over {} overlapping pairs", cams.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(" "), pairs.len());
     let mut run = args.run.clone();
+    // Online, the engine refines as frames come; the prepared pairs need no batch refinement.
+    let online = match args.online {
+        true => {
+            let ground = run.ground.settings()?;
+            run.ground.no_refine = true;
+            Some(mvassoc_pipeline::online::OnlineSettings { schedule: mvassoc_pipeline::online::RefitSchedule::default(), ground })
+        }
+        false => None,
+    };
     if let Some(url) = &args.nats {
         let rig = mvassoc_stream::Rig::new(&args.rig).map_err(|e| anyhow::anyhow!("--rig: {e}"))?;
         let conn = mvassoc_stream::Connection { url: url.clone(), creds: args.nats_creds.clone(), name: "mvassoc associate".into(), ..Default::default() };
@@ -149,13 +148,9 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
     let opts = AssociateOptions {
         method,
         cfg,
-        tracker: TrackerOptions {
-            gate: ds.description.cm(args.track_gate_cm),
-            speed: ds.description.cm(args.track_speed_cm),
-            window: args.track_window,
-        },
+        tracker: args.track.options(&ds.description),
         pair_exclusivity: !args.no_pair_exclusivity,
-        online: args.online.then(mvassoc_pipeline::online::RefitSchedule::default),
+        online,
     };
     let mosaic = match args.mosaic.as_deref() {
         Some("none") => Vec::new(),

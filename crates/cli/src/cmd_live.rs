@@ -2,7 +2,7 @@
 //! (docs/METHOD.md §10). The service itself is `mvassoc-stream`; this file
 //! turns flags into its configuration.
 
-use crate::args::GroundArgs;
+use crate::args::{GroundArgs, TrackArgs};
 use crate::common::DatasetArgs;
 use anyhow::{Context, Result};
 use mvassoc_assoc::global_tracking::TrackerOptions;
@@ -99,31 +99,22 @@ pub struct ServeArgs {
     pub stop_after: Option<u64>,
     #[command(flatten)]
     pub ground: GroundArgs,
-    /// Tracking: gate around a person's predicted ground position, centimetres.
-    #[arg(long, default_value_t = 75.0, value_name = "CM")]
-    pub track_gate_cm: f64,
-    /// Tracking: how far a person may walk per frame, centimetres.
-    #[arg(long, default_value_t = 100.0, value_name = "CM")]
-    pub track_speed_cm: f64,
-    /// Tracking: frames a person may be unseen and keep its id.
-    #[arg(long, default_value_t = 10, value_name = "FRAMES")]
-    pub track_window: usize,
+    #[command(flatten)]
+    pub track: TrackArgs,
 }
 
 pub fn serve(a: &ServeArgs) -> Result<()> {
     let rig = rig(&a.rig)?;
     anyhow::ensure!(a.method == "geometric", "--method {}: the live service runs `geometric` for now (fused needs the matching workers, not built yet)", a.method);
     anyhow::ensure!(a.ground.kind() == mvassoc_pipeline::method::GroundKind::Robust, "--ground-model fixed: the live service runs the robust ground model");
-    for (name, v) in [("--track-gate-cm", a.track_gate_cm), ("--track-speed-cm", a.track_speed_cm)] {
-        anyhow::ensure!(v.is_finite() && v > 0.0, "{name} {v} must be a positive number");
-    }
+    a.track.validate()?;
     let ds = a.dataset.open()?;
     let cams: Vec<CameraIndex> = (0..ds.num_cameras()).map(CameraIndex).collect();
     let pairs = overlapping_pairs(&ds, &cams);
     anyhow::ensure!(!pairs.is_empty(), "{}: no two cameras see a common part of the ground", a.dataset.dataset.display());
     let online = OnlineOptions {
         ground: a.ground.settings()?,
-        tracker: TrackerOptions { gate: ds.description.cm(a.track_gate_cm), speed: ds.description.cm(a.track_speed_cm), window: a.track_window },
+        tracker: a.track.options(&ds.description),
         pair_exclusivity: true,
         schedule: RefitSchedule::default(),
     };
@@ -269,8 +260,12 @@ pub fn demo_live_step(ds: &Dataset, run: &crate::args::RunArgs) -> Result<String
     let cams: Vec<CameraIndex> = (0..ds.num_cameras()).map(CameraIndex).collect();
     let pairs = overlapping_pairs(ds, &cams);
     let tracker = TrackerOptions::for_units(ds.description.units_per_cm);
-    let prepared = run.prepare_pairs(ds, pairs.clone(), false, None)?;
-    let opts = AssociateOptions { method: Method::Geometric, cfg: Config::default(), tracker, pair_exclusivity: true, online: Some(RefitSchedule::default()) };
+    let ground = run.ground.settings()?;
+    let mut unrefined = run.clone();
+    unrefined.ground.no_refine = true;
+    let prepared = unrefined.prepare_pairs(ds, pairs.clone(), false, None)?;
+    let online = mvassoc_pipeline::online::OnlineSettings { schedule: RefitSchedule::default(), ground };
+    let opts = AssociateOptions { method: Method::Geometric, cfg: Config::default(), tracker, pair_exclusivity: true, online: Some(online) };
     let batch = associate(ds, &prepared, &cams, &opts)?;
     let t = std::time::Instant::now();
     mvassoc_stream::serve::serve(ServeConfig {
@@ -278,7 +273,7 @@ pub fn demo_live_step(ds: &Dataset, run: &crate::args::RunArgs) -> Result<String
         rig: rig.clone(),
         cameras: ds.cameras.clone(),
         pairs,
-        online: OnlineOptions { ground: run.ground.settings()?, tracker, pair_exclusivity: true, schedule: RefitSchedule::default() },
+        online: OnlineOptions { ground, tracker, pair_exclusivity: true, schedule: RefitSchedule::default() },
         max_wait_ms: 500,
         checkpoint_every: 25,
         reset: false,

@@ -10,7 +10,7 @@
 //! [`Identities`] and [`AssociationMetrics`].
 
 use crate::method::{Config, Method, PreparedPair};
-use crate::online::{OnlineAssociator, OnlineOptions, RefitSchedule};
+use crate::online::{OnlineAssociator, OnlineOptions, OnlineSettings};
 use crate::run::Prepared;
 use anyhow::Result;
 use mvassoc_assoc::detection::DetectionScores;
@@ -43,7 +43,7 @@ pub struct AssociateOptions {
     /// Online (docs/METHOD.md §10): each frame from itself and the frames
     /// before, with the geometry refined as frames accumulate, by the engine
     /// the live service runs ([`crate::online`]); `None`: batch.
-    pub online: Option<RefitSchedule>,
+    pub online: Option<OnlineSettings>,
 }
 
 /// The lowest score one camera pair may give a box pair in the clustering,
@@ -227,7 +227,7 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
     let frames = &prepared.annotations;
     let (ids, out_frames, pairwise_pairs, ground_errors) = match opts.online {
         None => solve_batch(ds, prepared, cameras, &pos, opts),
-        Some(schedule) => solve_online(ds, prepared, cameras, opts, schedule)?,
+        Some(settings) => solve_online(ds, prepared, cameras, opts, settings)?,
     };
     let identities = Identities { method: method.to_string(), cameras: cameras.iter().map(|c| c.one_based()).collect(), frames: out_frames };
     let multiview_pairs: Vec<Vec<Vec<(usize, usize)>>> = (0..frames.len())
@@ -349,15 +349,14 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
 
 /// The online association ([`crate::online`]): the frames in order through
 /// the engine the live service runs.
-fn solve_online(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opts: &AssociateOptions, schedule: RefitSchedule) -> Result<Solution> {
+fn solve_online(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opts: &AssociateOptions, settings: OnlineSettings) -> Result<Solution> {
     anyhow::ensure!(
         opts.method == Method::Geometric && opts.cfg.ground_kind == crate::method::GroundKind::Robust,
         "--online runs the robust geometric method (method {} is batch only for now)",
         opts.method
     );
-    let ground = prepared.pairs.first().map_or_else(crate::method::GroundSettings::default, |p| p.ground);
     let pairs: Vec<(CameraIndex, CameraIndex)> = prepared.pairs.iter().map(|p| (p.a, p.b)).collect();
-    let online = OnlineOptions { ground, tracker: opts.tracker, pair_exclusivity: opts.pair_exclusivity, schedule };
+    let online = OnlineOptions { ground: settings.ground, tracker: opts.tracker, pair_exclusivity: opts.pair_exclusivity, schedule: settings.schedule };
     let mut engine = OnlineAssociator::new(ds.cameras.clone(), &pairs, online)?;
     let n = ds.cameras.len();
     let (mut ids, mut out_frames, mut pairwise, mut ground_errors) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());

@@ -91,6 +91,17 @@ impl RefitSchedule {
     }
 }
 
+/// How the batch command runs online (`associate --online`): the schedule of
+/// the refits and the ground settings the engine refines with (the prepared
+/// pairs need no batch refinement then).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OnlineSettings {
+    /// When the geometry is re-estimated.
+    pub schedule: RefitSchedule,
+    /// The robust ground model and whether (and how) each pair is refined.
+    pub ground: GroundSettings,
+}
+
 /// What the online association takes.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OnlineOptions {

@@ -304,11 +304,7 @@ impl Service {
         loop {
             let mut headers = HeaderMap::new();
             headers.insert("Nats-Msg-Id", self.cfg.rig.identities_msg_id(f.frame).as_str());
-            let r = match self.js.publish_with_headers(self.cfg.rig.identities_subject(), headers, body.clone().into()).await {
-                Ok(ack) => ack.await.map(|_| ()).map_err(|e| e.to_string()),
-                Err(e) => Err(e.to_string()),
-            };
-            match r {
+            match publish_stored(&self.js, self.cfg.rig.identities_subject(), headers, body.clone()).await {
                 Ok(()) => break,
                 Err(e) => {
                     eprintln!("serve {}: publishing frame {}: {e}; retrying", self.cfg.rig, f.frame);
@@ -333,11 +329,7 @@ impl Service {
         h.insert("Mvassoc-Sequence", seq.to_string().as_str());
         let body = serde_json::json!({"reason": reason, "subject": subject, "stream_sequence": seq}).to_string();
         for attempt in 0..20 {
-            let r = match self.js.publish_with_headers(self.cfg.rig.dead_subject(), h.clone(), body.clone().into()).await {
-                Ok(ack) => ack.await.map(|_| ()).map_err(|e| e.to_string()),
-                Err(e) => Err(e.to_string()),
-            };
-            match r {
+            match publish_stored(&self.js, self.cfg.rig.dead_subject(), h.clone(), body.clone().into_bytes()).await {
                 Ok(()) => return,
                 Err(e) => {
                     eprintln!("serve {}: dead-lettering sequence {seq}: {e}; retrying", self.cfg.rig);
@@ -369,6 +361,14 @@ impl Service {
                 }
             }
         }
+    }
+}
+
+/// Publishes to a stream and waits until the broker has stored it.
+async fn publish_stored(js: &jetstream::Context, subject: String, headers: HeaderMap, body: Vec<u8>) -> Result<(), String> {
+    match js.publish_with_headers(subject, headers, body.into()).await {
+        Ok(ack) => ack.await.map(|_| ()).map_err(|e| e.to_string()),
+        Err(e) => Err(e.to_string()),
     }
 }
 
