@@ -418,3 +418,51 @@ fn a_worker_killed_mid_job_has_its_job_redelivered_with_the_same_result() {
     let _ = second.wait();
     assert!(remote == local, "the redelivered job's result differs from the local run's");
 }
+
+/// docs/DEPLOY.md's authorization block, with passwords filled in.
+fn documented_permissions() -> String {
+    let doc = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/DEPLOY.md")).unwrap();
+    let start = doc.find("```\nauthorization {").expect("docs/DEPLOY.md has the authorization block") + 4;
+    let end = start + doc[start..].find("```").unwrap();
+    let mut block = doc[start..end].to_string();
+    for (var, pw) in [("$CAMERA_PASSWORD", "c4m"), ("$SERVE_PASSWORD", "s3rve"), ("$READER_PASSWORD", "r3ad"), ("$WORKER_PASSWORD", "w0rk")] {
+        block = block.replace(var, pw);
+    }
+    block
+}
+
+fn as_user(nats: &Nats, user: &str, password: &str) -> Connection {
+    Connection { user: Some(user.into()), password: Some(password.into()), ..nats.connection() }
+}
+
+#[test]
+#[ignore = "needs nats-server (.ci/run installs it)"]
+fn the_documented_permissions_let_each_role_do_its_job_and_no_more() {
+    let _one = serial();
+    let nats = Nats::start(&documented_permissions());
+    let serve = serve_child(&nats, "plaza", &["--user", "serve", "--password", "s3rve"]);
+    // The camera may look up its stream but not create it: serve first.
+    let t = Instant::now();
+    while read::identities(&as_user(&nats, "serve", "s3rve"), &Rig::new("plaza").unwrap()).is_err() {
+        assert!(t.elapsed() < LIMIT, "serve did not create the rig's streams");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    replay(&nats, "plaza", &["--frames", "0-5", "--user", "camera", "--password", "c4m"]);
+    let rig = Rig::new("plaza").unwrap();
+    let reader = as_user(&nats, "reader", "r3ad");
+    let t = Instant::now();
+    let live = loop {
+        let v = read::identities(&reader, &rig).unwrap();
+        if v.len() >= 2 {
+            break v;
+        }
+        assert!(t.elapsed() < LIMIT, "the reader saw {} of 2 frames", v.len());
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    stop(serve);
+    assert_eq!(live.iter().map(|m| m.frame).collect::<Vec<_>>(), vec![0, 5]);
+    assert!(read::identities(&as_user(&nats, "camera", "c4m"), &rig).is_err(), "a camera must not read the identities");
+    let ds = mini();
+    let o = mvassoc(&["replay", "--nats", &nats.url(), "--rig", "plaza", "--dataset", ds.to_str().unwrap(), "--frames", "10", "--user", "reader", "--password", "r3ad"]);
+    assert!(!o.status.success(), "a reader must not send frames");
+}

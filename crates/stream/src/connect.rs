@@ -51,15 +51,14 @@ pub async fn connect(c: &Connection) -> Result<async_nats::Client> {
 /// associator that answers frames again within this window is deduplicated.
 pub const DEDUP_WINDOW: Duration = Duration::from_secs(3600);
 
-/// Creates the rig's streams and state bucket where missing (idempotent;
-/// `serve` and `replay` both call it, whichever starts first).
-pub async fn ensure_rig(js: &jetstream::Context, rig: &Rig) -> Result<()> {
-    let streams = [
-        (rig.frames_stream(), rig.frames_wildcard(), Duration::from_secs(120)),
-        (rig.identities_stream(), rig.identities_subject(), DEDUP_WINDOW),
-        (rig.dead_stream(), rig.dead_subject(), Duration::from_secs(120)),
-    ];
-    for (name, subject, window) in streams {
+/// Creates the rig's frame stream where missing: all a camera needs (with
+/// the least privilege of docs/DEPLOY.md it may only look it up).
+pub async fn ensure_frames(js: &jetstream::Context, rig: &Rig) -> Result<()> {
+    ensure_streams(js, &[(rig.frames_stream(), rig.frames_wildcard(), Duration::from_secs(120))]).await
+}
+
+async fn ensure_streams(js: &jetstream::Context, streams: &[(String, String, Duration)]) -> Result<()> {
+    for (name, subject, window) in streams.iter().cloned() {
         js.get_or_create_stream(stream::Config {
             name: name.clone(),
             subjects: vec![subject],
@@ -72,6 +71,20 @@ pub async fn ensure_rig(js: &jetstream::Context, rig: &Rig) -> Result<()> {
         .await
         .map_err(|e| anyhow::anyhow!("stream {name}: {e}"))?;
     }
+    Ok(())
+}
+
+/// Creates the rig's streams and state bucket where missing (idempotent).
+pub async fn ensure_rig(js: &jetstream::Context, rig: &Rig) -> Result<()> {
+    ensure_streams(
+        js,
+        &[
+            (rig.frames_stream(), rig.frames_wildcard(), Duration::from_secs(120)),
+            (rig.identities_stream(), rig.identities_subject(), DEDUP_WINDOW),
+            (rig.dead_stream(), rig.dead_subject(), Duration::from_secs(120)),
+        ],
+    )
+    .await?;
     // The bucket's stream, made as the client's `create_key_value` makes it
     // (async-nats 0.53, `kv_to_stream_config`) but without its account query,
     // whose reply from nats-server 2.9 (Debian's) that client cannot read.

@@ -2,7 +2,7 @@
 //! frame message per camera and frame (docs/METHOD.md §10.5). It is the
 //! demo's and the tests' camera, and the model for a rig's own adapter.
 
-use crate::connect::{backoff, connect, ensure_rig, Connection};
+use crate::connect::{backoff, connect, ensure_frames, Connection};
 use crate::names::Rig;
 use crate::schema::{BoxMessage, FrameMessage, FRAME_SCHEMA};
 use anyhow::{Context, Result};
@@ -72,7 +72,7 @@ const WINDOW: usize = 256;
 async fn run(cfg: ReplayConfig) -> Result<u64> {
     let client = connect(&cfg.connection).await?;
     let js = jetstream::new(client);
-    ensure_rig(&js, &cfg.rig).await?;
+    ensure_frames(&js, &cfg.rig).await?;
     // Every message, in publication order: (subject, id, body).
     let span = cfg.frames.iter().map(|f| f.0).max().map_or(0, |m| m + 1);
     let mut messages = Vec::new();
