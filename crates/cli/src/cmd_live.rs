@@ -168,11 +168,17 @@ pub struct ReplayArgs {
     /// Leave these cameras out (1-based, e.g. 3 or 3,5): a camera that stopped.
     #[arg(long, value_name = "LIST")]
     pub drop_cameras: Option<String>,
+    /// Upload each frame's image to the rig's object store
+    /// (`mvassoc_RIG_images`, as `C<n>/<file name>`) and name it in the frame
+    /// message with its SHA-256 (the methods that need pixels read it there).
+    #[arg(long)]
+    pub images: bool,
 }
 
 /// The frames of a dataset as a rig would send them: per frame, per camera
 /// the boxes in the order the batch command reads them.
-pub fn dataset_frames(ds: &Dataset, frames: Option<&str>, boxes: Option<&std::path::Path>, min_conf: f64) -> Result<Vec<(u32, Vec<CameraBoxes>)>> {
+pub fn dataset_frames(ds: &Dataset, frames: Option<&str>, boxes: Option<&std::path::Path>, min_conf: f64, images: bool) -> Result<Vec<(u32, Vec<CameraBoxes>)>> {
+    anyhow::ensure!(!images || ds.has_images, "--images: {} has no Image_subsets", ds.root.display());
     let frames = match frames {
         Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
         None => ds.frames.clone(),
@@ -184,13 +190,23 @@ pub fn dataset_frames(ds: &Dataset, frames: Option<&str>, boxes: Option<&std::pa
             Some(d) => (0..ds.num_cameras())
                 .map(|c| {
                     let v = d.in_frame(CameraIndex(c), f);
-                    CameraBoxes { camera: c + 1, boxes: v.iter().map(|x| x.bbox).collect(), conf: Some(v.iter().map(|x| x.confidence).collect()) }
+                    CameraBoxes {
+                        camera: c + 1,
+                        boxes: v.iter().map(|x| x.bbox).collect(),
+                        conf: Some(v.iter().map(|x| x.confidence).collect()),
+                        image: images.then(|| ds.image_path(CameraIndex(c), f)),
+                    }
                 })
                 .collect(),
             None => {
                 let ann = ds.annotations(f)?;
                 (0..ds.num_cameras())
-                    .map(|c| CameraBoxes { camera: c + 1, boxes: ann.boxes_in(CameraIndex(c)).into_iter().map(|(_, b)| b).collect(), conf: None })
+                    .map(|c| CameraBoxes {
+                        camera: c + 1,
+                        boxes: ann.boxes_in(CameraIndex(c)).into_iter().map(|(_, b)| b).collect(),
+                        conf: None,
+                        image: images.then(|| ds.image_path(CameraIndex(c), f)),
+                    })
                     .collect()
             }
         };
@@ -206,7 +222,7 @@ pub fn replay(a: &ReplayArgs) -> Result<()> {
     }
     anyhow::ensure!(a.min_conf.is_finite(), "--min-conf {} is not a number", a.min_conf);
     let ds = a.dataset.open()?;
-    let mut frames = dataset_frames(&ds, a.frames.as_deref(), a.boxes.as_deref(), a.min_conf)?;
+    let mut frames = dataset_frames(&ds, a.frames.as_deref(), a.boxes.as_deref(), a.min_conf, a.images)?;
     if let Some(list) = &a.drop_cameras {
         let drop: Vec<usize> = list
             .split(',')
@@ -247,7 +263,7 @@ pub fn demo_live_step(ds: &Dataset, run: &crate::args::RunArgs) -> Result<String
     let server = mvassoc_stream::local::LocalServer::start(&bin)?;
     let rig = Rig::new("demo").map_err(anyhow::Error::msg)?;
     let connection = Connection { url: server.url(), name: "mvassoc demo".into(), ..Default::default() };
-    let frames = dataset_frames(ds, run.frames.as_deref(), None, 0.0)?;
+    let frames = dataset_frames(ds, run.frames.as_deref(), None, 0.0, false)?;
     let n = frames.len() as u64;
     mvassoc_stream::replay::replay(ReplayConfig {
         connection: connection.clone(),

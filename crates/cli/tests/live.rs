@@ -466,3 +466,28 @@ fn the_documented_permissions_let_each_role_do_its_job_and_no_more() {
     let o = mvassoc(&["replay", "--nats", &nats.url(), "--rig", "plaza", "--dataset", ds.to_str().unwrap(), "--frames", "10", "--user", "reader", "--password", "r3ad"]);
     assert!(!o.status.success(), "a reader must not send frames");
 }
+
+#[test]
+#[ignore = "needs nats-server (.ci/run installs it)"]
+fn replay_with_images_puts_each_frame_image_in_the_rig_object_store() {
+    use sha2::{Digest, Sha256};
+    let _one = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = scene(tmp.path());
+    let nats = Nats::start("");
+    let url = nats.url();
+    ok(&["replay", "--nats", &url, "--rig", "img", "--dataset", ds.to_str().unwrap(), "--frames", "first:2", "--images"]);
+    let frames = read::frames(&nats.connection(), &Rig::new("img").unwrap()).unwrap();
+    assert_eq!(frames.len(), 14, "2 frames x 7 cameras");
+    for m in &frames {
+        let img = m.image.as_ref().expect("every message names its image");
+        let bytes = read::object(&nats.connection(), "mvassoc_img_images", &img.object).unwrap().expect("the object is stored");
+        let file = std::fs::read(ds.join(format!("Image_subsets/C{}/{:08}.png", m.camera, m.frame))).unwrap();
+        assert!(bytes == file, "{}: the stored object is the file", img.object);
+        let sha: String = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+        assert_eq!(img.sha256, sha);
+    }
+    // A dataset without images cannot send them.
+    let o = mvassoc(&["replay", "--nats", &url, "--rig", "img", "--dataset", mini().to_str().unwrap(), "--images"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("has no Image_subsets") && !o.status.success());
+}

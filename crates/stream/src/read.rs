@@ -74,3 +74,26 @@ pub fn dead_letters(connection: &Connection, rig: &Rig) -> Result<Vec<(String, S
             .collect())
     })
 }
+
+/// An object of an object store (`None`: there is no such object).
+pub fn object(connection: &Connection, bucket: &str, name: &str) -> Result<Option<Vec<u8>>> {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async {
+        let js = jetstream::new(connect(connection).await?);
+        let store = js.get_object_store(bucket).await.map_err(|e| anyhow::anyhow!("object store {bucket}: {e}"))?;
+        crate::worker::read_object(&store, name).await
+    })
+}
+
+/// The frame messages of a rig's stream, in storage order.
+pub fn frames(connection: &Connection, rig: &Rig) -> Result<Vec<crate::schema::FrameMessage>> {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async {
+        let js = jetstream::new(connect(connection).await?);
+        read_stream(&js, &rig.frames_stream())
+            .await?
+            .into_iter()
+            .map(|(seq, _, body)| serde_json::from_slice(&body).with_context(|| format!("frame message {seq}")))
+            .collect()
+    })
+}

@@ -4,7 +4,10 @@
 
 use crate::connect::{backoff, connect, ensure_frames, Connection};
 use crate::names::Rig;
-use crate::schema::{BoxMessage, FrameMessage, FRAME_SCHEMA};
+use crate::schema::{BoxMessage, FrameMessage, ImageRef, FRAME_SCHEMA};
+use async_nats::jetstream::{object_store, stream};
+use sha2::{Digest, Sha256};
+use std::collections::HashMap;
 use anyhow::{Context, Result};
 use async_nats::jetstream;
 use async_nats::HeaderMap;
@@ -21,6 +24,9 @@ pub struct CameraBoxes {
     pub boxes: Vec<PixelBox>,
     /// Their confidences (`None`: annotation boxes, sent without `conf`).
     pub conf: Option<Vec<f64>>,
+    /// The frame's image file, uploaded to the rig's object store and named
+    /// in the message (`--images`).
+    pub image: Option<std::path::PathBuf>,
 }
 
 /// What `replay` publishes.
@@ -40,8 +46,8 @@ pub struct ReplayConfig {
     pub repeat: u32,
 }
 
-/// The frame message of one camera and frame.
-pub fn frame_message(rig: &Rig, size: ImageSize, frame: u32, c: &CameraBoxes) -> FrameMessage {
+/// The frame message of one camera and frame (`image`: its object, when uploaded).
+pub fn frame_message(rig: &Rig, size: ImageSize, frame: u32, c: &CameraBoxes, image: Option<ImageRef>) -> FrameMessage {
     FrameMessage {
         schema: FRAME_SCHEMA.into(),
         rig: rig.to_string(),
@@ -55,7 +61,7 @@ pub fn frame_message(rig: &Rig, size: ImageSize, frame: u32, c: &CameraBoxes) ->
             .enumerate()
             .map(|(k, b)| BoxMessage { x0: b.xmin, y0: b.ymin, x1: b.xmax, y1: b.ymax, conf: c.conf.as_ref().map(|v| v[k]) })
             .collect(),
-        image: None,
+        image,
     }
 }
 
@@ -63,6 +69,42 @@ pub fn frame_message(rig: &Rig, size: ImageSize, frame: u32, c: &CameraBoxes) ->
 pub fn replay(cfg: ReplayConfig) -> Result<u64> {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     rt.block_on(run(cfg))
+}
+
+/// Chunks of uploaded images (under the 1 MiB a default server takes per message).
+const UPLOAD_CHUNK: usize = 512 * 1024;
+
+/// Uploads every image the frames name to the rig's object store
+/// (`mvassoc_<rig>_images`), each once, as `C<n>/<file name>`; returns each
+/// file's reference for the messages.
+async fn upload_images(js: &jetstream::Context, cfg: &ReplayConfig) -> Result<HashMap<std::path::PathBuf, ImageRef>> {
+    let mut refs = HashMap::new();
+    let paths: Vec<(usize, &std::path::PathBuf)> =
+        cfg.frames.iter().flat_map(|(_, cams)| cams.iter().filter_map(|c| c.image.as_ref().map(|p| (c.camera, p)))).collect();
+    if paths.is_empty() {
+        return Ok(refs);
+    }
+    let bucket = cfg.rig.images_bucket();
+    let store = match js.get_object_store(&bucket).await {
+        Ok(s) => s,
+        Err(_) => js
+            .create_object_store(object_store::Config { bucket: bucket.clone(), storage: stream::StorageType::File, ..Default::default() })
+            .await
+            .map_err(|e| anyhow::anyhow!("object store {bucket}: {e}"))?,
+    };
+    for (camera, path) in paths {
+        if refs.contains_key(path) {
+            continue;
+        }
+        let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the image", path.display()))?;
+        let sha256: String = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+        let name = format!("C{camera}/{}", path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()));
+        let meta = object_store::ObjectMetadata { name: name.clone(), chunk_size: Some(UPLOAD_CHUNK), ..Default::default() };
+        store.put(meta, &mut bytes.as_slice()).await.map_err(|e| anyhow::anyhow!("uploading {}: {e}", path.display()))?;
+        refs.insert(path.clone(), ImageRef { object: name, sha256 });
+    }
+    eprintln!("replay {}: {} images in {bucket}", cfg.rig, refs.len());
+    Ok(refs)
 }
 
 /// Acknowledgements in flight at most (the broker stores in arrival order;
@@ -73,6 +115,7 @@ async fn run(cfg: ReplayConfig) -> Result<u64> {
     let client = connect(&cfg.connection).await?;
     let js = jetstream::new(client);
     ensure_frames(&js, &cfg.rig).await?;
+    let images = upload_images(&js, &cfg).await?;
     // Every message, in publication order: (subject, id, body).
     let span = cfg.frames.iter().map(|f| f.0).max().map_or(0, |m| m + 1);
     let mut messages = Vec::new();
@@ -81,7 +124,8 @@ async fn run(cfg: ReplayConfig) -> Result<u64> {
         for (k, (frame, cams)) in cfg.frames.iter().enumerate() {
             let n = frame.checked_add(pass.checked_mul(span).context("--repeat: frame numbers beyond 2^32")?).context("--repeat: frame numbers beyond 2^32")?;
             for c in cams {
-                let m = frame_message(&cfg.rig, cfg.sizes[c.camera - 1], n, c);
+                let image = c.image.as_ref().map(|p| images[p].clone());
+                let m = frame_message(&cfg.rig, cfg.sizes[c.camera - 1], n, c, image);
                 messages.push((cfg.rig.frames_subject(c.camera), cfg.rig.frame_msg_id(c.camera, n), serde_json::to_vec(&m)?));
                 frame_of.push(pass as usize * cfg.frames.len() + k);
             }

@@ -67,7 +67,7 @@ async fn store(js: &jetstream::Context, bucket: &str) -> Result<object_store::Ob
         .map_err(|e| anyhow::anyhow!("object store {bucket}: {e}"))
 }
 
-async fn read_object(s: &object_store::ObjectStore, name: &str) -> Result<Option<Vec<u8>>> {
+pub(crate) async fn read_object(s: &object_store::ObjectStore, name: &str) -> Result<Option<Vec<u8>>> {
     let mut obj = match s.get(name).await {
         Ok(o) => o,
         Err(e) if e.kind() == object_store::GetErrorKind::NotFound => return Ok(None),
