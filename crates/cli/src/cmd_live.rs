@@ -75,10 +75,20 @@ pub struct ServeArgs {
     /// The rig's name: 1-64 letters, digits, '_' or '-'.
     #[arg(long, value_name = "NAME")]
     pub rig: String,
-    /// The rig's calibration: a dataset folder in the WILDTRACK layout (its
-    /// calibrations/ and ground grid; --calibration may override the cameras).
-    #[command(flatten)]
-    pub dataset: DatasetArgs,
+    /// A dataset folder in the WILDTRACK layout whose calibration is the
+    /// rig's (calibrations/, its ground grid; no annotations needed).
+    #[arg(long, value_name = "DIR", required_unless_present = "calibration")]
+    pub dataset: Option<PathBuf>,
+    /// The dataset family; detected from the calibration file names when omitted.
+    #[arg(long, value_name = "KIND", value_parser = crate::common::parse_kind)]
+    pub dataset_kind: Option<mvassoc_datasets::DatasetKind>,
+    /// The rig's calibration: a cameras.json file (per camera K, distortion,
+    /// R or rvec, t, image size; the unit; the ground grid, which tells which
+    /// cameras overlap; docs/METHOD.md §7.2.1), or a folder holding
+    /// `calibrations/` in WILDTRACK's layout. With --dataset: overrides its
+    /// cameras, as `--calibration` of the other commands does.
+    #[arg(long, value_name = "FILE|DIR")]
+    pub calibration: Option<PathBuf>,
     /// The method: `geometric` (the calibration alone; the robust ground model).
     /// `fused`, which needs the images and matching workers, is not in the live
     /// service yet.
@@ -108,13 +118,22 @@ pub fn serve(a: &ServeArgs) -> Result<()> {
     anyhow::ensure!(a.method == "geometric", "--method {}: the live service runs `geometric` for now (fused needs the matching workers, not built yet)", a.method);
     anyhow::ensure!(a.ground.kind() == mvassoc_pipeline::method::GroundKind::Robust, "--ground-model fixed: the live service runs the robust ground model");
     a.track.validate()?;
-    let ds = a.dataset.open()?;
-    let cams: Vec<CameraIndex> = (0..ds.num_cameras()).map(CameraIndex).collect();
-    let pairs = overlapping_pairs(&ds, &cams);
-    anyhow::ensure!(!pairs.is_empty(), "{}: no two cameras see a common part of the ground", a.dataset.dataset.display());
+    let (root, calibration) = match (&a.dataset, &a.calibration) {
+        (Some(d), c) => (d.clone(), c.clone()),
+        (None, Some(c)) if c.is_dir() => (c.clone(), None),
+        (None, Some(c)) => (c.parent().map_or_else(|| PathBuf::from("."), |p| if p.as_os_str().is_empty() { PathBuf::from(".") } else { p.to_path_buf() }), Some(c.clone())),
+        (None, None) => anyhow::bail!("give the rig's calibration: --dataset DIR or --calibration FILE|DIR"),
+    };
+    if let Some(c) = &calibration {
+        anyhow::ensure!(c.exists(), "{}: --calibration file not found", c.display());
+    }
+    let (description, cameras) = Dataset::open_calibration(&root, a.dataset_kind, calibration.as_deref())?;
+    let cams: Vec<CameraIndex> = (0..cameras.len()).map(CameraIndex).collect();
+    let pairs = mvassoc_pipeline::associate::overlapping_pairs_of(&description, &cameras, &cams);
+    anyhow::ensure!(!pairs.is_empty(), "{}: no two cameras see a common part of the ground", calibration.as_deref().unwrap_or(&root).display());
     let online = OnlineOptions {
         ground: a.ground.settings()?,
-        tracker: a.track.options(&ds.description),
+        tracker: a.track.options(&description),
         pair_exclusivity: true,
         schedule: RefitSchedule::default(),
     };
@@ -122,7 +141,7 @@ pub fn serve(a: &ServeArgs) -> Result<()> {
     mvassoc_stream::serve::serve(ServeConfig {
         connection: a.nats.connection(format!("mvassoc serve {rig}")),
         rig,
-        cameras: ds.cameras.clone(),
+        cameras,
         pairs,
         online,
         max_wait_ms: a.max_wait_ms,

@@ -25,7 +25,7 @@ pub struct DatasetArgs {
     pub calibration: Option<PathBuf>,
 }
 
-fn parse_kind(s: &str) -> Result<DatasetKind, String> {
+pub fn parse_kind(s: &str) -> Result<DatasetKind, String> {
     s.parse()
 }
 

@@ -325,6 +325,28 @@ fn command_line_errors_are_one_line() {
     }
 }
 
+#[test]
+fn serve_takes_the_calibration_alone() {
+    // A cameras.json with its ground grid, and a folder holding calibrations/:
+    // each is read (the error is then the broker's, not the calibration's).
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = mvassoc_datasets::Dataset::open(&mini(), None).unwrap();
+    let d = &ds.description;
+    let grid = mvassoc_datasets::GroundGrid { origin: d.origin, cell: d.cell, cols: d.grid_cols, rows: d.grid_rows };
+    let file = tmp.path().join("rig.json");
+    mvassoc_datasets::write_cameras_json(&file, "cm", &d.camera_names, &ds.cameras, Some(grid)).unwrap();
+    let url = "nats://no-such-host.invalid:4222";
+    for calib in [file.to_str().unwrap(), mini().to_str().unwrap()] {
+        let o = mvassoc(&["serve", "--nats", url, "--rig", "r", "--calibration", calib]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("21 overlapping pairs") && err.lines().last().unwrap().contains("cannot connect"), "{calib}: {err}");
+    }
+    let o = mvassoc(&["serve", "--nats", url, "--rig", "r"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--dataset <DIR>"));
+    let o = mvassoc(&["serve", "--nats", url, "--rig", "r", "--calibration", tmp.path().join("none.json").to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--calibration file not found"));
+}
+
 /// A small rendered scene (3 frames, 8 people) for the matching workers.
 fn scene(dir: &Path) -> PathBuf {
     let ds = dir.join("scene");

@@ -51,17 +51,17 @@ impl Dataset {
         Self::open_with(root, kind, None)
     }
 
-    /// [`Self::open`] with the calibration taken from elsewhere
-    /// (`--calibration`, docs/METHOD.md §7.2): a `cameras.json` file (the
-    /// whole rig: cameras, image size, unit, optionally the ground grid), or a
-    /// folder of intrinsic files in WILDTRACK's layout (`intr_NAME.xml|yml`,
-    /// e.g. `calibrations/intrinsic_original`; the extrinsics stay the
-    /// dataset's). Without it the dataset's `calibrations/intrinsic_zero` is
-    /// read, or `calibrations/intrinsic_original` when that is the only one.
-    ///
-    /// A dataset with a `cameras.json` needs no `calibrations/` folder; when it
-    /// has one, the file must have as many cameras as the dataset.
-    pub fn open_with(root: &Path, kind: Option<DatasetKind>, calibration: Option<&Path>) -> Result<Self, DatasetError> {
+    /// The calibration of a dataset folder (or of `calibration` given for it)
+    /// without its frames: what a live rig needs (`mvassoc serve`). The
+    /// folder needs no annotations.
+    pub fn open_calibration(root: &Path, kind: Option<DatasetKind>, calibration: Option<&Path>) -> Result<(DatasetDescription, Vec<Camera>), DatasetError> {
+        let (description, cameras, _) = Self::calibration(root, kind, calibration)?;
+        Ok((description, cameras))
+    }
+
+    /// The description, cameras and rendered-camera list of [`Self::open_with`].
+    #[allow(clippy::type_complexity)]
+    fn calibration(root: &Path, kind: Option<DatasetKind>, calibration: Option<&Path>) -> Result<(DatasetDescription, Vec<Camera>, Option<Vec<usize>>), DatasetError> {
         if !root.is_dir() {
             return Err(DatasetError::new(root, "dataset folder not found"));
         }
@@ -78,7 +78,7 @@ impl Dataset {
                 }),
             }
         };
-        let (description, cameras, rendered) = match calibration {
+        Ok(match calibration {
             None => {
                 let intr_dir = own_intr.ok_or_else(|| {
                     DatasetError::new(calib_dir.join("intrinsic_zero"), "calibration folder not found (nor intrinsic_original)")
@@ -144,8 +144,21 @@ impl Dataset {
                 }
                 (description, rig.cameras, rendered)
             }
-        };
+        })
+    }
 
+    /// [`Self::open`] with the calibration taken from elsewhere
+    /// (`--calibration`, docs/METHOD.md §7.2): a `cameras.json` file (the
+    /// whole rig: cameras, image size, unit, optionally the ground grid), or a
+    /// folder of intrinsic files in WILDTRACK's layout (`intr_NAME.xml|yml`,
+    /// e.g. `calibrations/intrinsic_original`; the extrinsics stay the
+    /// dataset's). Without it the dataset's `calibrations/intrinsic_zero` is
+    /// read, or `calibrations/intrinsic_original` when that is the only one.
+    ///
+    /// A dataset with a `cameras.json` needs no `calibrations/` folder; when it
+    /// has one, the file must have as many cameras as the dataset.
+    pub fn open_with(root: &Path, kind: Option<DatasetKind>, calibration: Option<&Path>) -> Result<Self, DatasetError> {
+        let (description, cameras, rendered) = Self::calibration(root, kind, calibration)?;
         let ann_dir = root.join("annotations_positions");
         let annotated = list_frames(&ann_dir, &["json"])?;
         let img_dir = root.join("Image_subsets");

@@ -640,11 +640,17 @@ pub const MIN_SHARED_GRID_POINTS: usize = 16;
 /// [`MIN_SHARED_GRID_POINTS`] points of the dataset's ground grid, in front
 /// of both cameras and inside both images.
 pub fn overlapping_pairs(ds: &Dataset, cameras: &[CameraIndex]) -> Vec<(CameraIndex, CameraIndex)> {
-    let grid = ds.description.grid_points();
+    overlapping_pairs_of(&ds.description, &ds.cameras, cameras)
+}
+
+/// [`overlapping_pairs`] of a rig's calibration alone (`all`: every camera
+/// of the rig, 0-based order).
+pub fn overlapping_pairs_of(desc: &mvassoc_datasets::DatasetDescription, all: &[Camera], cameras: &[CameraIndex]) -> Vec<(CameraIndex, CameraIndex)> {
+    let grid = desc.grid_points();
     let seen: Vec<Vec<bool>> = cameras
         .iter()
         .map(|&c| {
-            let cam = &ds.cameras[c.0];
+            let cam = &all[c.0];
             grid.iter().map(|w| cam.depth(w) > 0.0 && cam.project(w).is_some_and(|p| cam.size.contains(&p))).collect()
         })
         .collect();
