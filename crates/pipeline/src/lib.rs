@@ -12,6 +12,7 @@ pub mod associate;
 pub mod associate_figures;
 pub mod cache;
 pub mod figures;
+pub mod frame_graph;
 pub mod matching;
 pub mod method;
 pub mod online;

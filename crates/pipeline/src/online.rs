@@ -6,9 +6,9 @@
 //!
 //! Per frame: each overlapping pair present scores its box pairs with the
 //! robust ground model under the pair's current ground transfer
-//! (`associate::robust_edges`, the batch graph's edges); the boxes are
+//! ([`robust_edges`], the batch graph's edges); the boxes are
 //! clustered across the cameras ([`cluster`]); each group's ground position is
-//! fused (`associate::fused_ground`) and the ground tracker continues
+//! fused ([`fused_ground`]) and the ground tracker continues
 //! the ids ([`GroundTracker`], already online).
 //!
 //! **Refinement online.** Batch refines each pair's ground homography from all
@@ -28,7 +28,7 @@
 //! The whole state ([`OnlineState`]) serialises: the live service checkpoints
 //! it and a restarted service continues exactly where the old one stopped.
 
-use crate::associate::{fused_ground, robust_edges};
+use crate::frame_graph::{fused_ground, robust_edges};
 use crate::method::GroundSettings;
 use anyhow::{Context, Result};
 use mvassoc_assoc::global_tracking::{GroundTracker, TrackerOptions};
