@@ -38,7 +38,7 @@ pub struct AssociateOptions {
     /// How identities are carried over time.
     pub tracker: TrackerOptions,
     /// Whether each pair's scores respect the pair's own one-to-one answer
-    /// (docs/METHOD.md §9.1; [`respect_pair_answer`]). On by default.
+    /// (docs/METHOD.md §9.1; [`respect_pair_answer`](mvassoc_assoc::multiview::respect_pair_answer)). On by default.
     pub pair_exclusivity: bool,
     /// Online (docs/METHOD.md §10): each frame from itself and the frames
     /// before, with the geometry refined as frames accumulate, by the engine
@@ -377,7 +377,7 @@ fn solve_online(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opts
 /// the robust methods' log-likelihood ratios (with fused's evidence), the
 /// paper's affinities as `ln(A / tau)` (so the gate tau is the break-even
 /// point), when `exclusive` capped at 0 where the pair's own answer gives
-/// either box to another ([`respect_pair_answer`]), then bounded below by the
+/// either box to another ([`respect_pair_answer`](mvassoc_assoc::multiview::respect_pair_answer)), then bounded below by the
 /// floor of [`FLOOR_IN_MAX_SCORES`]; and that answer (the pairwise baseline),
 /// from the same scores.
 fn edge_scores(
