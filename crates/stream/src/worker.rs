@@ -256,6 +256,8 @@ impl NatsMatching {
         eprintln!("{} frame jobs sent to the workers ({MATCH_SUBJECT})", jobs.len());
         let mut out: Vec<Option<Vec<Vec<Correspondence>>>> = vec![None; jobs.len()];
         let mut left = jobs.len();
+        let started = std::time::Instant::now();
+        let mut last_word = started;
         loop {
             // Collect what is stored (every pass: a notice can be missed).
             for k in 0..jobs.len() {
@@ -271,6 +273,16 @@ impl NatsMatching {
             }
             if left == 0 {
                 break;
+            }
+            if last_word.elapsed() > Duration::from_secs(30) {
+                last_word = std::time::Instant::now();
+                progress.println(format!(
+                    "waiting for the workers: {} of {} frame jobs done after {:.0} s (is an `mvassoc worker --nats {}` running?)",
+                    jobs.len() - left,
+                    jobs.len(),
+                    started.elapsed().as_secs_f64(),
+                    self.connection.url
+                ));
             }
             // Wait for a notice, or look again in 2 s.
             let _ = tokio::time::timeout(Duration::from_secs(2), notices.next()).await;
