@@ -513,3 +513,33 @@ fn replay_with_images_puts_each_frame_image_in_the_rig_object_store() {
     let o = mvassoc(&["replay", "--nats", &url, "--rig", "img", "--dataset", mini().to_str().unwrap(), "--images"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("has no Image_subsets") && !o.status.success());
 }
+
+#[test]
+#[ignore = "needs nats-server and XFeat's weights (.ci/run has both)"]
+fn workers_and_the_batch_command_survive_a_broker_restart() {
+    use std::io::BufRead;
+    let _one = serial();
+    xfeat_weights();
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = scene(tmp.path());
+    let local = fused(&ds, &tmp.path().join("local"), None);
+    let mut nats = Nats::start("");
+    let mut w = worker(&nats, &[]);
+    let url = nats.url();
+    let (ds2, out) = (ds.clone(), tmp.path().join("remote"));
+    let batch = std::thread::spawn(move || fused(&ds2, &out, Some(&url)));
+    let mut lines = std::io::BufReader::new(w.stderr.take().unwrap()).lines();
+    for line in lines.by_ref() {
+        if line.unwrap().starts_with("worker: done job") {
+            break;
+        }
+    }
+    // Keep reading the worker's messages so that it never blocks on them.
+    let drain = std::thread::spawn(move || lines.count());
+    nats.restart();
+    let remote = batch.join().unwrap();
+    let _ = w.kill();
+    let _ = w.wait();
+    let _ = drain.join();
+    assert!(remote == local, "after the broker's restart the results differ from the local run's");
+}

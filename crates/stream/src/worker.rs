@@ -78,6 +78,27 @@ pub(crate) async fn read_object(s: &object_store::ObjectStore, name: &str) -> Re
     Ok(Some(bytes))
 }
 
+/// Tries `f` again after a back-off while it fails, up to about two minutes
+/// (a broker restarting), then gives its error.
+async fn retrying<T, F, Fut>(what: &str, mut f: F) -> Result<T>
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Result<T>>,
+{
+    let mut attempt = 0;
+    loop {
+        match f().await {
+            Ok(v) => return Ok(v),
+            Err(e) if attempt < 60 => {
+                eprintln!("{what}: {e:#}; retrying");
+                backoff(attempt).await;
+                attempt += 1;
+            }
+            Err(e) => return Err(e.context(what.to_string())),
+        }
+    }
+}
+
 /// What a worker runs with.
 pub struct WorkerConfig {
     /// The broker.
@@ -149,7 +170,11 @@ async fn run_worker(cfg: WorkerConfig, matcher: &dyn Matcher) -> Result<()> {
             match outcome {
                 Ok(()) => {
                     client.publish(format!("mvassoc.results.{hash}"), bytes::Bytes::new()).await.ok();
-                    m.double_ack().await.map_err(|e| anyhow::anyhow!("acknowledging job {hash}: {e}"))?;
+                    // An acknowledgement lost to a broker restart only means the
+                    // job comes back, and its stored result makes it quick.
+                    if let Err(e) = m.double_ack().await {
+                        eprintln!("worker: acknowledging job {hash}: {e}");
+                    }
                     eprintln!("worker: done job {hash} in {:.3} s", t.elapsed().as_secs_f64());
                     done += 1;
                 }
@@ -236,20 +261,23 @@ impl NatsMatching {
             for (object, path) in &jf.files {
                 if uploaded.insert(object.clone()) && images.info(object).await.is_err() {
                     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the image", path.display()))?;
-                    let meta = object_store::ObjectMetadata { name: object.clone(), chunk_size: Some(UPLOAD_CHUNK), ..Default::default() };
-                    images.put(meta, &mut bytes.as_slice()).await.map_err(|e| anyhow::anyhow!("uploading {}: {e}", path.display()))?;
+                    retrying(&format!("uploading {}", path.display()), || async {
+                        let meta = object_store::ObjectMetadata { name: object.clone(), chunk_size: Some(UPLOAD_CHUNK), ..Default::default() };
+                        images.put(meta, &mut bytes.as_slice()).await.map(|_| ()).map_err(|e| anyhow::anyhow!("{e}"))
+                    })
+                    .await?;
                 }
             }
             let bytes = jf.job.to_bytes();
             let hash = job_hash(&bytes);
             if results.info(&hash).await.is_err() {
-                let mut h = HeaderMap::new();
-                h.insert("Nats-Msg-Id", hash.as_str());
-                js.publish_with_headers(MATCH_SUBJECT, h, bytes.into())
-                    .await
-                    .map_err(|e| anyhow::anyhow!("sending job {hash}: {e}"))?
-                    .await
-                    .map_err(|e| anyhow::anyhow!("sending job {hash}: {e}"))?;
+                retrying(&format!("sending job {hash}"), || async {
+                    let mut h = HeaderMap::new();
+                    h.insert("Nats-Msg-Id", hash.as_str());
+                    let ack = js.publish_with_headers(MATCH_SUBJECT, h, bytes.clone().into()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+                    ack.await.map(|_| ()).map_err(|e| anyhow::anyhow!("{e}"))
+                })
+                .await?;
             }
             hashes.push(hash);
         }
@@ -264,7 +292,15 @@ impl NatsMatching {
                 if out[k].is_some() {
                     continue;
                 }
-                if let Some(bytes) = read_object(&results, &hashes[k]).await? {
+                // A broker restart: look again on the next pass.
+                let stored = match read_object(&results, &hashes[k]).await {
+                    Ok(v) => v,
+                    Err(e) => {
+                        eprintln!("reading result {}: {e:#}; looking again", hashes[k]);
+                        None
+                    }
+                };
+                if let Some(bytes) = stored {
                     let r = decode_result(&hashes[k], &bytes, jobs[k].job.pairs.len()).map_err(anyhow::Error::msg)?;
                     progress.inc(r.len() as u64);
                     out[k] = Some(r);
