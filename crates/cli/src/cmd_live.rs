@@ -54,7 +54,7 @@ fn rig(name: &str) -> Result<Rig> {
 
 /// The associator of one rig: frames in, identities out, live.
 ///
-/// Consumes the rig's camera messages (`mvassoc.RIG.frames.C<n>`, SPEC §6)
+/// Consumes the rig's camera messages (`mvassoc.RIG.frames.C<n>`, docs/METHOD.md §10.2)
 /// through a durable JetStream consumer, gathers each frame from its cameras
 /// (it proceeds when every camera has arrived, or --max-wait-ms after its
 /// first camera with the cameras present, named in the output), associates
@@ -152,7 +152,7 @@ pub fn serve(a: &ServeArgs) -> Result<()> {
 }
 
 /// Publishes a dataset as a live rig would: one frame message per camera and
-/// frame (SPEC §6) on `mvassoc.RIG.frames.C<n>`, with the message id
+/// frame (docs/METHOD.md §10.2) on `mvassoc.RIG.frames.C<n>`, with the message id
 /// `RIG/C<n>/FRAME`, so sending twice stores once.
 ///
 /// The boxes are the annotations', or a detector's with --boxes (MOTChallenge

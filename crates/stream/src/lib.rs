@@ -6,7 +6,7 @@
 //!
 //! Only this crate has an async runtime (tokio); the association, the tracker
 //! and the refinement stay synchronous libraries the service drives.
-//! Subjects, messages and guarantees: SPEC §6, restated in docs/METHOD.md §10.
+//! Subjects, messages and guarantees: docs/METHOD.md §10.
 
 #![warn(missing_docs)]
 

@@ -1,4 +1,4 @@
-//! The names of SPEC §6 (docs/METHOD.md §10.2): subjects, streams, buckets of
+//! The names of the live mode (docs/METHOD.md §10.2): subjects, streams, buckets of
 //! one rig, from a rig name checked once.
 
 use std::fmt;

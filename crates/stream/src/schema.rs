@@ -1,4 +1,4 @@
-//! The messages of SPEC §6 (docs/METHOD.md §10.2) and their validation. A
+//! The messages of the live mode (docs/METHOD.md §10.2) and their validation. A
 //! message that fails is dead-lettered with the one-line reason these
 //! functions return; none of them panics on any input.
 
