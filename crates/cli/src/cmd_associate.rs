@@ -60,7 +60,8 @@ pub struct AssociateArgs {
     /// frames, then 10, 20, ... and every 1,000, each refit taking effect 25
     /// frames after it starts; docs/METHOD.md §10). For a
     /// replayed dataset the identities equal those `serve` publishes.
-    /// `geometric` only, for now.
+    /// `geometric` and `fused` (M5's evidence over the frames before only,
+    /// its weight fitted to the frames seen; `serve` runs `geometric`).
     #[arg(long)]
     pub online: bool,
     /// Hand the matching to `mvassoc worker` processes through this NATS
@@ -114,7 +115,10 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
     cfg.validate().map_err(anyhow::Error::msg)?;
     args.track.validate()?;
     let method = Method::from(args.method);
-    anyhow::ensure!(!args.online || method == Method::Geometric, "--online: the online association runs --method geometric (not {method}) for now");
+    anyhow::ensure!(
+        !args.online || method == Method::Geometric || method == Method::Fused,
+        "--online: the online association runs --method geometric or fused (not {method})"
+    );
     let ds = args.run.dataset.open()?;
     let cams = cameras(args.cameras.as_deref(), &ds)?;
     let pairs = match &args.run.pairs {

@@ -338,20 +338,34 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
 /// The online association ([`crate::online`]): the frames in order through
 /// the engine the live service runs.
 fn solve_online(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opts: &AssociateOptions, settings: OnlineSettings) -> Result<Solution> {
+    let fused = opts.method == Method::Fused;
     anyhow::ensure!(
-        opts.method == Method::Geometric && opts.cfg.ground_kind == crate::method::GroundKind::Robust,
-        "--online runs the robust geometric method (method {} is batch only for now)",
+        (opts.method == Method::Geometric || fused) && opts.cfg.ground_kind == crate::method::GroundKind::Robust,
+        "--online runs `geometric` (robust ground model) and `fused` (method {} is batch only)",
         opts.method
     );
     let pairs: Vec<(CameraIndex, CameraIndex)> = prepared.pairs.iter().map(|p| (p.a, p.b)).collect();
     let online = OnlineOptions { ground: settings.ground, tracker: opts.tracker, pair_exclusivity: opts.pair_exclusivity, schedule: settings.schedule };
     let mut engine = OnlineAssociator::new(ds.cameras.clone(), &pairs, online)?;
+    if fused {
+        let c = &opts.cfg;
+        engine = engine.with_fused(crate::online::FusedOptions { theta: c.theta, sigma: c.sigma, alpha: c.alpha, window: c.window });
+    }
     let n = ds.cameras.len();
     let (mut ids, mut out_frames, mut pairwise, mut ground_errors) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for ann in &prepared.annotations {
         let in_view: Vec<Option<Vec<(usize, PixelBox)>>> = (0..n).map(|c| cameras.contains(&CameraIndex(c)).then(|| ann.boxes_in(CameraIndex(c)))).collect();
         let boxes: Vec<Option<Vec<PixelBox>>> = in_view.iter().map(|v| v.as_ref().map(|v| v.iter().map(|&(_, b)| b).collect())).collect();
-        let f = engine.step(ann.frame.0, &boxes)?;
+        let t = ids.len();
+        // fused: each pair's boxes at working resolution and the frame's correspondences, as prepared.
+        let evidence = fused.then(|| {
+            prepared
+                .pairs
+                .iter()
+                .map(|p| Some(crate::online::PairEvidence { boxes_a: p.frames[t].boxes_a.clone(), boxes_b: p.frames[t].boxes_b.clone(), matches: p.matches[t].clone() }))
+                .collect()
+        });
+        let f = engine.step_with(ann.frame.0, &boxes, evidence)?;
         // The fused positions against the annotated ones, over groups of one person.
         for person in &f.identity.people {
             let mut who = person.boxes.keys().map(|k| {

@@ -454,23 +454,33 @@ pub const EVIDENCE_BOUND: f64 = 4.0;
 /// fitted by Newton's method (with a small ridge on `w` so a perfectly
 /// separating feature gives a finite slope); 0 without both classes.
 pub fn logistic_slope(xs: &[f64], ys: &[f64]) -> f64 {
-    let pos = ys.iter().filter(|&&y| y > 0.5).count();
-    if pos == 0 || pos == ys.len() {
+    logistic_slope_weighted(xs, ys, |_| 1.0)
+}
+
+/// [`logistic_slope`] with a weight per sample (`weight(k)` for sample k):
+/// a weight of n counts as n equal samples, so binned samples fit as the
+/// samples would (the online `fused` keeps its samples binned). With unit
+/// weights the arithmetic is exactly [`logistic_slope`]'s.
+pub fn logistic_slope_weighted(xs: &[f64], ys: &[f64], weight: impl Fn(usize) -> f64) -> f64 {
+    let total: f64 = (0..xs.len()).map(&weight).sum();
+    let pos: f64 = (0..xs.len()).filter(|&k| ys[k] > 0.5).map(&weight).sum();
+    if pos == 0.0 || pos == total {
         return 0.0;
     }
     let (mut b, mut w) = (0.0f64, 0.0f64);
-    let ridge = 1e-2 * xs.len() as f64;
+    let ridge = 1e-2 * total;
     for _ in 0..50 {
         let (mut gb, mut gw, mut hbb, mut hbw, mut hww) = (0.0, -ridge * w, 0.0, 0.0, ridge);
-        for (&x, &y) in xs.iter().zip(ys) {
+        for (k, (&x, &y)) in xs.iter().zip(ys).enumerate() {
+            let n = weight(k);
             let p = 1.0 / (1.0 + (-(b + w * x)).exp());
             let r = y - p;
             let v = p * (1.0 - p);
-            gb += r;
-            gw += r * x;
-            hbb += v;
-            hbw += v * x;
-            hww += v * x * x;
+            gb += n * r;
+            gw += n * r * x;
+            hbb += n * v;
+            hbw += n * v * x;
+            hww += n * v * x * x;
         }
         let det = hbb * hww - hbw * hbw;
         if det.abs() < 1e-12 {

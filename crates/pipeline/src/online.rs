@@ -34,7 +34,10 @@ use anyhow::{Context, Result};
 use mvassoc_assoc::global_tracking::{GroundTracker, TrackerOptions};
 use mvassoc_assoc::ground::{self, Feet, GroundTransfer};
 use mvassoc_assoc::multiview::{cluster, Graph};
+use mvassoc_assoc::bayes::BoxedMatches;
 use mvassoc_assoc::refine::{self, FrameFeet};
+use mvassoc_assoc::tracklets::{window_masses, Tracklets, DEFAULT_MIN_IOU};
+use crate::method::{logistic_slope_weighted, EVIDENCE_BOUND};
 use mvassoc_datasets::identities::{GlobalPerson, IdentityFrame};
 use mvassoc_datasets::CameraIndex;
 use mvassoc_geometry::{plane_homography, Camera, Homography, PixelBox};
@@ -115,6 +118,45 @@ pub struct OnlineOptions {
     pub schedule: RefitSchedule,
 }
 
+/// What `fused` adds online (docs/METHOD.md §10.1): M5's evidence over the
+/// frames t-K..t only (batch's window is t-K..t+K), weighted by a logistic
+/// fit of the evidence of every frame seen so far.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FusedOptions {
+    /// Confidence threshold θ of a correspondence.
+    pub theta: f64,
+    /// σ of the distance weighting, working pixels.
+    pub sigma: f64,
+    /// α of the Bayesian affinity.
+    pub alpha: f64,
+    /// K: frames before the current one that M5 counts.
+    pub window: usize,
+}
+
+/// One pair's evidence for one frame: both views' boxes at working
+/// resolution (linked into tracklets over the window) and the frame's
+/// correspondences reduced to them.
+#[derive(Clone, Debug)]
+pub struct PairEvidence {
+    /// View a's boxes, working resolution, in the frame's box order.
+    pub boxes_a: Vec<PixelBox>,
+    /// View b's.
+    pub boxes_b: Vec<PixelBox>,
+    /// The correspondences reduced to the boxes.
+    pub matches: BoxedMatches,
+}
+
+/// Bins of the evidence samples over [-EVIDENCE_BOUND, EVIDENCE_BOUND].
+const EVIDENCE_BINS: usize = 161;
+
+/// One pair's fused state: the window and the binned samples of the fit.
+#[derive(Clone, Debug, Default)]
+struct FusedPair {
+    window: std::collections::VecDeque<PairEvidence>,
+    positive: Vec<f64>,
+    negative: Vec<f64>,
+}
+
 /// One frame's answer.
 #[derive(Clone, Debug)]
 pub struct OnlineFrame {
@@ -182,6 +224,9 @@ pub struct OnlineAssociator {
     state: OnlineState,
     /// The thread computing `state.pending`'s refit.
     refitting: Option<std::thread::JoinHandle<Refits>>,
+    /// With `fused`: its options and each pair's window and samples (not
+    /// checkpointed yet: `serve` runs `geometric`).
+    fused: Option<(FusedOptions, Vec<FusedPair>)>,
 }
 
 fn to_box(b: &[f64; 4]) -> PixelBox {
@@ -201,7 +246,15 @@ impl OnlineAssociator {
             states.push(PairState { a: a.0, b: b.0, h_ab: h.row_major(), refined: false, uncertainty_scale: 1.0 });
         }
         let state = OnlineState { seen: 0, pairs: states, history: Vec::new(), spacing: 1, tracker: GroundTracker::new(opts.tracker), pending: None };
-        Ok(Self { cameras, initial, opts, state, refitting: None })
+        Ok(Self { cameras, initial, opts, state, refitting: None, fused: None })
+    }
+
+    /// The same associator running `fused`: each step then takes every
+    /// present pair's [`PairEvidence`] ([`Self::step_with`]).
+    pub fn with_fused(mut self, options: FusedOptions) -> Self {
+        let pairs = vec![FusedPair { positive: vec![0.0; EVIDENCE_BINS], negative: vec![0.0; EVIDENCE_BINS], ..Default::default() }; self.state.pairs.len()];
+        self.fused = Some((options, pairs));
+        self
     }
 
     /// The state to checkpoint.
@@ -234,6 +287,12 @@ impl OnlineAssociator {
     /// Associates the next frame. `boxes`: per camera of the rig, its boxes in
     /// native pixels, `None` when the camera sent nothing for this frame.
     pub fn step(&mut self, frame: u32, boxes: &[Option<Vec<PixelBox>>]) -> Result<OnlineFrame> {
+        self.step_with(frame, boxes, None)
+    }
+
+    /// [`Self::step`] with, for `fused`, each pair's evidence (in the
+    /// associator's pair order; `None` where a camera of the pair is absent).
+    pub fn step_with(&mut self, frame: u32, boxes: &[Option<Vec<PixelBox>>], evidence: Option<Vec<Option<PairEvidence>>>) -> Result<OnlineFrame> {
         anyhow::ensure!(boxes.len() == self.cameras.len(), "frame {frame}: {} cameras given, the rig has {}", boxes.len(), self.cameras.len());
         self.remember(boxes);
         if self.state.pending.as_ref().is_some_and(|p| p.0 == self.state.seen) {
@@ -262,14 +321,29 @@ impl OnlineAssociator {
         }
         let mut g = Graph::new(nodes.iter().map(|n| n.0).collect());
         let mut pairwise = Vec::with_capacity(self.state.pairs.len());
-        for p in &self.state.pairs {
+        let mut evidence = evidence.unwrap_or_default();
+        for (k, p) in self.state.pairs.iter().enumerate() {
             let (Some(fa), Some(fb)) = (&feet[p.a], &feet[p.b]) else {
                 pairwise.push(Vec::new());
+                if let Some((_, fp)) = &mut self.fused {
+                    // The pair's tracklets break where a camera is absent.
+                    fp[k].window.clear();
+                }
                 continue;
             };
             let gt = self.transfer(p, fa);
             let m = model.scaled(p.uncertainty_scale);
-            let s = ground::scores(fa.len(), fb.len(), &gt.d2_matrix(fa, fb, &m), m.gate);
+            let mut s = ground::scores(fa.len(), fb.len(), &gt.d2_matrix(fa, fb, &m), m.gate);
+            if let Some((o, fp)) = &mut self.fused {
+                let ev = evidence.get_mut(k).and_then(Option::take).with_context(|| format!("frame {frame}: fused needs the evidence of pair ({},{})", p.a + 1, p.b + 1))?;
+                anyhow::ensure!(
+                    ev.boxes_a.len() == fa.len() && ev.boxes_b.len() == fb.len(),
+                    "frame {frame}: pair ({},{})'s evidence has other boxes than the frame",
+                    p.a + 1,
+                    p.b + 1
+                );
+                fused_scores(o, &mut fp[k], ev, &gt, fa, fb, &m, &mut s);
+            }
             let (edges, alone) = robust_edges(s, m.gate, self.opts.pair_exclusivity);
             for i in 0..edges.rows() {
                 for j in 0..edges.cols() {
@@ -386,6 +460,60 @@ impl OnlineAssociator {
     }
 }
 
+/// The bin of an evidence value.
+fn evidence_bin(x: f64) -> usize {
+    let t = (x + EVIDENCE_BOUND) / (2.0 * EVIDENCE_BOUND) * (EVIDENCE_BINS - 1) as f64;
+    (t.round().max(0.0) as usize).min(EVIDENCE_BINS - 1)
+}
+
+/// A bin's centre.
+fn bin_centre(k: usize) -> f64 {
+    -EVIDENCE_BOUND + 2.0 * EVIDENCE_BOUND * k as f64 / (EVIDENCE_BINS - 1) as f64
+}
+
+/// Adds `fused`'s evidence to a pair's scores `s` for the current frame: the
+/// frame joins the window, M5's masses are counted over the window (tracklets
+/// linked within it), the frame's samples join the fit (the geometric
+/// association's confident pairs against their rivals, as batch's
+/// `PreparedPair::evidence_weight` takes them), and the weight fitted to all
+/// samples so far (bounded to [0, 1], as batch's) scales the evidence.
+#[allow(clippy::too_many_arguments)]
+fn fused_scores(o: &FusedOptions, fp: &mut FusedPair, ev: PairEvidence, gt: &GroundTransfer, fa: &Feet, fb: &Feet, m: &mvassoc_assoc::ground::GroundModel, s: &mut mvassoc_assoc::AffinityMatrix) {
+    fp.window.push_back(ev);
+    while fp.window.len() > o.window + 1 {
+        fp.window.pop_front();
+    }
+    let t = fp.window.len() - 1;
+    let matches: Vec<BoxedMatches> = fp.window.iter().map(|w| w.matches.clone()).collect();
+    let tracks_a = Tracklets::link(&fp.window.iter().map(|w| w.boxes_a.clone()).collect::<Vec<_>>(), DEFAULT_MIN_IOU);
+    let tracks_b = Tracklets::link(&fp.window.iter().map(|w| w.boxes_b.clone()).collect::<Vec<_>>(), DEFAULT_MIN_IOU);
+    let masses = window_masses(&matches, &tracks_a, &tracks_b, t, o.window, o.theta, o.sigma);
+    let a = masses.bayes_affinity(o.alpha);
+    let k = ((masses.n_a + 1) * (masses.n_b + 1)) as f64;
+    let evidence: Vec<f64> = a.as_slice().iter().map(|v| (v * k).ln().clamp(-EVIDENCE_BOUND, EVIDENCE_BOUND)).collect();
+    let nb = fb.len();
+    let frame = FrameFeet { a: fa.clone(), b: fb.clone() };
+    for (i, j) in refine::associate(gt, &frame, m, None) {
+        if gt.terms(fa, i, fb, j, m).0 >= 1.0 {
+            continue;
+        }
+        fp.positive[evidence_bin(evidence[i * nb + j])] += 1.0;
+        for jj in (0..nb).filter(|&jj| jj != j) {
+            fp.negative[evidence_bin(evidence[i * nb + jj])] += 1.0;
+        }
+        for ii in (0..fa.len()).filter(|&ii| ii != i) {
+            fp.negative[evidence_bin(evidence[ii * nb + j])] += 1.0;
+        }
+    }
+    let xs: Vec<f64> = (0..EVIDENCE_BINS).flat_map(|b| [bin_centre(b), bin_centre(b)]).collect();
+    let ys: Vec<f64> = (0..EVIDENCE_BINS).flat_map(|_| [1.0, 0.0]).collect();
+    let counts: Vec<f64> = (0..EVIDENCE_BINS).flat_map(|b| [fp.positive[b], fp.negative[b]]).collect();
+    let lambda = logistic_slope_weighted(&xs, &ys, |k| counts[k]).clamp(0.0, 1.0);
+    if lambda > 0.0 {
+        *s = mvassoc_assoc::AffinityMatrix::from_fn(s.rows(), s.cols(), |i, j| s.get(i, j) + lambda * evidence[i * nb + j]);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -470,6 +598,54 @@ mod tests {
         }
         assert!(tampered[10].identity.people.iter().all(|p| !p.boxes.contains_key("3")));
         assert!(tampered[10].ids[2].is_empty());
+    }
+
+    #[test]
+    fn fused_without_correspondences_is_geometric_and_needs_its_evidence() {
+        let (ds, frames) = mini();
+        let mut geometric = engine(&ds, RefitSchedule::default());
+        let fo = FusedOptions { theta: 0.0, sigma: 10.0, alpha: 1.0, window: 2 };
+        let mut fused = engine(&ds, RefitSchedule::default()).with_fused(fo);
+        let pairs = fused.pairs();
+        for ann in &frames[..8] {
+            let b = boxes(&ds, ann);
+            // No correspondence: M5's affinity is uniform, the evidence 0, its weight 0.
+            let evidence = pairs
+                .iter()
+                .map(|&(a, c)| {
+                    let (ba, bb) = (b[a.0].clone().unwrap(), b[c.0].clone().unwrap());
+                    let matches = BoxedMatches { n_a: ba.len(), n_b: bb.len(), ..Default::default() };
+                    Some(PairEvidence { boxes_a: ba, boxes_b: bb, matches })
+                })
+                .collect();
+            assert_eq!(geometric.step(ann.frame.0, &b).unwrap().identity, fused.step_with(ann.frame.0, &b, Some(evidence)).unwrap().identity);
+        }
+        let e = fused.step(frames[8].frame.0, &boxes(&ds, &frames[8])).unwrap_err().to_string();
+        assert!(e.contains("fused needs the evidence of pair"), "{e}");
+    }
+
+    #[test]
+    fn binned_samples_fit_the_weight_the_samples_fit() {
+        // Samples at bin centres, with repeats: the weighted fit of the bins
+        // equals the plain fit of the samples.
+        let (mut xs, mut ys) = (Vec::new(), Vec::new());
+        let mut bins = vec![(0.0f64, 0.0f64); EVIDENCE_BINS];
+        for k in 0..600usize {
+            let b = (k * 37) % EVIDENCE_BINS;
+            let y = if (k % 3 == 0) == (bin_centre(b) > -1.0) { 1.0 } else { 0.0 };
+            xs.push(bin_centre(b));
+            ys.push(y);
+            if y > 0.5 { bins[b].0 += 1.0 } else { bins[b].1 += 1.0 }
+        }
+        let plain = crate::method::logistic_slope(&xs, &ys);
+        let bx: Vec<f64> = (0..EVIDENCE_BINS).flat_map(|b| [bin_centre(b), bin_centre(b)]).collect();
+        let by: Vec<f64> = (0..EVIDENCE_BINS).flat_map(|_| [1.0, 0.0]).collect();
+        let bw: Vec<f64> = bins.iter().flat_map(|&(p, n)| [p, n]).collect();
+        let binned = logistic_slope_weighted(&bx, &by, |k| bw[k]);
+        assert!(plain != 0.0 && (plain - binned).abs() < 1e-9, "{plain} vs {binned}");
+        assert_eq!(evidence_bin(-EVIDENCE_BOUND), 0);
+        assert_eq!(evidence_bin(EVIDENCE_BOUND), EVIDENCE_BINS - 1);
+        assert_eq!(evidence_bin(0.0), EVIDENCE_BINS / 2);
     }
 
     #[test]
