@@ -48,17 +48,22 @@ pub async fn read_stream(js: &jetstream::Context, name: &str) -> Result<Vec<Stor
     Ok(out)
 }
 
-/// The rig's identities messages, in stream order.
-pub fn identities(connection: &Connection, rig: &Rig) -> Result<Vec<IdentitiesMessage>> {
+/// Every message of stream `name`, each read as JSON of type `T`.
+fn read_json<T: serde::de::DeserializeOwned>(connection: &Connection, name: &str, what: &str) -> Result<Vec<T>> {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(async {
         let js = jetstream::new(connect(connection).await?);
-        read_stream(&js, &rig.identities_stream())
+        read_stream(&js, name)
             .await?
             .into_iter()
-            .map(|(seq, _, body)| serde_json::from_slice(&body).with_context(|| format!("identities message {seq}")))
+            .map(|(seq, _, body)| serde_json::from_slice(&body).with_context(|| format!("{what} {seq}")))
             .collect()
     })
+}
+
+/// The rig's identities messages, in stream order.
+pub fn identities(connection: &Connection, rig: &Rig) -> Result<Vec<IdentitiesMessage>> {
+    read_json(connection, &rig.identities_stream(), "identities message")
 }
 
 /// The rig's dead letters: (the `Mvassoc-Reason` header, the original subject).
@@ -87,13 +92,5 @@ pub fn object(connection: &Connection, bucket: &str, name: &str) -> Result<Optio
 
 /// The frame messages of a rig's stream, in storage order.
 pub fn frames(connection: &Connection, rig: &Rig) -> Result<Vec<crate::schema::FrameMessage>> {
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-    rt.block_on(async {
-        let js = jetstream::new(connect(connection).await?);
-        read_stream(&js, &rig.frames_stream())
-            .await?
-            .into_iter()
-            .map(|(seq, _, body)| serde_json::from_slice(&body).with_context(|| format!("frame message {seq}")))
-            .collect()
-    })
+    read_json(connection, &rig.frames_stream(), "frame message")
 }

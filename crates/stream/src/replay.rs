@@ -5,7 +5,8 @@
 use crate::connect::{backoff, connect, ensure_frames, Connection};
 use crate::names::Rig;
 use crate::schema::{BoxMessage, FrameMessage, ImageRef, FRAME_SCHEMA};
-use async_nats::jetstream::{object_store, stream};
+use crate::worker::UPLOAD_CHUNK;
+use async_nats::jetstream::object_store;
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use anyhow::{Context, Result};
@@ -71,9 +72,6 @@ pub fn replay(cfg: ReplayConfig) -> Result<u64> {
     rt.block_on(run(cfg))
 }
 
-/// Chunks of uploaded images (under the 1 MiB a default server takes per message).
-const UPLOAD_CHUNK: usize = 512 * 1024;
-
 /// Uploads every image the frames name to the rig's object store
 /// (`mvassoc_<rig>_images`), each once, as `C<n>/<file name>`; returns each
 /// file's reference for the messages.
@@ -85,19 +83,13 @@ async fn upload_images(js: &jetstream::Context, cfg: &ReplayConfig) -> Result<Ha
         return Ok(refs);
     }
     let bucket = cfg.rig.images_bucket();
-    let store = match js.get_object_store(&bucket).await {
-        Ok(s) => s,
-        Err(_) => js
-            .create_object_store(object_store::Config { bucket: bucket.clone(), storage: stream::StorageType::File, ..Default::default() })
-            .await
-            .map_err(|e| anyhow::anyhow!("object store {bucket}: {e}"))?,
-    };
+    let store = crate::worker::store(js, &bucket).await?;
     for (camera, path) in paths {
         if refs.contains_key(path) {
             continue;
         }
         let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the image", path.display()))?;
-        let sha256: String = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+        let sha256 = mvassoc_pipeline::cache::hex(&Sha256::digest(&bytes));
         let name = format!("C{camera}/{}", path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()));
         let meta = object_store::ObjectMetadata { name: name.clone(), chunk_size: Some(UPLOAD_CHUNK), ..Default::default() };
         store.put(meta, &mut bytes.as_slice()).await.map_err(|e| anyhow::anyhow!("uploading {}: {e}", path.display()))?;

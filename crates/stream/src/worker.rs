@@ -36,13 +36,9 @@ pub const RESULTS_STORE: &str = "mvassoc_results";
 /// Chunks of uploaded images: 512 KiB, under the 1 MiB a default server takes
 /// per message (the client's default, 128 KiB, made uploads of 1080p PNGs the
 /// slowest part of a run).
-const UPLOAD_CHUNK: usize = 512 * 1024;
+pub(crate) const UPLOAD_CHUNK: usize = 512 * 1024;
 /// The workers' shared durable consumer.
 pub const WORKERS_CONSUMER: &str = "workers";
-
-fn hex(b: &[u8]) -> String {
-    b.iter().map(|x| format!("{x:02x}")).collect()
-}
 
 async fn ensure_jobs(js: &jetstream::Context) -> Result<()> {
     js.get_or_create_stream(stream::Config {
@@ -58,7 +54,8 @@ async fn ensure_jobs(js: &jetstream::Context) -> Result<()> {
     Ok(())
 }
 
-async fn store(js: &jetstream::Context, bucket: &str) -> Result<object_store::ObjectStore> {
+/// The object store `bucket`, created where missing.
+pub(crate) async fn store(js: &jetstream::Context, bucket: &str) -> Result<object_store::ObjectStore> {
     if let Ok(s) = js.get_object_store(bucket).await {
         return Ok(s);
     }
@@ -209,7 +206,7 @@ async fn run_one(
     let mut images = BTreeMap::new();
     for v in &job.views {
         let bytes = read_object(images_store, &v.object).await?.with_context(|| format!("image {} is not in {}", v.object, job.store))?;
-        anyhow::ensure!(hex(&Sha256::digest(&bytes)) == v.sha256, "image {}: its bytes do not have the job's sha256", v.object);
+        anyhow::ensure!(mvassoc_pipeline::cache::hex(&Sha256::digest(&bytes)) == v.sha256, "image {}: its bytes do not have the job's sha256", v.object);
         let img = image::load_from_memory(&bytes).with_context(|| format!("image {}: cannot decode", v.object))?.to_rgb8();
         images.insert(v.camera, img);
     }
