@@ -30,7 +30,9 @@ pub fn front_most_box(p: [f32; 2], boxes: &[PixelBox]) -> Option<usize> {
 /// homography's prediction. Correspondences in no box on either side are
 /// dropped: they carry no mass. Independent of theta, sigma and the metric,
 /// so a sweep computes it once.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// Serialisable (the live service checkpoints the frames of `fused`'s window);
+/// `dist2` may be infinite, so a format with IEEE floats (CBOR), not JSON.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BoxedMatches {
     /// Number of boxes of view a in the frame.
     pub n_a: usize,

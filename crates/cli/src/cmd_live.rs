@@ -89,11 +89,33 @@ pub struct ServeArgs {
     /// cameras, as `--calibration` of the other commands does.
     #[arg(long, value_name = "FILE|DIR")]
     pub calibration: Option<PathBuf>,
-    /// The method: `geometric` (the calibration alone; the robust ground model).
-    /// `fused`, which needs the images and matching workers, is not in the live
-    /// service yet.
-    #[arg(long, default_value = "geometric", value_name = "METHOD")]
-    pub method: String,
+    /// The method: `geometric` (the calibration alone; the robust ground
+    /// model) or `fused` (geometry plus M5's correspondence evidence over the
+    /// frames t-K..t): each frame's images, which the cameras name in their
+    /// messages (`replay --images`), are matched by `mvassoc worker`s running
+    /// the same --matcher, several frames at once (--in-flight).
+    #[arg(long, value_enum, default_value_t = ServeMethod::Geometric)]
+    pub method: ServeMethod,
+    /// `fused`: frames whose matching may be out with the workers at once
+    /// (answers still go out in frame order).
+    #[arg(long, default_value_t = 8, value_name = "N")]
+    pub in_flight: usize,
+    /// `fused`: working resolution of the matching (as `associate --size`).
+    #[arg(long, default_value = "1280x720", value_name = "WxH")]
+    pub size: mvassoc_geometry::ImageSize,
+    /// `fused`: height of the plane of the overlap masks, centimetres (as `associate`).
+    #[arg(long, default_value_t = 100.0, value_name = "CM", allow_hyphen_values = true)]
+    pub plane_height_cm: f64,
+    /// `fused`: Dirichlet prior mass alpha of M5.
+    #[arg(long, default_value_t = 1.0)]
+    pub alpha: f64,
+    /// `fused`: frames before the current one whose evidence counts (M5's K).
+    #[arg(long, default_value_t = 2, value_name = "K")]
+    pub window: usize,
+    #[command(flatten)]
+    pub theta_sigma: crate::args::ThetaSigmaArgs,
+    #[command(flatten)]
+    pub matcher: crate::matcher_args::MatcherArgs,
     /// How long a frame waits for its missing cameras after the first one
     /// arrived, milliseconds (broker time).
     #[arg(long, default_value_t = 500, value_name = "MS")]
@@ -113,9 +135,17 @@ pub struct ServeArgs {
     pub track: TrackArgs,
 }
 
+/// `serve --method`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ServeMethod {
+    /// Ground-plane association from the calibration alone.
+    Geometric,
+    /// Geometry plus the correspondences' evidence (needs images and workers).
+    Fused,
+}
+
 pub fn serve(a: &ServeArgs) -> Result<()> {
     let rig = rig(&a.rig)?;
-    anyhow::ensure!(a.method == "geometric", "--method {}: the live service runs `geometric` for now (fused needs the matching workers, not built yet)", a.method);
     anyhow::ensure!(a.ground.kind() == mvassoc_pipeline::method::GroundKind::Robust, "--ground-model fixed: the live service runs the robust ground model");
     a.track.validate()?;
     let (root, calibration) = match (&a.dataset, &a.calibration) {
@@ -137,8 +167,32 @@ pub fn serve(a: &ServeArgs) -> Result<()> {
         pair_exclusivity: true,
         schedule: RefitSchedule::default(),
     };
-    eprintln!("serve {rig}: {} cameras, {} overlapping pairs, wait {} ms", cams.len(), pairs.len(), a.max_wait_ms);
+    let fused = match a.method {
+        ServeMethod::Geometric => None,
+        ServeMethod::Fused => {
+            anyhow::ensure!(a.in_flight >= 1, "--in-flight {} must be at least 1", a.in_flight);
+            anyhow::ensure!(a.plane_height_cm.is_finite(), "--plane-height-cm {} is not a number", a.plane_height_cm);
+            let cfg = mvassoc_pipeline::method::Config { theta: a.theta_sigma.theta, sigma: a.theta_sigma.sigma, alpha: a.alpha, window: a.window, ..Default::default() };
+            cfg.validate().map_err(anyhow::Error::msg)?;
+            // Only its fingerprint is needed here (the workers match), and
+            // loading it checks that the weights are the ones the workers use.
+            let matcher = a.matcher.load()?;
+            let geometries = pairs
+                .iter()
+                .map(|&(x, y)| mvassoc_pipeline::pair::PairGeometry::of_calibration(&description, &cameras[x.0], &cameras[y.0], x, y, a.size, a.plane_height_cm))
+                .collect::<Result<Vec<_>>>()?;
+            Some(mvassoc_stream::serve::FusedServe {
+                options: mvassoc_pipeline::online::FusedOptions { theta: cfg.theta, sigma: cfg.sigma, alpha: cfg.alpha, window: cfg.window },
+                geometries,
+                matcher: format!("{};input={}", matcher.fingerprint(), matcher.grayscale().name()),
+                size: a.size,
+                in_flight: a.in_flight,
+            })
+        }
+    };
+    eprintln!("serve {rig}: {} cameras, {} overlapping pairs, wait {} ms, {:?}", cams.len(), pairs.len(), a.max_wait_ms, a.method);
     mvassoc_stream::serve::serve(ServeConfig {
+        fused,
         connection: a.nats.connection(format!("mvassoc serve {rig}")),
         rig,
         cameras,
@@ -313,6 +367,7 @@ pub fn demo_live_step(ds: &Dataset, run: &crate::args::RunArgs) -> Result<String
         checkpoint_every: 25,
         reset: false,
         stop_after: Some(n),
+        fused: None,
     })?;
     let secs = t.elapsed().as_secs_f64();
     let live = mvassoc_stream::read::identities(&connection, &rig)?;
@@ -342,18 +397,41 @@ pub struct LiveStatsArgs {
     /// Print one JSON object instead of lines.
     #[arg(long)]
     pub json: bool,
+    /// Also write the answers as an `identities.json` (method `live`, the
+    /// cameras that sent anything), the batch commands' format, and as
+    /// MOTChallenge files (mot/C1.txt ...) beside it.
+    #[arg(long, value_name = "FILE")]
+    pub identities: Option<PathBuf>,
 }
 
 pub fn live_stats(a: &LiveStatsArgs) -> Result<()> {
     let rig = rig(&a.rig)?;
     let conn = a.nats.connection(format!("mvassoc live-stats {rig}"));
     let ids = mvassoc_stream::read::identities(&conn, &rig)?;
-    let dead = mvassoc_stream::read::dead_letters(&conn, &rig)?;
+    // A reader's permissions may not reach the dead letters (docs/DEPLOY.md):
+    // the identities are still summarised.
+    let dead = match mvassoc_stream::read::dead_letters(&conn, &rig) {
+        Ok(d) => Some(d),
+        Err(e) => {
+            eprintln!("note: the dead letters were not read ({e:#})");
+            None
+        }
+    };
+    if let Some(path) = &a.identities {
+        let mut cameras: Vec<usize> = ids.iter().flat_map(|m| m.cameras_present.iter().copied()).collect();
+        cameras.sort_unstable();
+        cameras.dedup();
+        let frames = ids.iter().map(|m| mvassoc_datasets::identities::IdentityFrame { frame: m.frame, people: m.people.clone() }).collect();
+        let out = mvassoc_datasets::identities::Identities { method: "live".into(), cameras, frames };
+        out.write(path).with_context(|| format!("--identities {}", path.display()))?;
+        let mot = path.parent().map_or_else(|| PathBuf::from("mot"), |p| p.join("mot"));
+        out.write_mot(&mot, |_, _, _| 1.0).with_context(|| format!("writing {}", mot.display()))?;
+    }
     let mut lat: Vec<f64> = ids.iter().map(|m| m.latency_ms).collect();
     lat.sort_by(f64::total_cmp);
     let q = |p: f64| (!lat.is_empty()).then(|| lat[((p * lat.len() as f64).ceil() as usize).clamp(1, lat.len()) - 1]);
     let mut reasons: std::collections::BTreeMap<String, usize> = Default::default();
-    for (r, _) in &dead {
+    for (r, _) in dead.iter().flatten() {
         *reasons.entry(r.split(':').next().unwrap_or("").to_string()).or_default() += 1;
     }
     let v = serde_json::json!({
@@ -363,7 +441,7 @@ pub fn live_stats(a: &LiveStatsArgs) -> Result<()> {
         "last_frame": ids.last().map(|m| m.frame),
         "frames_with_cameras_missing": ids.iter().filter(|m| !m.cameras_missing.is_empty()).count(),
         "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": lat.last()},
-        "dead_letters": dead.len(),
+        "dead_letters": dead.as_ref().map(Vec::len),
         "dead_letters_by_reason": reasons,
     });
     if a.json {
@@ -371,7 +449,10 @@ pub fn live_stats(a: &LiveStatsArgs) -> Result<()> {
     } else {
         println!("rig {rig}: {} frames answered ({:?} .. {:?}), {} with a camera missing", ids.len(), v["first_frame"], v["last_frame"], v["frames_with_cameras_missing"]);
         println!("latency ms: p50 {:?}, p99 {:?}, max {:?}", q(0.5), q(0.99), lat.last());
-        println!("dead letters: {} {:?}", dead.len(), v["dead_letters_by_reason"]);
+        match &dead {
+            Some(d) => println!("dead letters: {} {:?}", d.len(), v["dead_letters_by_reason"]),
+            None => println!("dead letters: not readable with these credentials"),
+        }
     }
     Ok(())
 }

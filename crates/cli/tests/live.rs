@@ -354,6 +354,20 @@ fn scene(dir: &Path) -> PathBuf {
     ds
 }
 
+/// A scene where `fused` answers otherwise than `geometric` (6 frames, 16
+/// people, calibrations 1 degree and 20 cm off), so that an equality of live
+/// and batch `fused` shows the correspondences were used the same way.
+fn fused_scene(dir: &Path) -> (PathBuf, Identities) {
+    let ds = dir.join("scene");
+    ok(&["synth", "--out", ds.to_str().unwrap(), "--frames", "6", "--people", "16", "--calib-error", "1,20", "--quiet"]);
+    let batch = fused_online(&ds, &dir.join("batch"));
+    let out = dir.join("geometric");
+    ok(&["associate", "--dataset", ds.to_str().unwrap(), "--method", "geometric", "--online", "--mosaic", "none", "--out", out.to_str().unwrap()]);
+    let geometric = Identities::read(&out.join("identities.json")).unwrap();
+    assert!(batch.frames.iter().zip(&geometric.frames).any(|(f, g)| f.people != g.people), "the scene does not tell fused from geometric");
+    (ds, batch)
+}
+
 /// `associate --method fused` at 640x360, locally or through workers; returns
 /// identities.json and metrics.json.
 fn fused(ds: &Path, out: &Path, nats: Option<&str>) -> (Vec<u8>, Vec<u8>) {
@@ -542,4 +556,114 @@ fn workers_and_the_batch_command_survive_a_broker_restart() {
     let _ = w.wait();
     let _ = drain.join();
     assert!(remote == local, "after the broker's restart the results differ from the local run's");
+}
+
+/// `associate --online --method fused` at 640x360, matching locally: what
+/// `serve --method fused` must publish.
+fn fused_online(ds: &Path, out: &Path) -> Identities {
+    ok(&["associate", "--dataset", ds.to_str().unwrap(), "--method", "fused", "--online", "--size", "640x360", "--no-cache", "--mosaic", "none", "--out", out.to_str().unwrap()]);
+    Identities::read(&out.join("identities.json")).unwrap()
+}
+
+fn serve_fused(nats: &Nats, rig: &str, ds: &Path, extra: &[&str]) -> Child {
+    let url = nats.url();
+    let mut args = vec!["serve", "--nats", &url, "--rig", rig, "--dataset", ds.to_str().unwrap(), "--method", "fused", "--size", "640x360"];
+    args.extend(extra);
+    Command::new(BIN).args(&args).stdout(Stdio::null()).spawn().unwrap()
+}
+
+fn kill_all(workers: Vec<Child>) {
+    for mut w in workers {
+        let _ = w.kill();
+        let _ = w.wait();
+    }
+}
+
+#[test]
+#[ignore = "needs nats-server and XFeat's weights (.ci/run has both)"]
+fn fused_live_equals_batch_online_with_one_and_three_workers() {
+    let _one = serial();
+    xfeat_weights();
+    let tmp = tempfile::tempdir().unwrap();
+    let (ds, batch) = fused_scene(tmp.path());
+    for n in [1, 3] {
+        let nats = Nats::start("");
+        let workers: Vec<Child> = (0..n).map(|_| worker(&nats, &[])).collect();
+        ok(&["replay", "--nats", &nats.url(), "--rig", "f", "--dataset", ds.to_str().unwrap(), "--images"]);
+        let serve = serve_fused(&nats, "f", &ds, &["--in-flight", "4"]);
+        let live = wait_for(&nats, "f", batch.frames.len(), LIMIT);
+        stop(serve);
+        kill_all(workers);
+        assert!(live.iter().all(|m| m.cameras_missing.is_empty()));
+        assert_equal(&live, &batch);
+    }
+}
+
+#[test]
+#[ignore = "needs nats-server and XFeat's weights (.ci/run has both)"]
+fn fused_serve_killed_mid_stream_continues_exactly_once() {
+    let _one = serial();
+    xfeat_weights();
+    let tmp = tempfile::tempdir().unwrap();
+    let (ds, batch) = fused_scene(tmp.path());
+    let nats = Nats::start("");
+    let workers = vec![worker(&nats, &[])];
+    ok(&["replay", "--nats", &nats.url(), "--rig", "fk", "--dataset", ds.to_str().unwrap(), "--images"]);
+    let mut serve = serve_fused(&nats, "fk", &ds, &["--checkpoint-every", "2", "--in-flight", "3"]);
+    let before = wait_for(&nats, "fk", 3, LIMIT);
+    serve.kill().unwrap(); // SIGKILL: the last checkpoint is the one at frame 2 (or 4)
+    serve.wait().unwrap();
+    assert!(before.len() < batch.frames.len(), "killed mid-stream");
+    let serve = serve_fused(&nats, "fk", &ds, &["--checkpoint-every", "2", "--in-flight", "3"]);
+    wait_for(&nats, "fk", batch.frames.len(), LIMIT);
+    std::thread::sleep(Duration::from_millis(500));
+    stop(serve);
+    let live = read::identities(&nats.connection(), &Rig::new("fk").unwrap()).unwrap();
+    assert_equal(&live, &batch);
+    // The same frames uninterrupted on a second rig: the fused state the two
+    // services end with (window and samples, checkpointed at SIGTERM) is the
+    // same, named by its content; only the latest checkpoint's is kept.
+    ok(&["replay", "--nats", &nats.url(), "--rig", "fu", "--dataset", ds.to_str().unwrap(), "--images"]);
+    let serve = serve_fused(&nats, "fu", &ds, &["--checkpoint-every", "2", "--in-flight", "3"]);
+    wait_for(&nats, "fu", batch.frames.len(), LIMIT);
+    std::thread::sleep(Duration::from_millis(500));
+    stop(serve);
+    kill_all(workers);
+    let killed = read::object_names(&nats.connection(), "mvassoc_fk_fused").unwrap();
+    let whole = read::object_names(&nats.connection(), "mvassoc_fu_fused").unwrap();
+    assert_eq!(killed.len(), 1, "{killed:?}");
+    assert_eq!(killed, whole, "the restarted service's fused state differs from an uninterrupted one's");
+}
+
+#[test]
+#[ignore = "needs nats-server and XFeat's weights (.ci/run has both)"]
+fn the_documented_permissions_run_fused_with_images_and_workers() {
+    let _one = serial();
+    xfeat_weights();
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = scene(tmp.path());
+    let batch = fused_online(&ds, &tmp.path().join("batch"));
+    let nats = Nats::start(&documented_permissions());
+    let serve = serve_fused(&nats, "plaza", &ds, &["--user", "serve", "--password", "s3rve"]);
+    let rig = Rig::new("plaza").unwrap();
+    let t = Instant::now();
+    while read::identities(&as_user(&nats, "serve", "s3rve"), &rig).is_err() {
+        assert!(t.elapsed() < LIMIT, "serve did not create the rig's streams");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let workers = vec![worker(&nats, &["--user", "worker", "--password", "w0rk"])];
+    ok(&["replay", "--nats", &nats.url(), "--rig", "plaza", "--dataset", ds.to_str().unwrap(), "--images", "--user", "camera", "--password", "c4m"]);
+    let reader = as_user(&nats, "reader", "r3ad");
+    let t = Instant::now();
+    let live = loop {
+        let v = read::identities(&reader, &rig).unwrap();
+        if v.len() >= batch.frames.len() {
+            break v;
+        }
+        assert!(t.elapsed() < LIMIT, "the reader saw {} of {} frames", v.len(), batch.frames.len());
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    stop(serve);
+    kill_all(workers);
+    assert_equal(&live, &batch);
 }

@@ -101,7 +101,7 @@ impl Resize {
 
 /// An axis-aligned box in pixels (inclusive pixel-centre bounds, as WILDTRACK
 /// writes them). It may extend past the image border.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PixelBox {
     /// Left edge (smallest column).
     pub xmin: f64,

@@ -8,7 +8,7 @@
 
 use crate::cache::{file_stamp, hex, CacheKey, CorrespondenceCache, Lookup};
 use crate::pair::PairGeometry;
-use crate::remote::{FrameJob, JobCamera, JobFiles, JobPair, JobView, RemoteMatcher, FRAME_JOB_SCHEMA};
+use crate::remote::{FrameJob, JobFiles, JobPair, JobView, RemoteMatcher, FRAME_JOB_SCHEMA};
 use crate::views::{boxes_at, load_view};
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
@@ -59,14 +59,13 @@ type PairBoxes = (Vec<PixelBox>, Vec<PixelBox>);
 /// superset of where docs/METHOD.md §1.5 counts a correspondence in a box.
 fn pair_boxes(ds: &Dataset, g: &PairGeometry, ann: &FrameAnnotations) -> PairBoxes {
     let resize = Resize::new(ds.description.native_size, g.cam_a.size);
-    let grow = |c: CameraIndex| -> Vec<PixelBox> {
-        boxes_at(ann, c, &resize)
-            .0
-            .iter()
-            .map(|b| PixelBox { xmin: b.xmin - 0.5, ymin: b.ymin - 0.5, xmax: b.xmax + 0.5, ymax: b.ymax + 0.5 })
-            .collect()
-    };
-    (grow(g.a), grow(g.b))
+    (grown(&boxes_at(ann, g.a, &resize).0), grown(&boxes_at(ann, g.b, &resize).0))
+}
+
+/// Boxes grown by half a pixel on every side: what the matching keeps
+/// correspondences in (a superset of where docs/METHOD.md §1.5 counts them).
+pub fn grown(boxes: &[PixelBox]) -> Vec<PixelBox> {
+    boxes.iter().map(|b| PixelBox { xmin: b.xmin - 0.5, ymin: b.ymin - 0.5, xmax: b.xmax + 0.5, ymax: b.ymax + 0.5 }).collect()
 }
 
 /// The cache key of every pair of frame `f`: both images' stamps, the
@@ -276,22 +275,7 @@ fn match_remote(
             files.push((object.clone(), path));
             views.push(JobView { camera: c.one_based(), object, sha256: sha });
         }
-        let job_pairs = missing
-            .iter()
-            .map(|&k| {
-                let g = &pairs[k];
-                let b = |v: &[PixelBox]| v.iter().map(|b| [b.xmin, b.ymin, b.xmax, b.ymax]).collect::<Vec<_>>();
-                JobPair {
-                    a: g.a.one_based(),
-                    b: g.b.one_based(),
-                    cam_a: JobCamera::of(&g.cam_a),
-                    cam_b: JobCamera::of(&g.cam_b),
-                    h_ab: g.h_ab.row_major(),
-                    plane_height: g.plane_height,
-                    boxes: boxes[k].as_ref().map(|(a, bb)| [b(a), b(bb)]),
-                }
-            })
-            .collect();
+        let job_pairs = missing.iter().map(|&k| JobPair::of(&pairs[k], boxes[k].as_ref().map(|(a, b)| (a.as_slice(), b.as_slice())))).collect();
         let job = FrameJob {
             schema: FRAME_JOB_SCHEMA.into(),
             matcher: fingerprint.to_string(),

@@ -136,7 +136,7 @@ pub struct FusedOptions {
 /// One pair's evidence for one frame: both views' boxes at working
 /// resolution (linked into tracklets over the window) and the frame's
 /// correspondences reduced to them.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PairEvidence {
     /// View a's boxes, working resolution, in the frame's box order.
     pub boxes_a: Vec<PixelBox>,
@@ -149,8 +149,25 @@ pub struct PairEvidence {
 /// Bins of the evidence samples over [-EVIDENCE_BOUND, EVIDENCE_BOUND].
 const EVIDENCE_BINS: usize = 161;
 
+impl PairEvidence {
+    /// A pair's evidence from its frame's correspondences (`corrs`, working
+    /// resolution, as the matching stage or a worker gives them) and both
+    /// views' boxes at working resolution: the reduction of
+    /// [`crate::method::PreparedPair::new`].
+    pub fn of(g: &crate::pair::PairGeometry, boxes_a: Vec<PixelBox>, boxes_b: Vec<PixelBox>, corrs: &[mvassoc_correspondence::Correspondence]) -> Self {
+        let matches = BoxedMatches::for_cameras(corrs, &boxes_a, &boxes_b, &g.h_ab, &g.cam_a, &g.cam_b);
+        Self { boxes_a, boxes_b, matches }
+    }
+
+    /// Evidence without correspondences (a view that sent no image).
+    pub fn empty(boxes_a: Vec<PixelBox>, boxes_b: Vec<PixelBox>) -> Self {
+        let matches = BoxedMatches { n_a: boxes_a.len(), n_b: boxes_b.len(), ..Default::default() };
+        Self { boxes_a, boxes_b, matches }
+    }
+}
+
 /// One pair's fused state: the window and the binned samples of the fit.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 struct FusedPair {
     window: std::collections::VecDeque<PairEvidence>,
     positive: Vec<f64>,
@@ -212,6 +229,15 @@ impl OnlineState {
     }
 }
 
+/// What `fused` carries from frame to frame besides [`OnlineState`]: each
+/// pair's window of evidence and the binned samples of its weight's fit. It
+/// holds correspondences (up to a megabyte or two for a 7-camera rig), so
+/// the live service stores it beside the checkpoint rather than in it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FusedState {
+    pairs: Vec<FusedPair>,
+}
+
 /// Each pair's refined homography and the uncertainty scale it measured.
 type Refits = Vec<(Homography, f64)>;
 
@@ -224,8 +250,8 @@ pub struct OnlineAssociator {
     state: OnlineState,
     /// The thread computing `state.pending`'s refit.
     refitting: Option<std::thread::JoinHandle<Refits>>,
-    /// With `fused`: its options and each pair's window and samples (not
-    /// checkpointed yet: `serve` runs `geometric`).
+    /// With `fused`: its options and each pair's window and samples
+    /// (checkpointed apart from [`OnlineState`]: [`Self::fused_state`]).
     fused: Option<(FusedOptions, Vec<FusedPair>)>,
 }
 
@@ -276,6 +302,24 @@ impl OnlineAssociator {
         self.state = state;
         // A refit under way when the state was written starts again from its frames.
         self.refitting = self.state.pending.as_ref().map(|(_, frames)| self.spawn_refit(frames.clone()));
+        Ok(())
+    }
+
+    /// `fused`'s state to checkpoint (`None`: the associator runs `geometric`).
+    pub fn fused_state(&self) -> Option<FusedState> {
+        self.fused.as_ref().map(|(_, p)| FusedState { pairs: p.clone() })
+    }
+
+    /// Continues `fused` from a checkpointed [`FusedState`] (with the
+    /// [`OnlineState`] of the same moment, [`Self::restore`]).
+    pub fn restore_fused(&mut self, state: FusedState) -> Result<()> {
+        let (_, pairs) = self.fused.as_mut().context("the associator does not run fused")?;
+        anyhow::ensure!(state.pairs.len() == pairs.len(), "the checkpoint's fused state has {} pairs, this rig {}", state.pairs.len(), pairs.len());
+        anyhow::ensure!(
+            state.pairs.iter().all(|p| p.positive.len() == EVIDENCE_BINS && p.negative.len() == EVIDENCE_BINS),
+            "the checkpoint's fused state has another binning"
+        );
+        *pairs = state.pairs;
         Ok(())
     }
 
@@ -622,6 +666,60 @@ mod tests {
         }
         let e = fused.step(frames[8].frame.0, &boxes(&ds, &frames[8])).unwrap_err().to_string();
         assert!(e.contains("fused needs the evidence of pair"), "{e}");
+    }
+
+    #[test]
+    fn fused_state_round_trips_and_a_resumed_engine_continues_exactly() {
+        let (ds, frames) = mini();
+        let fo = FusedOptions { theta: 0.0, sigma: 10.0, alpha: 1.0, window: 2 };
+        let make = || engine(&ds, RefitSchedule::default()).with_fused(fo);
+        // Made-up correspondences: a few between equal-indexed boxes, a few
+        // between the neighbours, varied with the frame.
+        let evidence = |t: usize, b: &[Option<Vec<PixelBox>>], pairs: &[(CameraIndex, CameraIndex)]| -> Vec<Option<PairEvidence>> {
+            pairs
+                .iter()
+                .map(|&(a, c)| {
+                    let (ba, bb) = (b[a.0].clone().unwrap(), b[c.0].clone().unwrap());
+                    let mut m = BoxedMatches { n_a: ba.len(), n_b: bb.len(), ..Default::default() };
+                    for i in 0..ba.len().min(bb.len()) {
+                        for k in 0..(1 + (i + t) % 4) {
+                            let j = if k == 3 { (i + 1) % bb.len() } else { i };
+                            m.box_a.push(i as u16);
+                            m.box_b.push(j as u16);
+                            m.confidence.push(0.5 + 0.1 * k as f32);
+                            m.dist2.push((k * k) as f32 * 20.0);
+                        }
+                    }
+                    Some(PairEvidence { boxes_a: ba, boxes_b: bb, matches: m })
+                })
+                .collect()
+        };
+        let (mut whole, mut first) = (make(), make());
+        let pairs = whole.pairs();
+        for (t, ann) in frames[..6].iter().enumerate() {
+            let b = boxes(&ds, ann);
+            let x = whole.step_with(ann.frame.0, &b, Some(evidence(t, &b, &pairs))).unwrap();
+            assert_eq!(x.identity, first.step_with(ann.frame.0, &b, Some(evidence(t, &b, &pairs))).unwrap().identity);
+        }
+        let state = serde_json::to_string(first.state()).unwrap();
+        let fused = serde_json::to_string(&first.fused_state().unwrap()).unwrap();
+        let (mut resumed, mut forgetful) = (make(), make());
+        for e in [&mut resumed, &mut forgetful] {
+            e.restore(serde_json::from_str(&state).unwrap()).unwrap();
+        }
+        resumed.restore_fused(serde_json::from_str(&fused).unwrap()).unwrap();
+        for (t, ann) in frames[6..12].iter().enumerate() {
+            let b = boxes(&ds, ann);
+            let ev = evidence(t + 6, &b, &pairs);
+            let x = whole.step_with(ann.frame.0, &b, Some(ev.clone())).unwrap();
+            assert_eq!(x.identity, resumed.step_with(ann.frame.0, &b, Some(ev.clone())).unwrap().identity, "frame {}", ann.frame.0);
+            forgetful.step_with(ann.frame.0, &b, Some(ev)).unwrap();
+        }
+        assert_eq!(whole.fused_state(), resumed.fused_state());
+        assert_ne!(whole.fused_state(), forgetful.fused_state(), "without its fused state an engine forgets the samples");
+        // A fused state of another rig is refused.
+        let mut geometric = engine(&ds, RefitSchedule::default());
+        assert!(geometric.restore_fused(whole.fused_state().unwrap()).unwrap_err().to_string().contains("does not run fused"));
     }
 
     #[test]

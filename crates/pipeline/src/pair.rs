@@ -3,7 +3,7 @@
 //! the overlap masks (docs/METHOD.md §1.3).
 
 use anyhow::{Context, Result};
-use mvassoc_datasets::{CameraIndex, Dataset};
+use mvassoc_datasets::{CameraIndex, Dataset, DatasetDescription};
 use mvassoc_geometry::{paper_homography, Camera, Homography, ImageSize, Pixel};
 use mvassoc_correspondence::Mask;
 use rayon::prelude::*;
@@ -29,10 +29,23 @@ pub struct PairGeometry {
 
 impl PairGeometry {
     pub fn new(ds: &Dataset, a: CameraIndex, b: CameraIndex, size: ImageSize, plane_height_cm: f64) -> Result<Self> {
-        let cam_a = ds.camera(a)?.scaled_to(size);
-        let cam_b = ds.camera(b)?.scaled_to(size);
-        let h = ds.description.cm(plane_height_cm);
-        let fit = paper_homography(&cam_a, &cam_b, &ds.description.grid_points(), h, 10.0)
+        Self::of_calibration(&ds.description, ds.camera(a)?, ds.camera(b)?, a, b, size, plane_height_cm)
+    }
+
+    /// [`Self::new`] from a calibration alone (the live service has no
+    /// dataset): cameras `cam_a`, `cam_b` at native resolution.
+    pub fn of_calibration(
+        desc: &DatasetDescription,
+        cam_a: &Camera,
+        cam_b: &Camera,
+        a: CameraIndex,
+        b: CameraIndex,
+        size: ImageSize,
+        plane_height_cm: f64,
+    ) -> Result<Self> {
+        let (cam_a, cam_b) = (cam_a.scaled_to(size), cam_b.scaled_to(size));
+        let h = desc.cm(plane_height_cm);
+        let fit = paper_homography(&cam_a, &cam_b, &desc.grid_points(), h, 10.0)
             .with_context(|| format!("pair ({},{})", a.one_based(), b.one_based()))?;
         let h_ab = fit.homography;
         let h_ba = h_ab.inverse().context("the pair's homography is not invertible")?;

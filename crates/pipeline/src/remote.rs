@@ -92,6 +92,24 @@ pub struct JobPair {
     pub boxes: Option<[Vec<[f64; 4]>; 2]>,
 }
 
+impl JobPair {
+    /// The job's form of a pair; `boxes`: the boxes (working resolution,
+    /// already grown as [`crate::matching::grown`] grows them) whose
+    /// correspondences are kept, `None`: every correspondence.
+    pub fn of(g: &PairGeometry, boxes: Option<(&[PixelBox], &[PixelBox])>) -> Self {
+        let b = |v: &[PixelBox]| v.iter().map(|b| [b.xmin, b.ymin, b.xmax, b.ymax]).collect::<Vec<_>>();
+        Self {
+            a: g.a.one_based(),
+            b: g.b.one_based(),
+            cam_a: JobCamera::of(&g.cam_a),
+            cam_b: JobCamera::of(&g.cam_b),
+            h_ab: g.h_ab.row_major(),
+            plane_height: g.plane_height,
+            boxes: boxes.map(|(a, bb)| [b(a), b(bb)]),
+        }
+    }
+}
+
 /// One frame's matching.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FrameJob {

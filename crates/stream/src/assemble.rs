@@ -17,7 +17,7 @@
 //! camera missing from [`ABSENT_AFTER`] frames in a row is not waited for
 //! until it sends again, so a dead camera costs the wait only a few times.
 
-use crate::schema::CameraFrame;
+use crate::schema::{CameraFrame, ImageRef};
 use mvassoc_geometry::PixelBox;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -39,6 +39,10 @@ pub struct Assembled {
     /// Whether the frame closed because the wait ran out (some expected
     /// camera missing) rather than complete.
     pub timed_out: bool,
+    /// Per camera (0-based): the image it named, if any (the methods that
+    /// match pixels need it).
+    #[serde(default)]
+    pub images: Vec<Option<ImageRef>>,
 }
 
 impl Assembled {
@@ -64,6 +68,8 @@ struct Open {
     /// Broker time of the frame's first message, ms since the Unix epoch.
     first_ms: i64,
     cameras: Vec<Option<Sent>>,
+    #[serde(default)]
+    images: Vec<Option<ImageRef>>,
 }
 
 /// The assembler's whole state (it is checkpointed with the associator's).
@@ -105,11 +111,13 @@ impl Assembler {
             return Err(format!("late: camera {} frame {} arrived after frame {last} was answered", f.camera, f.frame));
         }
         let n = self.cameras;
-        let open = self.open.entry(f.frame).or_insert_with(|| Open { first_ms: ms, cameras: vec![None; n] });
+        let open = self.open.entry(f.frame).or_insert_with(|| Open { first_ms: ms, cameras: vec![None; n], images: vec![None; n] });
         if open.cameras[c].is_some() {
             return Err(format!("duplicate: camera {} already sent frame {}", f.camera, f.frame));
         }
         open.cameras[c] = Some((f.boxes.iter().map(|b| [b.xmin, b.ymin, b.xmax, b.ymax]).collect(), f.conf));
+        open.images.resize(n, None);
+        open.images[c] = f.image;
         Ok(self.close(ms))
     }
 
@@ -139,7 +147,9 @@ impl Assembler {
                 self.misses[c] = if v.is_some() { 0 } else { self.misses[c].saturating_add(1) };
             }
             self.last_answered = Some(frame);
-            out.push(Assembled { frame, cameras: open.cameras, timed_out: !complete });
+            let mut images = open.images;
+            images.resize(self.cameras, None);
+            out.push(Assembled { frame, cameras: open.cameras, timed_out: !complete, images });
         }
         out
     }
@@ -150,7 +160,8 @@ mod tests {
     use super::*;
 
     fn cf(camera: usize, frame: u32) -> CameraFrame {
-        CameraFrame { camera, frame, boxes: vec![PixelBox { xmin: 1.0, ymin: 2.0, xmax: 3.0, ymax: 4.0 }], conf: vec![0.5] }
+        let image = Some(ImageRef { object: format!("C{camera}/{frame:08}.png"), sha256: "0".repeat(64) });
+        CameraFrame { camera, frame, boxes: vec![PixelBox { xmin: 1.0, ymin: 2.0, xmax: 3.0, ymax: 4.0 }], conf: vec![0.5], image }
     }
 
     #[test]
@@ -162,6 +173,7 @@ mod tests {
         assert_eq!(done.len(), 1);
         assert_eq!((done[0].frame, done[0].present(), done[0].timed_out), (7, vec![1, 2, 3], false));
         assert_eq!(done[0].boxes()[0].as_ref().unwrap()[0], PixelBox { xmin: 1.0, ymin: 2.0, xmax: 3.0, ymax: 4.0 });
+        assert_eq!(done[0].images.iter().map(|i| i.as_ref().unwrap().object.clone()).collect::<Vec<_>>(), ["C1/00000007.png", "C2/00000007.png", "C3/00000007.png"]);
     }
 
     #[test]
@@ -193,6 +205,7 @@ mod tests {
         assert!(a.tick(500).is_empty());
         let done = a.tick(501);
         assert_eq!((done[0].present(), done[0].missing(), done[0].timed_out), (vec![1, 2], vec![3], true));
+        assert!(done[0].images[2].is_none() && done[0].images[0].is_some(), "a missing camera has no image");
         // Its message after the answer is late.
         assert!(a.offer(cf(3, 1), 600).unwrap_err().starts_with("late: camera 3 frame 1 arrived after frame 1 was answered"));
         assert!(a.offer(cf(1, 0), 600).unwrap_err().starts_with("late:"));

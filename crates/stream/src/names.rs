@@ -71,6 +71,12 @@ impl Rig {
         format!("mvassoc_{}_images", self.0)
     }
 
+    /// `mvassoc_<rig>_fused`: the object store holding `fused`'s window and
+    /// samples beside the checkpoint (too large for a key-value entry).
+    pub fn fused_bucket(&self) -> String {
+        format!("mvassoc_{}_fused", self.0)
+    }
+
     /// The frame message's id: `<rig>/C<n>/<frame>`.
     pub fn frame_msg_id(&self, camera: usize, frame: u32) -> String {
         format!("{}/C{camera}/{frame}", self.0)

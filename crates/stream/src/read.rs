@@ -90,6 +90,25 @@ pub fn object(connection: &Connection, bucket: &str, name: &str) -> Result<Optio
     })
 }
 
+/// The names of the objects in an object store (deleted ones left out).
+pub fn object_names(connection: &Connection, bucket: &str) -> Result<Vec<String>> {
+    use futures::StreamExt;
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async {
+        let js = jetstream::new(connect(connection).await?);
+        let store = js.get_object_store(bucket).await.map_err(|e| anyhow::anyhow!("object store {bucket}: {e}"))?;
+        let mut list = store.list().await.map_err(|e| anyhow::anyhow!("listing {bucket}: {e}"))?;
+        let mut names = Vec::new();
+        while let Some(o) = list.next().await {
+            let o = o.map_err(|e| anyhow::anyhow!("listing {bucket}: {e}"))?;
+            if !o.deleted {
+                names.push(o.name);
+            }
+        }
+        Ok(names)
+    })
+}
+
 /// The frame messages of a rig's stream, in storage order.
 pub fn frames(connection: &Connection, rig: &Rig) -> Result<Vec<crate::schema::FrameMessage>> {
     read_json(connection, &rig.frames_stream(), "frame message")

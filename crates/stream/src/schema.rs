@@ -104,6 +104,8 @@ pub struct CameraFrame {
     pub boxes: Vec<PixelBox>,
     /// Each box's confidence.
     pub conf: Vec<f64>,
+    /// The frame's image in the rig's object store, when the camera sent it.
+    pub image: Option<ImageRef>,
 }
 
 /// Reads and checks a frame message that arrived on `subject`. `sizes`: the
@@ -169,7 +171,7 @@ pub fn parse_frame(rig: &Rig, sizes: &[ImageSize], subject: &str, payload: &[u8]
             return Err(format!("image '{}': sha256 is not 64 hex digits", img.object));
         }
     }
-    Ok(CameraFrame { camera: m.camera, frame: m.frame, boxes, conf })
+    Ok(CameraFrame { camera: m.camera, frame: m.frame, boxes, conf, image: m.image })
 }
 
 #[cfg(test)]

@@ -20,15 +20,19 @@ use crate::connect::{backoff, connect, ensure_rig, Connection};
 use crate::names::Rig;
 use crate::schema::{parse_frame, IdentitiesMessage, IDENTITIES_SCHEMA};
 use anyhow::{Context, Result};
-use async_nats::jetstream::{self, consumer};
+use async_nats::jetstream::{self, consumer, object_store};
 use async_nats::HeaderMap;
-use futures::StreamExt;
+use futures::{FutureExt, StreamExt};
+use mvassoc_correspondence::Correspondence;
 use mvassoc_datasets::CameraIndex;
-use mvassoc_geometry::{Camera, ImageSize};
-use mvassoc_pipeline::online::{OnlineAssociator, OnlineOptions, OnlineState};
+use mvassoc_geometry::{Camera, ImageSize, PixelBox, Resize};
+use mvassoc_pipeline::matching::grown;
+use mvassoc_pipeline::online::{FusedOptions, FusedState, OnlineAssociator, OnlineOptions, OnlineState, PairEvidence};
+use mvassoc_pipeline::pair::PairGeometry;
+use mvassoc_pipeline::remote::{FrameJob, JobPair, JobView, FRAME_JOB_SCHEMA};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::time::{Duration, Instant};
 
 /// What `serve` runs.
@@ -51,6 +55,26 @@ pub struct ServeConfig {
     pub reset: bool,
     /// Stop (with a checkpoint) after answering this many frames in this run.
     pub stop_after: Option<u64>,
+    /// `fused`: the workers match each frame, the engine fuses; `None`: `geometric`.
+    pub fused: Option<FusedServe>,
+}
+
+/// What `serve --method fused` runs with (docs/METHOD.md §10.4): each
+/// assembled frame becomes a frame job for the workers (its cameras' images
+/// from the rig's object store), several frames are out at once, and they
+/// are answered in frame order as their results come back.
+pub struct FusedServe {
+    /// M5's evidence online.
+    pub options: FusedOptions,
+    /// Each pair of [`ServeConfig::pairs`] at working resolution, in that order.
+    pub geometries: Vec<PairGeometry>,
+    /// The matcher's fingerprint and input conversion, as a job names it
+    /// (the workers must run this matcher).
+    pub matcher: String,
+    /// The working resolution.
+    pub size: ImageSize,
+    /// Frames whose matching may be out with the workers at once.
+    pub in_flight: usize,
 }
 
 /// The checkpoint's schema version.
@@ -72,6 +96,40 @@ struct Checkpoint {
     answered: u64,
     assembler: Assembler,
     online: OnlineState,
+    /// `fused`: frames assembled and waiting for their matching (their jobs
+    /// are sent again on restart; a stored result is reused).
+    #[serde(default)]
+    queue: Vec<Assembled>,
+    /// `fused`: the object of the rig's fused store that holds the engine's
+    /// fused state of this moment ([`FusedState`], CBOR).
+    #[serde(default)]
+    fused: Option<String>,
+}
+
+/// A frame assembled and not yet answered, and its job with the workers.
+struct Queued {
+    frame: Assembled,
+    job: Option<SentJob>,
+}
+
+/// A frame's job: its hash and, per pair of the job, the associator's pair.
+struct SentJob {
+    hash: String,
+    pairs: Vec<usize>,
+}
+
+/// What `fused` needs at run time: the workers' results and their notices.
+struct FusedRun {
+    cfg: FusedServe,
+    results: object_store::ObjectStore,
+    states: object_store::ObjectStore,
+    notices: async_nats::Subscriber,
+    /// Jobs whose result a notice announced.
+    ready: HashSet<String>,
+    /// The fused state object the last checkpoint names.
+    last_state: Option<String>,
+    /// When the front frame's result was last looked for.
+    last_look: Instant,
 }
 
 /// A digest of everything the answers depend on besides the messages.
@@ -81,7 +139,13 @@ fn fingerprint(cfg: &ServeConfig) -> String {
         h.update(format!("{:?}|{:?}|{:?}|{:?}|{:?};", c.k, c.r, c.t, c.size, c.distortion).as_bytes());
     }
     h.update(format!("{:?}|{:?}|{}", cfg.pairs, cfg.online, cfg.max_wait_ms).as_bytes());
-    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    if let Some(f) = &cfg.fused {
+        h.update(format!("|fused|{:?}|{}|{}", f.options, f.matcher, f.size).as_bytes());
+        for g in &f.geometries {
+            h.update(format!("{:?}|{}", g.h_ab.row_major(), g.plane_height).as_bytes());
+        }
+    }
+    mvassoc_pipeline::cache::hex(&h.finalize())
 }
 
 struct Service {
@@ -97,6 +161,9 @@ struct Service {
     /// Local arrival time of each open frame's latest message (latency only).
     arrival: HashMap<u32, Instant>,
     fingerprint: String,
+    /// Frames assembled and not yet answered (`fused`; empty for `geometric`).
+    queue: VecDeque<Queued>,
+    fused: Option<FusedRun>,
 }
 
 /// Runs the service until it is stopped (SIGINT/SIGTERM: a checkpoint, then
@@ -106,15 +173,32 @@ pub fn serve(cfg: ServeConfig) -> Result<()> {
     rt.block_on(run(cfg))
 }
 
-async fn run(cfg: ServeConfig) -> Result<()> {
+async fn run(mut cfg: ServeConfig) -> Result<()> {
     let client = connect(&cfg.connection).await?;
-    let js = jetstream::new(client);
+    let js = jetstream::new(client.clone());
     ensure_rig(&js, &cfg.rig).await?;
     let kv = js.get_key_value(cfg.rig.state_bucket()).await.map_err(|e| anyhow::anyhow!("bucket {}: {e}", cfg.rig.state_bucket()))?;
     let mut engine = OnlineAssociator::new(cfg.cameras.clone(), &cfg.pairs, cfg.online)?;
+    if let Some(f) = &cfg.fused {
+        anyhow::ensure!(f.geometries.len() == cfg.pairs.len(), "fused: {} pair geometries for {} pairs", f.geometries.len(), cfg.pairs.len());
+        engine = engine.with_fused(f.options);
+    }
     let mut assembler = Assembler::new(cfg.cameras.len(), cfg.max_wait_ms);
     let fp = fingerprint(&cfg);
     let (mut next_seq, mut answered) = (1, 0);
+    let mut fused = match cfg.fused.is_some() {
+        true => {
+            crate::worker::ensure_jobs(&js).await?;
+            Some((
+                crate::worker::store(&js, crate::worker::RESULTS_STORE).await?,
+                crate::worker::store(&js, &cfg.rig.fused_bucket()).await?,
+                client.subscribe("mvassoc.results.>").await.map_err(|e| anyhow::anyhow!("subscribing to the workers' results: {e}"))?,
+            ))
+        }
+        false => None,
+    };
+    let mut queue = Vec::new();
+    let mut last_state = None;
     let stored = kv.get(CHECKPOINT_KEY).await.map_err(|e| anyhow::anyhow!("reading the checkpoint from {}: {e}", cfg.rig.state_bucket()))?;
     match stored {
         Some(bytes) if !cfg.reset => {
@@ -126,13 +210,29 @@ async fn run(cfg: ServeConfig) -> Result<()> {
                 cfg.rig.state_bucket()
             );
             engine.restore(c.online)?;
+            if let (Some(name), Some((_, states, _))) = (&c.fused, &fused) {
+                let bytes = crate::worker::read_object(states, name)
+                    .await?
+                    .with_context(|| format!("the checkpoint's fused state {name} is not in {}; start with --reset", cfg.rig.fused_bucket()))?;
+                let state: FusedState = ciborium::from_reader(bytes.as_slice())
+                    .map_err(|e| anyhow::anyhow!("the fused state {name} in {} cannot be read ({e}); start with --reset", cfg.rig.fused_bucket()))?;
+                engine.restore_fused(state)?;
+                last_state = Some(name.clone());
+            }
             assembler = c.assembler;
+            queue = c.queue;
             (next_seq, answered) = (c.next_seq, c.answered);
             eprintln!("serve {}: continuing after {answered} frames from stream sequence {next_seq}", cfg.rig);
         }
         _ => eprintln!("serve {}: starting afresh", cfg.rig),
     }
     let sizes = cfg.cameras.iter().map(|c| c.size).collect();
+    let fused = match (cfg.fused.take(), fused.take()) {
+        (Some(f), Some((results, states, notices))) => {
+            Some(FusedRun { cfg: f, results, states, notices, ready: HashSet::new(), last_state, last_look: Instant::now() })
+        }
+        _ => None,
+    };
     let mut s = Service {
         cfg,
         js,
@@ -145,7 +245,14 @@ async fn run(cfg: ServeConfig) -> Result<()> {
         answered_this_run: 0,
         arrival: HashMap::new(),
         fingerprint: fp,
+        queue: VecDeque::new(),
+        fused,
     };
+    // Frames that were waiting for their matching: their jobs again.
+    for f in queue {
+        s.enqueue(f).await?;
+    }
+    s.drain(false).await?;
     s.consume().await
 }
 
@@ -184,8 +291,21 @@ impl Service {
             eprintln!("serve {}: consuming {} from stream sequence {}", self.cfg.rig, self.cfg.rig.frames_wildcard(), self.next_seq);
             let mut fresh = true;
             loop {
+                if self.queue_full() {
+                    // The workers are behind: take no more frames until one is answered.
+                    tokio::select! {
+                        _ = self.wait_for_result(Duration::from_millis(500)) => {}
+                        _ = &mut stop => { self.checkpoint().await; eprintln!("serve {}: stopped after {} frames", self.cfg.rig, self.answered); return Ok(()); }
+                    }
+                    self.drain(true).await?;
+                    if self.done() {
+                        self.checkpoint().await;
+                        return Ok(());
+                    }
+                    continue;
+                }
                 let batch = tokio::select! {
-                    b = consumer.fetch().max_messages(512).expires(Duration::from_millis(50)).messages() => b,
+                    b = consumer.fetch().max_messages(self.batch_len()).expires(Duration::from_millis(50)).messages() => b,
                     _ = &mut stop => { self.checkpoint().await; eprintln!("serve {}: stopped after {} frames", self.cfg.rig, self.answered); return Ok(()); }
                 };
                 let mut batch = match batch {
@@ -232,21 +352,32 @@ impl Service {
                         self.checkpoint().await;
                         return Ok(());
                     }
+
                 }
+                self.drain(false).await?;
                 if got == 0 {
                     // Caught up: the clock closes frames whose wait has passed.
                     let now = (time_now_ms()) - CLOCK_GRACE_MS;
                     let closed = self.assembler.tick(now);
                     if !closed.is_empty() {
                         for f in closed {
-                            self.answer(f).await?;
+                            self.enqueue(f).await?;
                         }
                         // A decision of the clock is not in the messages: keep it.
                         self.checkpoint().await;
-                        if self.done() {
-                            return Ok(());
-                        }
+                        self.drain(false).await?;
                     }
+                    if !self.queue.is_empty() {
+                        tokio::select! {
+                            _ = self.wait_for_result(Duration::from_millis(200)) => {}
+                            _ = &mut stop => { self.checkpoint().await; eprintln!("serve {}: stopped after {} frames", self.cfg.rig, self.answered); return Ok(()); }
+                        }
+                        self.drain(true).await?;
+                    }
+                }
+                if self.done() {
+                    self.checkpoint().await;
+                    return Ok(());
                 }
             }
         }
@@ -272,21 +403,183 @@ impl Service {
         };
         match offered {
             Ok(closed) => {
+                // All of them queued before any is answered: a checkpoint
+                // between two would have the second neither open nor queued.
                 for f in closed {
-                    self.answer(f).await?;
-                    if self.answered.is_multiple_of(self.cfg.checkpoint_every.max(1)) {
-                        self.checkpoint().await;
-                    }
+                    self.enqueue(f).await?;
                 }
+                self.drain(false).await?;
             }
             Err(reason) => self.dead_letter(subject, headers, seq, &reason).await,
         }
         Ok(())
     }
 
-    /// Associates a frame and publishes its identities (retrying until stored).
-    async fn answer(&mut self, f: Assembled) -> Result<()> {
-        let out = self.engine.step(f.frame, &f.boxes())?;
+    /// Messages fetched at once: many for `geometric`; for `fused` about one
+    /// frame's, so that the frames out with the workers stay near `in_flight`.
+    fn batch_len(&self) -> usize {
+        match &self.fused {
+            Some(_) => self.cfg.cameras.len().max(1),
+            None => 512,
+        }
+    }
+
+    fn queue_full(&self) -> bool {
+        self.fused.as_ref().is_some_and(|f| self.queue.len() >= f.cfg.in_flight.max(1))
+    }
+
+    /// Queues an assembled frame behind the frames before it (`fused`: its
+    /// job sent to the workers); [`Self::drain`] answers it.
+    async fn enqueue(&mut self, f: Assembled) -> Result<()> {
+        let job = match self.fused.is_some() {
+            true => self.send_job(&f).await?,
+            false => None,
+        };
+        self.queue.push_back(Queued { frame: f, job });
+        Ok(())
+    }
+
+    /// Per camera (0-based), its boxes at working resolution (`None`: absent).
+    fn working_boxes(&self, f: &Assembled, size: ImageSize) -> Vec<Option<Vec<PixelBox>>> {
+        f.boxes()
+            .into_iter()
+            .zip(&self.cfg.cameras)
+            .map(|(b, cam)| b.map(|b| b.iter().map(|x| Resize::new(cam.size, size).apply_box(x)).collect()))
+            .collect()
+    }
+
+    /// The frame's job: every pair whose two cameras sent boxes and an image
+    /// (`None`: no such pair).
+    async fn send_job(&mut self, f: &Assembled) -> Result<Option<SentJob>> {
+        let fr = self.fused.as_ref().expect("fused");
+        let boxes = self.working_boxes(f, fr.cfg.size);
+        let image = |c: usize| f.images.get(c).and_then(Option::as_ref);
+        let mut pairs = Vec::new();
+        let mut cams = std::collections::BTreeSet::new();
+        for (k, &(a, b)) in self.cfg.pairs.iter().enumerate() {
+            if boxes[a.0].is_some() && boxes[b.0].is_some() && image(a.0).is_some() && image(b.0).is_some() {
+                pairs.push(k);
+                cams.extend([a.0, b.0]);
+            }
+        }
+        if pairs.is_empty() {
+            return Ok(None);
+        }
+        let job = FrameJob {
+            schema: FRAME_JOB_SCHEMA.into(),
+            matcher: fr.cfg.matcher.clone(),
+            store: self.cfg.rig.images_bucket(),
+            size: [fr.cfg.size.width, fr.cfg.size.height],
+            frame: f.frame,
+            views: cams
+                .iter()
+                .map(|&c| {
+                    let i = image(c).expect("a pair's cameras have images");
+                    JobView { camera: c + 1, object: i.object.clone(), sha256: i.sha256.clone() }
+                })
+                .collect(),
+            pairs: pairs
+                .iter()
+                .map(|&k| {
+                    let (a, b) = self.cfg.pairs[k];
+                    let (ba, bb) = (grown(boxes[a.0].as_ref().expect("present")), grown(boxes[b.0].as_ref().expect("present")));
+                    JobPair::of(&fr.cfg.geometries[k], Some((&ba, &bb)))
+                })
+                .collect(),
+        };
+        let (hash, stored) = crate::worker::send_job(&self.js, &fr.results, &job).await?;
+        let fr = self.fused.as_mut().expect("fused");
+        if stored {
+            fr.ready.insert(hash.clone());
+        }
+        Ok(Some(SentJob { hash, pairs }))
+    }
+
+    /// Waits at most `limit` for a notice that a worker stored a result.
+    async fn wait_for_result(&mut self, limit: Duration) {
+        let Some(fr) = self.fused.as_mut() else { return };
+        if let Ok(Some(m)) = tokio::time::timeout(limit, fr.notices.next()).await {
+            if let Some(h) = m.subject.strip_prefix("mvassoc.results.") {
+                fr.ready.insert(h.to_string());
+            }
+        }
+    }
+
+    /// Answers the queued frames, in order, while the front one's result is
+    /// in. `look`: look for the front's result in the store even without a
+    /// notice (a notice can be lost to a reconnection).
+    async fn drain(&mut self, look: bool) -> Result<()> {
+        loop {
+            if let Some(fr) = self.fused.as_mut() {
+                while let Some(Some(m)) = fr.notices.next().now_or_never() {
+                    if let Some(h) = m.subject.strip_prefix("mvassoc.results.") {
+                        fr.ready.insert(h.to_string());
+                    }
+                }
+            }
+            let Some(front) = self.queue.front() else { return Ok(()) };
+            let result = match (&front.job, self.fused.as_mut()) {
+                (None, _) | (_, None) => None,
+                (Some(job), Some(fr)) => {
+                    let due = look && fr.last_look.elapsed() >= Duration::from_millis(200);
+                    if !fr.ready.contains(&job.hash) && !due {
+                        return Ok(());
+                    }
+                    fr.last_look = Instant::now();
+                    match crate::worker::stored_result(&fr.results, &job.hash, job.pairs.len()).await? {
+                        Some(r) => {
+                            fr.ready.remove(&job.hash);
+                            Some(r)
+                        }
+                        None => {
+                            fr.ready.remove(&job.hash);
+                            return Ok(());
+                        }
+                    }
+                }
+            };
+            let q = self.queue.pop_front().expect("the front exists");
+            let evidence = match self.fused.is_some() {
+                true => Some(self.evidence(&q, result)?),
+                false => None,
+            };
+            self.answer(q.frame, evidence).await?;
+            if self.done() {
+                return Ok(());
+            }
+        }
+    }
+
+    /// Each pair's evidence for a frame whose matching is back: the pairs of
+    /// its job from their correspondences, a pair whose cameras sent boxes
+    /// but no image without correspondences, an absent pair `None`.
+    fn evidence(&self, q: &Queued, result: Option<Vec<Vec<Correspondence>>>) -> Result<Vec<Option<PairEvidence>>> {
+        let fr = self.fused.as_ref().expect("fused");
+        let boxes = self.working_boxes(&q.frame, fr.cfg.size);
+        let mut corrs: HashMap<usize, Vec<Correspondence>> = HashMap::new();
+        if let (Some(job), Some(r)) = (&q.job, result) {
+            anyhow::ensure!(r.len() == job.pairs.len(), "result {}: {} pairs, the job has {}", job.hash, r.len(), job.pairs.len());
+            corrs.extend(job.pairs.iter().copied().zip(r));
+        }
+        Ok(self
+            .cfg
+            .pairs
+            .iter()
+            .enumerate()
+            .map(|(k, &(a, b))| {
+                let (ba, bb) = (boxes[a.0].clone()?, boxes[b.0].clone()?);
+                Some(match corrs.get(&k) {
+                    Some(c) => PairEvidence::of(&fr.cfg.geometries[k], ba, bb, c),
+                    None => PairEvidence::empty(ba, bb),
+                })
+            })
+            .collect())
+    }
+
+    /// Associates a frame (`fused`: with its evidence) and publishes its
+    /// identities (retrying until stored); checkpoints every `checkpoint_every` frames.
+    async fn answer(&mut self, f: Assembled, evidence: Option<Vec<Option<PairEvidence>>>) -> Result<()> {
+        let out = self.engine.step_with(f.frame, &f.boxes(), evidence)?;
         let since = self.arrival.remove(&f.frame).filter(|_| !f.timed_out).unwrap_or_else(Instant::now);
         // Frames answered before this one can no longer get messages.
         self.arrival.retain(|&k, _| k > f.frame);
@@ -315,6 +608,9 @@ impl Service {
         }
         self.answered += 1;
         self.answered_this_run += 1;
+        if self.answered.is_multiple_of(self.cfg.checkpoint_every.max(1)) {
+            self.checkpoint().await;
+        }
         Ok(())
     }
 
@@ -339,8 +635,30 @@ impl Service {
         }
     }
 
-    /// Writes the checkpoint (retrying until stored).
-    async fn checkpoint(&self) {
+    /// Writes the checkpoint (retrying until stored). With `fused`, the
+    /// engine's fused state goes first to an object of its own, named by the
+    /// frames answered and its content; the key-value entry naming it is the
+    /// commit, and the object the previous checkpoint named is then deleted.
+    async fn checkpoint(&mut self) {
+        let mut fused_name = None;
+        if let (Some(fr), Some(state)) = (&self.fused, self.engine.fused_state()) {
+            let mut bytes = Vec::new();
+            ciborium::into_writer(&state, &mut bytes).expect("the fused state serialises");
+            let name = format!("state/{:012}-{}", self.answered, &mvassoc_pipeline::cache::hex(&Sha256::digest(&bytes))[..16]);
+            if fr.last_state.as_deref() != Some(name.as_str()) {
+                let what = format!("serve {}: writing the fused state {name} ({} bytes)", self.cfg.rig, bytes.len());
+                let put = crate::worker::retrying(&what, || async {
+                    let meta = object_store::ObjectMetadata { name: name.clone(), chunk_size: Some(crate::worker::UPLOAD_CHUNK), ..Default::default() };
+                    fr.states.put(meta, &mut bytes.as_slice()).await.map(|_| ()).map_err(|e| anyhow::anyhow!("{e}"))
+                });
+                if let Err(e) = put.await {
+                    // The previous checkpoint stays the one to restart from.
+                    eprintln!("{e:#}; the checkpoint is left as it was");
+                    return;
+                }
+            }
+            fused_name = Some(name);
+        }
         let c = Checkpoint {
             version: CHECKPOINT_VERSION,
             fingerprint: self.fingerprint.clone(),
@@ -348,12 +666,24 @@ impl Service {
             answered: self.answered,
             assembler: self.assembler.clone(),
             online: self.engine.state().clone(),
+            queue: self.queue.iter().map(|q| q.frame.clone()).collect(),
+            fused: fused_name.clone(),
         };
         let body = serde_json::to_vec(&c).expect("the state serialises");
         let mut attempt = 0;
         loop {
             match self.kv.put(CHECKPOINT_KEY, body.clone().into()).await {
-                Ok(_) => return,
+                Ok(_) => {
+                    if let Some(fr) = &mut self.fused {
+                        if let Some(old) = fr.last_state.take().filter(|o| Some(o) != fused_name.as_ref()) {
+                            if let Err(e) = fr.states.delete(&old).await {
+                                eprintln!("serve {}: deleting the old fused state {old}: {e}", self.cfg.rig);
+                            }
+                        }
+                        fr.last_state = fused_name;
+                    }
+                    return;
+                }
                 Err(e) => {
                     eprintln!("serve {}: writing the checkpoint ({} bytes): {e}; retrying", self.cfg.rig, body.len());
                     backoff(attempt).await;

@@ -40,7 +40,7 @@ pub(crate) const UPLOAD_CHUNK: usize = 512 * 1024;
 /// The workers' shared durable consumer.
 pub const WORKERS_CONSUMER: &str = "workers";
 
-async fn ensure_jobs(js: &jetstream::Context) -> Result<()> {
+pub(crate) async fn ensure_jobs(js: &jetstream::Context) -> Result<()> {
     js.get_or_create_stream(stream::Config {
         name: JOBS_STREAM.into(),
         subjects: vec!["mvassoc.jobs.>".into()],
@@ -77,7 +77,7 @@ pub(crate) async fn read_object(s: &object_store::ObjectStore, name: &str) -> Re
 
 /// Tries `f` again after a back-off while it fails, up to about two minutes
 /// (a broker restarting), then gives its error.
-async fn retrying<T, F, Fut>(what: &str, mut f: F) -> Result<T>
+pub(crate) async fn retrying<T, F, Fut>(what: &str, mut f: F) -> Result<T>
 where
     F: FnMut() -> Fut,
     Fut: std::future::Future<Output = Result<T>>,
@@ -217,6 +217,37 @@ async fn run_one(
     Ok(())
 }
 
+/// Sends a job to the workers (retrying through a broker restart) unless its
+/// result is stored already; returns its hash and whether the result is there.
+pub(crate) async fn send_job(js: &jetstream::Context, results: &object_store::ObjectStore, job: &FrameJob) -> Result<(String, bool)> {
+    let bytes = job.to_bytes();
+    let hash = job_hash(&bytes);
+    if results.info(&hash).await.is_ok() {
+        return Ok((hash, true));
+    }
+    retrying(&format!("sending job {hash}"), || async {
+        let mut h = HeaderMap::new();
+        h.insert("Nats-Msg-Id", hash.as_str());
+        let ack = js.publish_with_headers(MATCH_SUBJECT, h, bytes.clone().into()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+        ack.await.map(|_| ()).map_err(|e| anyhow::anyhow!("{e}"))
+    })
+    .await?;
+    Ok((hash, false))
+}
+
+/// A job's result when a worker has stored it (`None`: not yet, or the broker
+/// cannot be read just now: look again); an unreadable result is an error.
+pub(crate) async fn stored_result(results: &object_store::ObjectStore, hash: &str, pairs: usize) -> Result<Option<Vec<Vec<Correspondence>>>> {
+    match read_object(results, hash).await {
+        Ok(Some(bytes)) => decode_result(hash, &bytes, pairs).map(Some).map_err(anyhow::Error::msg),
+        Ok(None) => Ok(None),
+        Err(e) => {
+            eprintln!("reading result {hash}: {e:#}; looking again");
+            Ok(None)
+        }
+    }
+}
+
 /// The batch command's side: hands frame jobs to the workers through the
 /// broker and waits for their results.
 #[derive(Debug)]
@@ -265,18 +296,7 @@ impl NatsMatching {
                     .await?;
                 }
             }
-            let bytes = jf.job.to_bytes();
-            let hash = job_hash(&bytes);
-            if results.info(&hash).await.is_err() {
-                retrying(&format!("sending job {hash}"), || async {
-                    let mut h = HeaderMap::new();
-                    h.insert("Nats-Msg-Id", hash.as_str());
-                    let ack = js.publish_with_headers(MATCH_SUBJECT, h, bytes.clone().into()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-                    ack.await.map(|_| ()).map_err(|e| anyhow::anyhow!("{e}"))
-                })
-                .await?;
-            }
-            hashes.push(hash);
+            hashes.push(send_job(&js, &results, &jf.job).await?.0);
         }
         eprintln!("{} frame jobs sent to the workers ({MATCH_SUBJECT})", jobs.len());
         let mut out: Vec<Option<Vec<Vec<Correspondence>>>> = vec![None; jobs.len()];
@@ -289,16 +309,7 @@ impl NatsMatching {
                 if out[k].is_some() {
                     continue;
                 }
-                // A broker restart: look again on the next pass.
-                let stored = match read_object(&results, &hashes[k]).await {
-                    Ok(v) => v,
-                    Err(e) => {
-                        eprintln!("reading result {}: {e:#}; looking again", hashes[k]);
-                        None
-                    }
-                };
-                if let Some(bytes) = stored {
-                    let r = decode_result(&hashes[k], &bytes, jobs[k].job.pairs.len()).map_err(anyhow::Error::msg)?;
+                if let Some(r) = stored_result(&results, &hashes[k], jobs[k].job.pairs.len()).await? {
                     progress.inc(r.len() as u64);
                     out[k] = Some(r);
                     left -= 1;
