@@ -315,7 +315,7 @@ fn command_line_errors_are_one_line() {
         (vec!["serve", "--nats", "nats://no-such-host.invalid:4222", "--rig", "r", "--dataset", ds], "error: --nats nats://no-such-host.invalid:4222: cannot connect"),
         (vec!["serve", "--nats", "nats://127.0.0.1:1", "--rig", "a.b", "--dataset", ds], "error: --rig: rig name 'a.b' has '.'"),
         (vec!["replay", "--nats", "nats://127.0.0.1:1", "--rig", "r", "--dataset", ds, "--drop-cameras", "9"], "error: camera 9 does not exist"),
-        (vec!["serve", "--nats", "nats://127.0.0.1:1", "--rig", "r", "--dataset", ds, "--method", "fused"], "error: --method fused"),
+        (vec!["serve", "--nats", "nats://127.0.0.1:1", "--rig", "r", "--dataset", ds, "--method", "fused", "--in-flight", "0"], "error: --in-flight 0 must be at least 1"),
     ] {
         let o = mvassoc(&args);
         let err = String::from_utf8_lossy(&o.stderr);
