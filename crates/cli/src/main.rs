@@ -5,6 +5,7 @@
 mod args;
 mod cmd_associate;
 mod cmd_demo;
+mod cmd_detect;
 mod cmd_eval;
 mod cmd_geometry;
 mod cmd_live;
@@ -66,6 +67,7 @@ enum Command {
     /// Pretrained weights: `models fetch xfeat` (or xfeat-lighterglue, aliked-lightglue,
     /// disk-lightglue) downloads them and prints the path.
     Models(cmd_models::ModelsArgs),
+    Detect(cmd_detect::DetectArgs),
     Serve(cmd_live::ServeArgs),
     Replay(cmd_live::ReplayArgs),
     LiveStats(cmd_live::LiveStatsArgs),
@@ -96,6 +98,7 @@ fn main() -> ExitCode {
         Command::Associate(a) => cmd_associate::run(a),
         Command::Match(a) => cmd_match::run(a),
         Command::Models(a) => cmd_models::run(a),
+        Command::Detect(a) => cmd_detect::run(a),
         Command::Serve(a) => cmd_live::serve(a),
         Command::Replay(a) => cmd_live::replay(a),
         Command::LiveStats(a) => cmd_live::live_stats(a),

@@ -134,3 +134,114 @@ pub fn nms(dets: &[Detection], iou: f64, min_score: f32, max: usize) -> Vec<usiz
     }
     kept
 }
+
+/// How an image is cut into the detector's inputs (`--tiles`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tiles {
+    /// The whole image once, as the reference runs it.
+    None,
+    /// The whole image and square tiles of this many pixels.
+    Size(u32),
+    /// Chosen from the image size ([`TilePlan::auto`]).
+    Auto,
+}
+
+impl std::str::FromStr for Tiles {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "none" => Ok(Tiles::None),
+            "auto" => Ok(Tiles::Auto),
+            n => match n.parse::<u32>() {
+                Ok(v) if v >= 64 => Ok(Tiles::Size(v)),
+                _ => Err(format!("--tiles '{s}': auto, none or a tile size of at least 64 pixels")),
+            },
+        }
+    }
+}
+
+/// The inputs of one image: rectangles `(x, y, w, h)` in its pixels, the
+/// whole image first.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TilePlan {
+    /// The tiles' size (`None`: the whole image only).
+    pub tile: Option<u32>,
+    /// The rectangles.
+    pub rects: Vec<(u32, u32, u32, u32)>,
+}
+
+/// Fraction of a tile that its neighbour overlaps: a person up to a third
+/// of a tile wide or tall is whole in some tile.
+const TILE_OVERLAP: f64 = 1.0 / 3.0;
+
+impl TilePlan {
+    /// `auto`: the whole image alone up to 1.5 x the input size (768 pixels
+    /// on its longer side); above, tiles of half the shorter side (540 at
+    /// 1920 x 1080, where a 40-pixel person is 38 pixels of the 512 input,
+    /// against 19 from the whole frame).
+    pub fn auto(width: u32, height: u32, input: u32) -> Self {
+        if width.max(height) as f64 <= 1.5 * input as f64 {
+            return Self::of(width, height, Tiles::None, input);
+        }
+        Self::of(width, height, Tiles::Size((width.min(height) / 2).max(input / 2)), input)
+    }
+
+    /// The plan for `tiles`.
+    pub fn of(width: u32, height: u32, tiles: Tiles, input: u32) -> Self {
+        let whole = (0, 0, width, height);
+        match tiles {
+            Tiles::None => Self { tile: None, rects: vec![whole] },
+            Tiles::Auto => Self::auto(width, height, input),
+            Tiles::Size(n) => {
+                let n = n.min(width).min(height);
+                let starts = |len: u32| -> Vec<u32> {
+                    let step = ((n as f64) * (1.0 - TILE_OVERLAP)).round().max(1.0) as u32;
+                    let mut v: Vec<u32> = (0..).map(|k| k * step).take_while(|&x| x + n < len).collect();
+                    v.push(len - n);
+                    v.dedup();
+                    v
+                };
+                let mut rects = vec![whole];
+                for y in starts(height) {
+                    for x in starts(width) {
+                        if (x, y, n, n) != whole {
+                            rects.push((x, y, n, n));
+                        }
+                    }
+                }
+                Self { tile: Some(n), rects }
+            }
+        }
+    }
+}
+
+/// IoU above which two detections of the tiles and the whole image are one person.
+pub const MERGE_IOU: f64 = 0.5;
+
+impl CenterNet {
+    /// Persons (`class` 0) above `min_score` on every input of `plan`, in the
+    /// image's pixels: a tile's detection touching one of its inner edges (a
+    /// person the tile cuts) is left to the tile or the whole image that
+    /// holds it whole, then the rest are merged by [`nms`] at [`MERGE_IOU`].
+    pub fn detect_tiled(&self, img: &RgbImage, plan: &TilePlan, min_score: f32) -> Result<Vec<Detection>, ExecError> {
+        let (w, h) = (img.width(), img.height());
+        let mut all = Vec::new();
+        for &(x, y, tw, th) in &plan.rects {
+            let part = if (x, y, tw, th) == (0, 0, w, h) { img.clone() } else { image::imageops::crop_imm(img, x, y, tw, th).to_image() };
+            for mut d in self.detect(&part, &[PERSON], min_score)? {
+                // Within 2 px of an edge of the tile that is not the image's.
+                let cut = (x > 0 && d.x0 <= 2.0) || (y > 0 && d.y0 <= 2.0) || (x + tw < w && d.x1 >= tw as f64 - 2.0) || (y + th < h && d.y1 >= th as f64 - 2.0);
+                if cut {
+                    continue;
+                }
+                d.x0 += x as f64;
+                d.x1 += x as f64;
+                d.y0 += y as f64;
+                d.y1 += y as f64;
+                all.push(d);
+            }
+        }
+        let keep = nms(&all, MERGE_IOU, min_score, usize::MAX);
+        Ok(keep.into_iter().map(|k| all[k]).collect())
+    }
+}

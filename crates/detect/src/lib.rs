@@ -3,3 +3,4 @@
 
 pub mod tfjs;
 pub mod centernet;
+pub mod weights;

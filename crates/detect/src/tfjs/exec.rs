@@ -7,14 +7,15 @@
 //! symmetric padding and runs a grouped (depthwise) convolution as one
 //! convolution per group. So the convolutions are written here on the NHWC
 //! buffers: a 1x1 convolution is one matrix product, a KxK one a matrix
-//! product of its im2col patches (both on candle's `matmul`), a depthwise
-//! one a direct loop over rows in parallel. Elementwise ops compute in f64
+//! product of its im2col patches (both on `gemm`, candle's CPU matmul
+//! kernels), a depthwise one a direct loop over rows in parallel. Elementwise ops compute in f64
 //! and store f32, as the CPU kernels do.
 
 use super::model::{GraphModel, Node};
 use super::tensor::{Data, Tensor};
 use rayon::prelude::*;
 use std::collections::HashMap;
+use std::sync::Arc;
 
 /// A node that cannot run: the node, its op and why.
 #[derive(Debug, thiserror::Error)]
@@ -64,14 +65,17 @@ impl GraphModel {
             last_use[w] = usize::MAX;
         }
         let feeds: HashMap<&str, &Tensor> = feeds.iter().map(|(n, t)| (*n, t)).collect();
-        let mut values: Vec<Option<Vec<Tensor>>> = vec![None; self.nodes.len()];
+        // MVASSOC_TFJS_PROFILE=1: time per op on stderr (where a port is slow).
+        let profile = std::env::var_os("MVASSOC_TFJS_PROFILE").is_some();
+        let mut spent: HashMap<&str, (f64, usize)> = HashMap::new();
+        let mut values: Vec<Option<Vec<Arc<Tensor>>>> = vec![None; self.nodes.len()];
         for (k, n) in self.nodes.iter().enumerate() {
             if !needed[k] {
                 continue;
             }
             let err = |why: String| ExecError { node: n.name.clone(), op: n.op.clone(), why };
             let out = match n.op.as_str() {
-                "Placeholder" => vec![(*feeds.get(n.name.as_str()).ok_or_else(|| err("no value was fed for this input".into()))?).clone()],
+                "Placeholder" => vec![Arc::new((*feeds.get(n.name.as_str()).ok_or_else(|| err("no value was fed for this input".into()))?).clone())],
                 "Const" => vec![self.weights[&n.name].clone()],
                 _ => {
                     let ins: Vec<&Tensor> = n
@@ -81,10 +85,18 @@ impl GraphModel {
                             values[i.node]
                                 .as_ref()
                                 .and_then(|v| v.get(i.output))
+                                .map(|t| t.as_ref())
                                 .ok_or_else(|| err(format!("input {} has no output {}", self.nodes[i.node].name, i.output)))
                         })
                         .collect::<Result<_, _>>()?;
-                    run_op(n, &ins).map_err(err)?
+                    let t = std::time::Instant::now();
+                    let out = run_op(n, &ins).map_err(err)?;
+                    if profile {
+                        let e = spent.entry(n.op.as_str()).or_default();
+                        e.0 += t.elapsed().as_secs_f64();
+                        e.1 += 1;
+                    }
+                    out.into_iter().map(Arc::new).collect()
                 }
             };
             values[k] = Some(out);
@@ -94,10 +106,17 @@ impl GraphModel {
                 }
             }
         }
+        if profile {
+            let mut v: Vec<_> = spent.into_iter().collect();
+            v.sort_by(|a, b| b.1 .0.total_cmp(&a.1 .0));
+            for (op, (secs, n)) in v {
+                eprintln!("{op:>28}: {:8.2} ms in {n} nodes", secs * 1e3);
+            }
+        }
         wanted
             .iter()
             .map(|&(w, k)| {
-                values[w].as_ref().and_then(|v| v.get(k)).cloned().ok_or_else(|| top(format!("node '{}' has no output {k}", self.nodes[w].name)))
+                values[w].as_ref().and_then(|v| v.get(k)).map(|t| t.as_ref().clone()).ok_or_else(|| top(format!("node '{}' has no output {k}", self.nodes[w].name)))
             })
             .collect()
     }
@@ -123,8 +142,8 @@ fn run_op(n: &Node, ins: &[&Tensor]) -> R<Vec<Tensor>> {
         "Add" | "AddV2" => one(binary(arg(ins, 0)?, arg(ins, 1)?, |a, b| a + b, |a, b| a.wrapping_add(b))?),
         "Sub" => one(binary(arg(ins, 0)?, arg(ins, 1)?, |a, b| a - b, |a, b| a.wrapping_sub(b))?),
         "Mul" => one(binary(arg(ins, 0)?, arg(ins, 1)?, |a, b| a * b, |a, b| a.wrapping_mul(b))?),
-        "FloorDiv" => one(binary(arg(ins, 0)?, arg(ins, 1)?, |a, b| (a / b).floor(), |a, b| (a as f64 / b as f64).floor() as i32)?),
-        "FloorMod" | "Mod" => one(binary(arg(ins, 0)?, arg(ins, 1)?, floor_mod_f, floor_mod_i)?),
+        "FloorDiv" => one(binary(arg(ins, 0)?, arg(ins, 1)?, |a, b| (a as f64 / b as f64).floor() as f32, |a, b| (a as f64 / b as f64).floor() as i32)?),
+        "FloorMod" | "Mod" => one(binary(arg(ins, 0)?, arg(ins, 1)?, |a, b| floor_mod_f(a as f64, b as f64) as f32, floor_mod_i)?),
         "Equal" => one(equal(arg(ins, 0)?, arg(ins, 1)?)?),
         "Relu" => one(unary(arg(ins, 0)?, |x| x.max(0.0))?),
         "Relu6" => one(unary(arg(ins, 0)?, |x| x.clamp(0.0, 6.0))?),
@@ -264,12 +283,28 @@ fn activate(v: &mut [f32], bias: Option<&[f32]>, act: Activation, c: usize) {
     });
 }
 
-/// `[m, k] x [k, n]` on candle's CPU matmul.
-fn matmul(a: Vec<f32>, m: usize, k: usize, b: &[f32], n: usize) -> R<Vec<f32>> {
-    let dev = candle_core::Device::Cpu;
-    let ta = candle_core::Tensor::from_vec(a, (m, k), &dev).map_err(|e| e.to_string())?;
-    let tb = candle_core::Tensor::from_slice(b, (k, n), &dev).map_err(|e| e.to_string())?;
-    ta.matmul(&tb).and_then(|t| t.flatten_all()).and_then(|t| t.to_vec1::<f32>()).map_err(|e| e.to_string())
+/// `bias + [m, k] x [k, n]`, row-major, by `gemm` (the kernels candle's CPU
+/// matmul calls) straight into the output: the bias is written first and
+/// accumulated onto, so neither operand nor the result is copied (through
+/// candle tensors a convolution cost three extra passes over its maps).
+fn matmul_bias(a: &[f32], m: usize, k: usize, b: &[f32], n: usize, bias: Option<&[f32]>) -> Vec<f32> {
+    assert!(a.len() == m * k && b.len() == k * n && bias.is_none_or(|x| x.len() == n), "matmul shapes");
+    let mut out = match bias {
+        Some(bias) => bias.repeat(m),
+        None => vec![0f32; m * n],
+    };
+    if m == 0 || n == 0 || k == 0 {
+        return out;
+    }
+    let threads = rayon::current_num_threads();
+    let par = if threads > 1 && m * n * k > 1 << 16 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
+    // SAFETY: the three buffers are live and exactly m x n, m x k and k x n
+    // row-major (checked above); column stride 1, row stride the width; the
+    // output does not alias the inputs.
+    unsafe {
+        gemm::gemm(m, n, k, out.as_mut_ptr(), 1, n as isize, true, a.as_ptr(), 1, k as isize, b.as_ptr(), 1, n as isize, 1.0, 1.0, false, false, false, par);
+    }
+    out
 }
 
 fn conv2d(x: &Tensor, f: &Tensor, bias: Option<&[f32]>, p: &ConvParams, act: Activation) -> R<Tensor> {
@@ -287,7 +322,7 @@ fn conv2d(x: &Tensor, f: &Tensor, bias: Option<&[f32]>, p: &ConvParams, act: Act
     let (ow, pl) = out_and_pad(w, kw, p.stride[1], p.same);
     let rows = n * oh * ow;
     let mut out = if kh == 1 && kw == 1 && p.stride == [1, 1] {
-        matmul(xs.to_vec(), rows, c, fs, co)?
+        matmul_bias(xs, rows, c, fs, co, bias)
     } else {
         // im2col: each output pixel's patch, zero outside the image, in the
         // filter's (kh, kw, cin) order.
@@ -313,9 +348,11 @@ fn conv2d(x: &Tensor, f: &Tensor, bias: Option<&[f32]>, p: &ConvParams, act: Act
                 }
             }
         });
-        matmul(cols, rows, patch, fs, co)?
+        matmul_bias(&cols, rows, patch, fs, co, bias)
     };
-    activate(&mut out, bias, act, co);
+    if act != Activation::None {
+        activate(&mut out, None, act, co);
+    }
     Ok(Tensor::f32(vec![n, oh, ow, co], out))
 }
 
@@ -332,7 +369,12 @@ fn depthwise(x: &Tensor, f: &Tensor, bias: Option<&[f32]>, p: &ConvParams, act: 
     let fs = f.as_f32()?;
     let (oh, pt) = out_and_pad(h, kh, p.stride[0], p.same);
     let (ow, pl) = out_and_pad(w, kw, p.stride[1], p.same);
-    let mut out = vec![0f32; n * oh * ow * c];
+    // Each output starts from its bias (TF.js adds it after the sum: the
+    // same value but for the order of one rounding).
+    let mut out = match bias {
+        Some(b) => b.repeat(n * oh * ow),
+        None => vec![0f32; n * oh * ow * c],
+    };
     out.par_chunks_mut(ow * c).enumerate().for_each(|(r, row)| {
         let (b, oy) = (r / oh, r % oh);
         for ox in 0..ow {
@@ -356,7 +398,9 @@ fn depthwise(x: &Tensor, f: &Tensor, bias: Option<&[f32]>, p: &ConvParams, act: 
             }
         }
     });
-    activate(&mut out, bias, act, c);
+    if act != Activation::None {
+        activate(&mut out, None, act, c);
+    }
     Ok(Tensor::f32(vec![n, oh, ow, c], out))
 }
 
@@ -447,13 +491,83 @@ fn broadcast_index(s: &[usize], out: &[usize]) -> Vec<usize> {
     idx
 }
 
-fn binary(a: &Tensor, b: &Tensor, f: impl Fn(f64, f64) -> f64 + Sync, g: impl Fn(i32, i32) -> i32) -> R<Tensor> {
+/// How an operand of shape `s` is read for an output of shape `out`: every
+/// element, one element, the last axis repeated, or a general broadcast.
+enum Reader {
+    Same,
+    Scalar,
+    Inner(usize),
+    Index(Vec<usize>),
+}
+
+impl Reader {
+    fn of(s: &[usize], out: &[usize]) -> Self {
+        let n: usize = s.iter().product();
+        if n == out.iter().product::<usize>() {
+            Reader::Same
+        } else if n == 1 {
+            Reader::Scalar
+        } else if s.last() == out.last() && s[..s.len() - 1].iter().all(|&d| d == 1) {
+            Reader::Inner(n)
+        } else {
+            Reader::Index(broadcast_index(s, out))
+        }
+    }
+    #[inline]
+    fn at(&self, k: usize) -> usize {
+        match self {
+            Reader::Same => k,
+            Reader::Scalar => 0,
+            Reader::Inner(n) => k % n,
+            Reader::Index(v) => v[k],
+        }
+    }
+}
+
+/// An elementwise op of two operands. Float operands are f32: one IEEE f32
+/// add, subtract or multiply is the correctly rounded result that TF.js's
+/// f64 arithmetic stored in a Float32Array also gives, and f32 keeps the
+/// loops vectorised. The common layouts (equal shapes, a scalar, a
+/// per-channel vector) have loops of their own.
+fn binary(a: &Tensor, b: &Tensor, f: impl Fn(f32, f32) -> f32 + Sync + Send + Copy, g: impl Fn(i32, i32) -> i32) -> R<Tensor> {
     let shape = broadcast_shape(&a.shape, &b.shape)?;
-    let (ia, ib) = (broadcast_index(&a.shape, &shape), broadcast_index(&b.shape, &shape));
+    let total: usize = shape.iter().product();
+    let (ra, rb) = (Reader::of(&a.shape, &shape), Reader::of(&b.shape, &shape));
     match (&a.data, &b.data) {
-        (Data::I32(x), Data::I32(y)) => Ok(Tensor::i32(shape, ia.iter().zip(&ib).map(|(&i, &j)| g(x[i], y[j])).collect())),
+        (Data::I32(x), Data::I32(y)) => Ok(Tensor::i32(shape, (0..total).map(|k| g(x[ra.at(k)], y[rb.at(k)])).collect())),
         (Data::F32(x), Data::F32(y)) => {
-            let v = ia.par_iter().zip(&ib).map(|(&i, &j)| f(x[i] as f64, y[j] as f64) as f32).collect();
+            const CHUNK: usize = 1 << 14;
+            let mut v = vec![0f32; total];
+            match (&ra, &rb) {
+                (Reader::Same, Reader::Same) => v.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).zip(y.par_chunks(CHUNK)).for_each(|((o, x), y)| {
+                    for ((o, &a), &b) in o.iter_mut().zip(x).zip(y) {
+                        *o = f(a, b);
+                    }
+                }),
+                (Reader::Same, Reader::Scalar) => v.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(o, x)| {
+                    for (o, &a) in o.iter_mut().zip(x) {
+                        *o = f(a, y[0]);
+                    }
+                }),
+                (Reader::Scalar, Reader::Same) => v.par_chunks_mut(CHUNK).zip(y.par_chunks(CHUNK)).for_each(|(o, y)| {
+                    for (o, &b) in o.iter_mut().zip(y) {
+                        *o = f(x[0], b);
+                    }
+                }),
+                (Reader::Same, Reader::Inner(c)) | (Reader::Inner(c), Reader::Same) => {
+                    let (big, small, swap) = if matches!(ra, Reader::Same) { (x, y, false) } else { (y, x, true) };
+                    let c = *c;
+                    let rows = (CHUNK / c).max(1) * c;
+                    v.par_chunks_mut(rows).zip(big.par_chunks(rows)).for_each(|(o, big)| {
+                        for (o, big) in o.chunks_mut(c).zip(big.chunks(c)) {
+                            for ((o, &p), &q) in o.iter_mut().zip(big).zip(small) {
+                                *o = if swap { f(q, p) } else { f(p, q) };
+                            }
+                        }
+                    });
+                }
+                _ => v.par_iter_mut().with_min_len(4096).enumerate().for_each(|(k, o)| *o = f(x[ra.at(k)], y[rb.at(k)])),
+            }
             Ok(Tensor::f32(shape, v))
         }
         _ => Err(format!("{} and {} operands", a.dtype(), b.dtype())),
@@ -493,7 +607,7 @@ fn equal(a: &Tensor, b: &Tensor) -> R<Tensor> {
 }
 
 fn unary(x: &Tensor, f: impl Fn(f64) -> f64 + Sync) -> R<Tensor> {
-    let v = x.as_f32()?.par_iter().map(|&a| f(a as f64) as f32).collect();
+    let v = x.as_f32()?.par_iter().with_min_len(4096).map(|&a| f(a as f64) as f32).collect();
     Ok(Tensor::f32(x.shape.clone(), v))
 }
 
@@ -511,10 +625,25 @@ fn mean(n: &Node, x: &Tensor, axes: &Tensor) -> R<Tensor> {
     let kept: Vec<usize> = x.shape.iter().enumerate().map(|(i, &d)| if ax.contains(&i) { 1 } else { d }).collect();
     let xs = x.as_f32()?;
     let mut acc = vec![0f64; kept.iter().product()];
-    let idx = broadcast_index(&kept, &x.shape);
     let nf = count as f32;
-    for (k, &v) in xs.iter().enumerate() {
-        acc[idx[k]] += (v / nf) as f64;
+    let r = x.shape.len();
+    if r >= 3 && ax == (1..r - 1).collect::<Vec<_>>() {
+        // NHWC over H and W (squeeze-excite): per image, per channel.
+        let (n, c) = (x.shape[0], x.shape[r - 1]);
+        let per = xs.len() / n.max(1);
+        for b in 0..n {
+            let a = &mut acc[b * c..(b + 1) * c];
+            for px in xs[b * per..(b + 1) * per].chunks_exact(c) {
+                for (a, &v) in a.iter_mut().zip(px) {
+                    *a += (v / nf) as f64;
+                }
+            }
+        }
+    } else {
+        let idx = broadcast_index(&kept, &x.shape);
+        for (k, &v) in xs.iter().enumerate() {
+            acc[idx[k]] += (v / nf) as f64;
+        }
     }
     let shape = if keep { kept } else { x.shape.iter().enumerate().filter(|(i, _)| !ax.contains(i)).map(|(_, &d)| d).collect() };
     Ok(Tensor::f32(shape, acc.into_iter().map(|v| v as f32).collect()))

@@ -171,8 +171,8 @@ pub struct GraphModel {
     pub nodes: Vec<Node>,
     /// Node name → index.
     pub index: HashMap<String, usize>,
-    /// The weights by name, dequantised.
-    pub weights: HashMap<String, Tensor>,
+    /// The weights by name, dequantised (shared with every run, never copied).
+    pub weights: HashMap<String, std::sync::Arc<Tensor>>,
     /// The model's signature (`inputs`/`outputs` names and shapes), as written.
     pub signature: Option<serde_json::Value>,
 }
@@ -282,7 +282,7 @@ fn stored_bytes(dtype: &str) -> Option<usize> {
 }
 
 /// Decodes every manifest entry from the concatenation of its group's shards.
-fn read_weights(dir: &Path, model: &Path, groups: &[ManifestGroup]) -> Result<HashMap<String, Tensor>, ModelError> {
+fn read_weights(dir: &Path, model: &Path, groups: &[ManifestGroup]) -> Result<HashMap<String, std::sync::Arc<Tensor>>, ModelError> {
     let mut out = HashMap::new();
     for g in groups {
         let mut bytes = Vec::new();
@@ -304,7 +304,7 @@ fn read_weights(dir: &Path, model: &Path, groups: &[ManifestGroup]) -> Result<Ha
             })?;
             offset += len;
             let data = decode(&w.dtype, w.quantization.as_ref(), chunk).map_err(|e| invalid(format!("weight '{}': {e}", w.name)))?;
-            out.insert(w.name.clone(), Tensor { shape: w.shape.clone(), data });
+            out.insert(w.name.clone(), std::sync::Arc::new(Tensor { shape: w.shape.clone(), data }));
         }
         if offset != bytes.len() {
             return Err(invalid(format!("the shards ({shards}) hold {} bytes, the manifest's weights {offset}", bytes.len())));
