@@ -7,12 +7,15 @@
 //! `tools/detector/extract_frames.py` writes from Debian's opencv-doc), so it
 //! is ignored in plain `cargo test`; `.ci/run` runs it.
 
-use mvassoc_detect::centernet::CenterNet;
+use mvassoc_detect::centernet::{CenterNet, TilePlan, Tiles};
+use mvassoc_detect::weights::{ensure, Model};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
 fn model() -> PathBuf {
-    std::env::var_os("MVASSOC_CENTERNET").map(PathBuf::from).expect("MVASSOC_CENTERNET: the path of centernet.json")
+    std::env::var_os("MVASSOC_CENTERNET")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| ensure(Model::CenterNet, None).unwrap_or_else(|e| panic!("no CenterNet model and fetching it failed: {e}")))
 }
 
 fn frames() -> PathBuf {
@@ -65,4 +68,31 @@ fn person_detections_match_tfjs_on_real_frames() {
     eprintln!("{found} of {total} reference persons found; worst IoU {worst_iou:.6}, worst score difference {worst_score:.2e}");
     assert!(total > 40, "{total} reference persons");
     assert!(found as f64 >= 0.98 * total as f64, "{found} of {total} reference persons found");
+}
+
+#[test]
+#[ignore = "needs the CenterNet model and the reference frames (.ci/run has both)"]
+fn a_person_on_a_tile_border_is_found_once() {
+    let net = CenterNet::load(&model()).unwrap();
+    // A walking person of vtest.avi frame 0 (the reference's 0.63 detection,
+    // 512-input box (333, 139)-(353, 206), in the 768 x 576 frame about
+    // (496, 154)-(534, 235)), enlarged 2x onto a plain 1920 x 1080 frame
+    // across the right edge of the first 540-px tile (x = 540).
+    let src = image::open(frames().join("vtest_000.png")).unwrap().to_rgb8();
+    let crop = image::imageops::crop_imm(&src, 486, 144, 58, 101).to_image();
+    let person = image::imageops::resize(&crop, 116, 202, image::imageops::FilterType::Triangle);
+    let mut frame = image::RgbImage::from_pixel(1920, 1080, image::Rgb([118, 116, 110]));
+    let (px, py) = (540 - 58, 300);
+    image::imageops::overlay(&mut frame, &person, px as i64, py as i64);
+    let plan = TilePlan::of(1920, 1080, Tiles::Auto, 512);
+    assert_eq!(plan.tile, Some(540));
+    let truth = [px as f64 + 20.0, py as f64 + 20.0, px as f64 + 96.0, py as f64 + 182.0];
+    let dets = net.detect_tiled(&frame, &plan, 0.3).unwrap();
+    let near: Vec<_> = dets.iter().filter(|d| iou(&[d.x0, d.y0, d.x1, d.y1], &truth) > 0.3).collect();
+    assert_eq!(near.len(), 1, "the person is found once: {dets:?}");
+    // Each tile alone: the tile the border cuts sees part of the person.
+    let left = image::imageops::crop_imm(&frame, 0, 0, 540, 540).to_image();
+    let cut = net.detect(&left, &[0], 0.3).unwrap();
+    assert!(cut.iter().any(|d| d.x1 >= 537.0 && iou(&[d.x0, d.y0, d.x1, d.y1], &truth) > 0.1), "the first tile cuts the person: {cut:?}");
+    assert!(near[0].x1 > 545.0, "the merged box is the whole person, not the cut one: {near:?}");
 }
