@@ -244,6 +244,12 @@ pub struct RunArgs {
     /// With --boxes: drop detections whose confidence is below C.
     #[arg(long, default_value_t = 0.0, value_name = "C", requires = "boxes")]
     pub min_conf: f64,
+    /// Detect the boxes from the frames with a published person detector
+    /// (as `mvassoc detect --tiles auto --min-conf 0.3`) instead of taking the
+    /// annotations' or --boxes; the detections are cached beside the
+    /// correspondences, keyed by the images, the model and the settings.
+    #[arg(long, value_enum, value_name = "DETECTOR", conflicts_with = "boxes")]
+    pub detect: Option<crate::cmd_detect::DetectorArg>,
     /// Correspondence cache folder (default: $MVASSOC_CACHE_DIR, else the XDG cache).
     #[arg(long, value_name = "DIR")]
     pub cache_dir: Option<PathBuf>,
@@ -289,7 +295,14 @@ impl RunArgs {
         };
         let ground = self.ground.settings()?;
         anyhow::ensure!(self.min_conf.is_finite(), "--min-conf {} is not a number", self.min_conf);
-        let (detections, sources) = match &self.boxes {
+        let detected = match self.detect {
+            Some(d) => {
+                let cache = self.cache_dir.clone().unwrap_or_else(CorrespondenceCache::default_dir);
+                Some(crate::cmd_detect::cached_detections(ds, &frames, d, &cache, self.matcher.models_dir.as_deref())?)
+            }
+            None => None,
+        };
+        let (detections, sources) = match detected.as_ref().or(self.boxes.as_ref()) {
             Some(dir) => {
                 let d = mvassoc_datasets::Detections::read_dir(dir, ds.num_cameras(), self.min_conf)?;
                 let unknown = d.frames_not_in(&ds.frames);

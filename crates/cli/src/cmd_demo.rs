@@ -78,6 +78,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         ground: GroundArgs::default(),
         boxes: None,
         min_conf: 0.0,
+        detect: None,
         cache_dir: args.cache_dir.clone(),
         no_cache: false,
         remote: None,

@@ -113,17 +113,26 @@ pub fn run(a: &DetectArgs) -> Result<()> {
         None => ds.frames.clone(),
     };
     let net = load(a.detector, a.model.as_deref(), a.models_dir.as_deref())?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let count = detect_dataset(&ds, &frames, &net, a.tiles, a.min_conf, &a.out)?;
+    let mut out = std::io::stderr();
+    writeln!(out, "{count} persons in {} frames x {} views; wrote {}/C1.txt ...", frames.len(), ds.num_cameras(), a.out.display()).ok();
+    Ok(())
+}
+
+/// Detects every view of `frames` and writes `out/C1.txt ...` (each file
+/// through a temporary one: complete or not there); returns the persons found.
+pub fn detect_dataset(ds: &mvassoc_datasets::Dataset, frames: &[mvassoc_datasets::FrameId], net: &CenterNet, tiles: Tiles, min_conf: f32, out: &Path) -> Result<usize> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let bar = crate::progress::bar((frames.len() * ds.num_cameras()) as u64, "detecting");
     let mut said = None;
     let mut lines: Vec<String> = vec![String::new(); ds.num_cameras()];
     let mut count = 0usize;
-    for &f in &frames {
+    for &f in frames {
         for c in 0..ds.num_cameras() {
             let path = ds.image_path(CameraIndex(c), f);
             let img = read_image(&path)?;
             bar.suspend(|| -> Result<()> {
-                let dets = detect_image(&net, &img, a.tiles, a.min_conf, &mut said)?;
+                let dets = detect_image(net, &img, tiles, min_conf, &mut said)?;
                 count += dets.len();
                 for d in dets {
                     lines[c].push_str(&format!("{},-1,{:.2},{:.2},{:.2},{:.2},{:.4},-1,-1,-1\n", f.0, d.x0, d.y0, d.x1 - d.x0, d.y1 - d.y0, d.score));
@@ -134,11 +143,40 @@ pub fn run(a: &DetectArgs) -> Result<()> {
         }
     }
     bar.finish_and_clear();
-    // Every file complete or none written over: each goes through a temporary file.
     for (c, text) in lines.iter().enumerate() {
-        crate::common::write_output(&a.out.join(format!("C{}.txt", c + 1)), text)?;
+        crate::common::write_output(&out.join(format!("C{}.txt", c + 1)), text)?;
     }
-    let mut out = std::io::stderr();
-    writeln!(out, "{count} persons in {} frames x {} views; wrote {}/C1.txt ...", frames.len(), ds.num_cameras(), a.out.display()).ok();
-    Ok(())
+    Ok(count)
 }
+
+/// `--detect`'s boxes for a run: the detector's MOT files for these frames,
+/// from the cache (`<cache>/detections/<key>/`, the key a digest of every
+/// image's stamp, the model's files and the settings) or detected now and
+/// stored there. Tiles `auto`, scores above [`INLINE_MIN_CONF`].
+pub fn cached_detections(ds: &mvassoc_datasets::Dataset, frames: &[mvassoc_datasets::FrameId], detector: DetectorArg, cache: &Path, models_dir: Option<&Path>) -> Result<PathBuf> {
+    use sha2::{Digest, Sha256};
+    anyhow::ensure!(ds.has_images, "{}: no Image_subsets folder: --detect needs the frames", ds.root.display());
+    let model = match detector {
+        DetectorArg::Centernet => Model::CenterNet,
+    };
+    let mut h = Sha256::new();
+    h.update(format!("{detector:?}|{:?}|tiles=auto|min_conf={INLINE_MIN_CONF}", model.files()).as_bytes());
+    for &f in frames {
+        for c in 0..ds.num_cameras() {
+            h.update(mvassoc_pipeline::cache::file_stamp(&ds.image_path(CameraIndex(c), f)).as_bytes());
+        }
+    }
+    let key = mvassoc_pipeline::cache::hex(&h.finalize());
+    let dir = cache.join("detections").join(&key[..24]);
+    if (1..=ds.num_cameras()).all(|c| dir.join(format!("C{c}.txt")).is_file()) {
+        eprintln!("detections: from the cache ({})", dir.display());
+        return Ok(dir);
+    }
+    let net = load(detector, None, models_dir)?;
+    let n = detect_dataset(ds, frames, &net, Tiles::Auto, INLINE_MIN_CONF, &dir)?;
+    eprintln!("detections: {n} persons in {} frames x {} views (cached in {})", frames.len(), ds.num_cameras(), dir.display());
+    Ok(dir)
+}
+
+/// The score above which `--detect` keeps a detection (`detect`'s default).
+pub const INLINE_MIN_CONF: f32 = 0.3;

@@ -74,3 +74,31 @@ fn detect_writes_mot_files_that_eval_reads_and_json_for_an_image() {
         assert!(d[0] < d[2] && d[1] < d[3] && d[4] > 0.3 && d[4] <= 1.0, "{d:?}");
     }
 }
+
+#[test]
+#[ignore = "needs the CenterNet model (.ci/run fetches it)"]
+fn associate_detect_runs_the_detector_inline_and_caches_its_boxes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join("scene");
+    let o = mvassoc(&["synth", "--out", ds.to_str().unwrap(), "--frames", "2", "--people", "12", "--size", "640x360", "--quiet"]);
+    assert!(o.status.success());
+    let cache = tmp.path().join("cache");
+    let run = |out: &str| {
+        let o = mvassoc(&[
+            "associate", "--dataset", ds.to_str().unwrap(), "--detect", "centernet", "--method", "geometric", "--mosaic", "none",
+            "--cache-dir", cache.to_str().unwrap(), "--out", tmp.path().join(out).to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    let first = run("a");
+    assert!(first.contains("detections:") && first.contains("persons in 2 frames x 7 views"), "{first}");
+    let second = run("b");
+    assert!(second.contains("detections: from the cache"), "{second}");
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("a/metrics.json")).unwrap()).unwrap();
+    assert!(m["detector_pooled"].is_object(), "the detector is scored against the annotations");
+    assert_eq!(std::fs::read(tmp.path().join("a/identities.json")).unwrap(), std::fs::read(tmp.path().join("b/identities.json")).unwrap());
+    // --detect and --boxes are one or the other.
+    let o = mvassoc(&["associate", "--dataset", ds.to_str().unwrap(), "--detect", "centernet", "--boxes", "x", "--out", "y"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("cannot be used with"));
+}

@@ -89,17 +89,17 @@ fn a_broken_manifest_is_a_one_line_error_naming_the_file() {
         }
     };
     let bin = std::fs::read(tiny().join("group1-shard1of1.bin")).unwrap();
-    let e = copy(None, &|_| {});
-    assert!(e.contains("group1-shard1of1.bin") && e.contains("cannot be read"), "{e}");
-    let e = copy(Some(&bin[..bin.len() - 3]), &|_| {});
-    assert!(e.contains("model.json") && e.contains("needs") && e.contains("bytes"), "{e}");
     let mut longer = bin.clone();
     longer.push(0);
-    let e = copy(Some(&longer), &|_| {});
-    assert!(e.contains("the manifest's weights"), "{e}");
-    let e = copy(Some(&bin), &|m| m["weightsManifest"][0]["weights"][0]["dtype"] = "complex64".into());
-    assert!(e.contains("model.json") && e.contains("complex64"), "{e}");
-    for e in [e] {
-        assert!(!e.contains('\n'));
+    let cases: Vec<(String, &[&str])> = vec![
+        (copy(None, &|_| {}), &["group1-shard1of1.bin", "cannot be read"]),
+        (copy(Some(&bin[..bin.len() - 3]), &|_| {}), &["model.json", "needs", "bytes"]),
+        (copy(Some(&longer), &|_| {}), &["model.json", "the manifest's weights"]),
+        (copy(Some(&bin), &|m| m["weightsManifest"][0]["weights"][0]["dtype"] = "complex64".into()), &["model.json", "complex64"]),
+        (copy(Some(&bin), &|m| m["modelTopology"]["node"][5]["input"][0] = "nowhere".into()), &["model.json", "'nowhere', which is not a node"]),
+    ];
+    for (e, want) in cases {
+        assert!(want.iter().all(|w| e.contains(w)), "{e} should contain {want:?}");
+        assert!(!e.contains('\n'), "one line: {e}");
     }
 }
