@@ -128,14 +128,14 @@ pub fn detect_dataset(ds: &mvassoc_datasets::Dataset, frames: &[mvassoc_datasets
     let mut lines: Vec<String> = vec![String::new(); ds.num_cameras()];
     let mut count = 0usize;
     for &f in frames {
-        for c in 0..ds.num_cameras() {
+        for (c, text) in lines.iter_mut().enumerate() {
             let path = ds.image_path(CameraIndex(c), f);
             let img = read_image(&path)?;
             bar.suspend(|| -> Result<()> {
                 let dets = detect_image(net, &img, tiles, min_conf, &mut said)?;
                 count += dets.len();
                 for d in dets {
-                    lines[c].push_str(&format!("{},-1,{:.2},{:.2},{:.2},{:.2},{:.4},-1,-1,-1\n", f.0, d.x0, d.y0, d.x1 - d.x0, d.y1 - d.y0, d.score));
+                    text.push_str(&format!("{},-1,{:.2},{:.2},{:.2},{:.2},{:.4},-1,-1,-1\n", f.0, d.x0, d.y0, d.x1 - d.x0, d.y1 - d.y0, d.score));
                 }
                 Ok(())
             })?;
