@@ -20,6 +20,10 @@ fn floats(v: &Value) -> Vec<f64> {
     v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()
 }
 
+fn out_shape(e: &Value) -> Vec<usize> {
+    e["input"]["shape"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap() as usize).collect()
+}
+
 fn values(t: &Tensor) -> Vec<f64> {
     t.f64s()
 }
@@ -66,6 +70,15 @@ fn every_node_computes_what_tfjs_computes() {
         if let Data::I32(_) | Data::Bool(_) = got.data {
             assert_eq!(g, w, "{name}: integers are exact");
         }
+    }
+    // Only the outputs asked for: the hard-swishes are then computed in one
+    // pass each (their inner nodes are no one's output), to the same values.
+    let finals = ["detections", "keypoints", "wh", "stem/hard_swish/mul_1"];
+    let x = Tensor::f32(out_shape(&e), floats(&input["values"]).iter().map(|&v| v as f32).collect());
+    let alone = m.execute(&[(input["name"].as_str().unwrap(), x)], &finals).unwrap();
+    for (name, got) in finals.iter().zip(&alone) {
+        let k = names.iter().position(|n| n == name).unwrap();
+        assert_eq!(got, &out[k], "{name}: alone and with every node fetched");
     }
     for op in ["_FusedConv2D", "FusedDepthwiseConv2dNative", "DepthwiseConv2dNative", "Conv2D", "MaxPool", "Mean", "ResizeBilinear", "TopKV2", "GatherV2", "StridedSlice", "FloorDiv", "FloorMod", "Equal", "Cast", "ConcatV2"] {
         assert!(ops.contains(op), "the fixture exercises {op}");

@@ -53,10 +53,15 @@ impl GraphModel {
                 stack.extend(self.nodes[k].inputs.iter().map(|i| i.node));
             }
         }
+        let (hswish, folded) = self.hard_swishes(&needed, &wanted);
         let mut last_use = vec![0usize; self.nodes.len()];
         for (k, n) in self.nodes.iter().enumerate() {
-            if needed[k] {
-                for i in &n.inputs {
+            if needed[k] && !folded[k] {
+                let inputs = match hswish.get(&k) {
+                    Some(h) => vec![h.x],
+                    None => n.inputs.clone(),
+                };
+                for i in inputs {
                     last_use[i.node] = last_use[i.node].max(k);
                 }
             }
@@ -70,13 +75,18 @@ impl GraphModel {
         let mut spent: HashMap<&str, (f64, usize)> = HashMap::new();
         let mut values: Vec<Option<Vec<Arc<Tensor>>>> = vec![None; self.nodes.len()];
         for (k, n) in self.nodes.iter().enumerate() {
-            if !needed[k] {
+            if !needed[k] || folded[k] {
                 continue;
             }
             let err = |why: String| ExecError { node: n.name.clone(), op: n.op.clone(), why };
             let out = match n.op.as_str() {
                 "Placeholder" => vec![Arc::new((*feeds.get(n.name.as_str()).ok_or_else(|| err("no value was fed for this input".into()))?).clone())],
                 "Const" => vec![self.weights[&n.name].clone()],
+                _ if hswish.contains_key(&k) => {
+                    let h = &hswish[&k];
+                    let x = values[h.x.node].as_ref().and_then(|v| v.get(h.x.output)).ok_or_else(|| err("the hard-swish input is gone".into()))?;
+                    vec![Arc::new(hard_swish(x, h.c, h.three).map_err(err)?)]
+                }
                 _ => {
                     let ins: Vec<&Tensor> = n
                         .inputs
@@ -100,7 +110,11 @@ impl GraphModel {
                 }
             };
             values[k] = Some(out);
-            for i in &n.inputs {
+            let inputs = match hswish.get(&k) {
+                Some(h) => vec![h.x],
+                None => n.inputs.clone(),
+            };
+            for i in inputs {
                 if last_use[i.node] == k {
                     values[i.node] = None;
                 }
@@ -120,6 +134,86 @@ impl GraphModel {
             })
             .collect()
     }
+}
+
+/// A hard-swish as the MobileNetV3 graphs write it, four nodes on `x`:
+/// `Mul(Mul(c, x), Relu6(Add(x, three)))` (c is float16(1/6), three 3.0).
+struct HardSwish {
+    x: super::model::Input,
+    c: f32,
+    three: f32,
+}
+
+impl GraphModel {
+    /// The hard-swishes among the needed nodes whose three inner nodes feed
+    /// nothing else (those are then `folded`: computed inside the last node,
+    /// one pass instead of four with the same f32 operations in the same
+    /// order, so the values are the graph's).
+    fn hard_swishes(&self, needed: &[bool], wanted: &[(usize, usize)]) -> (HashMap<usize, HardSwish>, Vec<bool>) {
+        let mut consumers = vec![0usize; self.nodes.len()];
+        for (k, n) in self.nodes.iter().enumerate() {
+            if needed[k] {
+                for i in &n.inputs {
+                    consumers[i.node] += 1;
+                }
+            }
+        }
+        for &(w, _) in wanted {
+            consumers[w] += 1;
+        }
+        let scalar = |k: usize| -> Option<f32> {
+            let n = &self.nodes[k];
+            (n.op == "Const").then(|| self.weights.get(&n.name)).flatten().filter(|t| t.len() == 1).and_then(|t| t.as_f32().ok().map(|v| v[0]))
+        };
+        let only = |i: &super::model::Input| i.output == 0 && consumers[i.node] == 1;
+        let mut out = HashMap::new();
+        let mut folded = vec![false; self.nodes.len()];
+        for (k, n) in self.nodes.iter().enumerate() {
+            if !needed[k] || n.op != "Mul" || n.inputs.len() != 2 {
+                continue;
+            }
+            for (mi, ri) in [(0, 1), (1, 0)] {
+                let (m, r) = (n.inputs[mi], n.inputs[ri]);
+                let (mn, rn) = (&self.nodes[m.node], &self.nodes[r.node]);
+                if !(only(&m) && only(&r) && mn.op == "Mul" && rn.op == "Relu6" && mn.inputs.len() == 2 && rn.inputs.len() == 1) {
+                    continue;
+                }
+                let a = rn.inputs[0];
+                let an = &self.nodes[a.node];
+                if !(only(&a) && an.op == "Add" && an.inputs.len() == 2) {
+                    continue;
+                }
+                // Mul(c, x) either way round, Add(x, 3) either way round, the same x.
+                let mx = [(0, 1), (1, 0)].into_iter().find_map(|(ci, xi)| scalar(mn.inputs[ci].node).map(|c| (c, mn.inputs[xi])));
+                let ax = [(0, 1), (1, 0)].into_iter().find_map(|(ci, xi)| scalar(an.inputs[ci].node).map(|t| (t, an.inputs[xi])));
+                if let (Some((c, x)), Some((three, x2))) = (mx, ax) {
+                    if x == x2 && scalar(x.node).is_none() {
+                        out.insert(k, HardSwish { x, c, three });
+                        folded[m.node] = true;
+                        folded[r.node] = true;
+                        folded[a.node] = true;
+                        break;
+                    }
+                }
+            }
+        }
+        (out, folded)
+    }
+}
+
+/// `(c * x) * min(max(x + three, 0), 6)` in f32, each operation as the graph's node does it.
+fn hard_swish(x: &Tensor, c: f32, three: f32) -> R<Tensor> {
+    let v = x
+        .as_f32()?
+        .par_iter()
+        .with_min_len(4096)
+        .map(|&x| {
+            let m = c * x;
+            let r = (x + three).clamp(0.0, 6.0);
+            m * r
+        })
+        .collect();
+    Ok(Tensor::f32(x.shape.clone(), v))
 }
 
 fn arg<'a>(ins: &[&'a Tensor], k: usize) -> R<&'a Tensor> {
