@@ -469,22 +469,27 @@ fn depthwise(x: &Tensor, f: &Tensor, bias: Option<&[f32]>, p: &ConvParams, act: 
         Some(b) => b.repeat(n * oh * ow),
         None => vec![0f32; n * oh * ow * c],
     };
+    let sx = p.stride[1];
     out.par_chunks_mut(ow * c).enumerate().for_each(|(r, row)| {
         let (b, oy) = (r / oh, r % oh);
-        for ox in 0..ow {
-            let acc = &mut row[ox * c..(ox + 1) * c];
-            for ky in 0..kh {
-                let iy = (oy * p.stride[0] + ky) as isize - pt as isize;
-                if iy < 0 || iy >= h as isize {
-                    continue;
-                }
-                for kx in 0..kw {
-                    let ix = (ox * p.stride[1] + kx) as isize - pl as isize;
-                    if ix < 0 || ix >= w as isize {
-                        continue;
-                    }
-                    let src = &xs[((b * h + iy as usize) * w + ix as usize) * c..][..c];
-                    let wk = &fs[(ky * kw + kx) * c..][..c];
+        // Tap by tap over the whole output row: the columns a tap reaches
+        // are one range, so the inner loops have no bounds to test. Each
+        // output still sums its taps in (ky, kx) order.
+        for ky in 0..kh {
+            let iy = (oy * p.stride[0] + ky) as isize - pt as isize;
+            if iy < 0 || iy >= h as isize {
+                continue;
+            }
+            let src_row = &xs[(b * h + iy as usize) * w * c..][..w * c];
+            for kx in 0..kw {
+                let wk = &fs[(ky * kw + kx) * c..][..c];
+                // ox with 0 <= ox * sx + kx - pl < w.
+                let lo = pl.saturating_sub(kx).div_ceil(sx);
+                let hi = if w + pl > kx { ((w + pl - kx - 1) / sx + 1).min(ow) } else { 0 };
+                for ox in lo..hi {
+                    let ix = ox * sx + kx - pl;
+                    let src = &src_row[ix * c..][..c];
+                    let acc = &mut row[ox * c..][..c];
                     for ((a, &s), &k) in acc.iter_mut().zip(src).zip(wk) {
                         *a += s * k;
                     }
