@@ -65,8 +65,9 @@ enum Command {
     /// LightGlue over XFeat, ALIKED or DISK features), as JSON.
     Match(cmd_match::MatchArgs),
     /// Pretrained weights: `models fetch xfeat` (or xfeat-lighterglue, aliked-lightglue,
-    /// disk-lightglue) downloads them and prints the path.
+    /// disk-lightglue, centernet) downloads them and prints the path.
     Models(cmd_models::ModelsArgs),
+    /// Person boxes from pixels (CenterNet, COCO): MOT files for `--boxes`, or JSON for one image.
     Detect(cmd_detect::DetectArgs),
     Serve(cmd_live::ServeArgs),
     Replay(cmd_live::ReplayArgs),
