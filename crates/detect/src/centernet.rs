@@ -227,7 +227,8 @@ impl CenterNet {
         let (w, h) = (img.width(), img.height());
         let mut all = Vec::new();
         for &(x, y, tw, th) in &plan.rects {
-            let part = if (x, y, tw, th) == (0, 0, w, h) { img.clone() } else { image::imageops::crop_imm(img, x, y, tw, th).to_image() };
+            // The whole image as it is; a tile copied out.
+            let part = if (x, y, tw, th) == (0, 0, w, h) { std::borrow::Cow::Borrowed(img) } else { std::borrow::Cow::Owned(image::imageops::crop_imm(img, x, y, tw, th).to_image()) };
             for mut d in self.detect(&part, &[PERSON], min_score)? {
                 // Within 2 px of an edge of the tile that is not the image's.
                 let cut = (x > 0 && d.x0 <= 2.0) || (y > 0 && d.y0 <= 2.0) || (x + tw < w && d.x1 >= tw as f64 - 2.0) || (y + th < h && d.y1 >= th as f64 - 2.0);

@@ -295,7 +295,7 @@ impl Service {
                     // The workers are behind: take no more frames until one is answered.
                     tokio::select! {
                         _ = self.wait_for_result(Duration::from_millis(500)) => {}
-                        _ = &mut stop => { self.checkpoint().await; eprintln!("serve {}: stopped after {} frames", self.cfg.rig, self.answered); return Ok(()); }
+                        _ = &mut stop => return self.stopped().await,
                     }
                     self.drain(true).await?;
                     if self.done() {
@@ -306,7 +306,7 @@ impl Service {
                 }
                 let batch = tokio::select! {
                     b = consumer.fetch().max_messages(self.batch_len()).expires(Duration::from_millis(50)).messages() => b,
-                    _ = &mut stop => { self.checkpoint().await; eprintln!("serve {}: stopped after {} frames", self.cfg.rig, self.answered); return Ok(()); }
+                    _ = &mut stop => return self.stopped().await,
                 };
                 let mut batch = match batch {
                     Ok(b) => b,
@@ -370,7 +370,7 @@ impl Service {
                     if !self.queue.is_empty() {
                         tokio::select! {
                             _ = self.wait_for_result(Duration::from_millis(200)) => {}
-                            _ = &mut stop => { self.checkpoint().await; eprintln!("serve {}: stopped after {} frames", self.cfg.rig, self.answered); return Ok(()); }
+                            _ = &mut stop => return self.stopped().await,
                         }
                         self.drain(true).await?;
                     }
@@ -381,6 +381,13 @@ impl Service {
                 }
             }
         }
+    }
+
+    /// SIGINT or SIGTERM: a checkpoint, then exit.
+    async fn stopped(&mut self) -> Result<()> {
+        self.checkpoint().await;
+        eprintln!("serve {}: stopped after {} frames", self.cfg.rig, self.answered);
+        Ok(())
     }
 
     fn done(&self) -> bool {

@@ -354,6 +354,40 @@ fn out_and_pad(input: usize, k: usize, stride: usize, same: bool) -> (usize, usi
     }
 }
 
+/// A sliding window over an NHWC input: its size, channels, kernel, strides
+/// and top/left padding.
+struct Window {
+    h: usize,
+    w: usize,
+    c: usize,
+    kh: usize,
+    kw: usize,
+    stride: [usize; 2],
+    pad: [usize; 2],
+}
+
+impl Window {
+    /// Calls `f(ky * kw + kx, offset of the input pixel's channels)` for each
+    /// tap of output pixel (oy, ox) of image `b` that lies inside the input,
+    /// in (ky, kx) order.
+    #[inline]
+    fn taps(&self, b: usize, oy: usize, ox: usize, mut f: impl FnMut(usize, usize)) {
+        for ky in 0..self.kh {
+            let iy = (oy * self.stride[0] + ky) as isize - self.pad[0] as isize;
+            if iy < 0 || iy >= self.h as isize {
+                continue;
+            }
+            for kx in 0..self.kw {
+                let ix = (ox * self.stride[1] + kx) as isize - self.pad[1] as isize;
+                if ix < 0 || ix >= self.w as isize {
+                    continue;
+                }
+                f(ky * self.kw + kx, ((b * self.h + iy as usize) * self.w + ix as usize) * self.c);
+            }
+        }
+    }
+}
+
 fn nhwc(t: &Tensor) -> R<[usize; 4]> {
     match t.shape[..] {
         [n, h, w, c] => Ok([n, h, w, c]),
@@ -422,24 +456,14 @@ fn conv2d(x: &Tensor, f: &Tensor, bias: Option<&[f32]>, p: &ConvParams, act: Act
         // filter's (kh, kw, cin) order.
         let patch = kh * kw * c;
         let mut cols = vec![0f32; rows * patch];
+        let win = Window { h, w, c, kh, kw, stride: p.stride, pad: [pt, pl] };
         cols.par_chunks_mut(ow * patch).enumerate().for_each(|(r, row)| {
             let (b, oy) = (r / oh, r % oh);
             for ox in 0..ow {
-                for ky in 0..kh {
-                    let iy = (oy * p.stride[0] + ky) as isize - pt as isize;
-                    if iy < 0 || iy >= h as isize {
-                        continue;
-                    }
-                    for kx in 0..kw {
-                        let ix = (ox * p.stride[1] + kx) as isize - pl as isize;
-                        if ix < 0 || ix >= w as isize {
-                            continue;
-                        }
-                        let src = ((b * h + iy as usize) * w + ix as usize) * c;
-                        let dst = ox * patch + (ky * kw + kx) * c;
-                        row[dst..dst + c].copy_from_slice(&xs[src..src + c]);
-                    }
-                }
+                win.taps(b, oy, ox, |tap, src| {
+                    let dst = ox * patch + tap * c;
+                    row[dst..dst + c].copy_from_slice(&xs[src..src + c]);
+                });
             }
         });
         matmul_bias(&cols, rows, patch, fs, co, bias)
@@ -515,29 +539,19 @@ fn max_pool(n: &Node, x: &Tensor) -> R<Tensor> {
     let (oh, pt) = out_and_pad(h, kh, p.stride[0], p.same);
     let (ow, pl) = out_and_pad(w, kw, p.stride[1], p.same);
     let mut out = vec![f32::NEG_INFINITY; b * oh * ow * c];
+    let win = Window { h, w, c, kh, kw, stride: p.stride, pad: [pt, pl] };
     out.par_chunks_mut(ow * c).enumerate().for_each(|(r, row)| {
         let (bb, oy) = (r / oh, r % oh);
         for ox in 0..ow {
             let m = &mut row[ox * c..(ox + 1) * c];
-            for ky in 0..kh {
-                let iy = (oy * p.stride[0] + ky) as isize - pt as isize;
-                if iy < 0 || iy >= h as isize {
-                    continue;
-                }
-                for kx in 0..kw {
-                    let ix = (ox * p.stride[1] + kx) as isize - pl as isize;
-                    if ix < 0 || ix >= w as isize {
-                        continue;
-                    }
-                    let src = &xs[((bb * h + iy as usize) * w + ix as usize) * c..][..c];
-                    for (a, &s) in m.iter_mut().zip(src) {
-                        // Picks an input value (no arithmetic): `Equal` with it is exact.
-                        if s > *a {
-                            *a = s;
-                        }
+            win.taps(bb, oy, ox, |_, src| {
+                for (a, &s) in m.iter_mut().zip(&xs[src..src + c]) {
+                    // Picks an input value (no arithmetic): `Equal` with it is exact.
+                    if s > *a {
+                        *a = s;
                     }
                 }
-            }
+            });
         }
     });
     Ok(Tensor::f32(vec![b, oh, ow, c], out))
