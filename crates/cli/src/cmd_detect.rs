@@ -135,8 +135,8 @@ pub fn detect_dataset(ds: &mvassoc_datasets::Dataset, frames: &[mvassoc_datasets
             bar.suspend(|| -> Result<()> {
                 let dets = detect_image(net, &img, tiles, min_conf, &mut said)?;
                 count += dets.len();
-                for d in dets {
-                    text.push_str(&format!("{},-1,{:.2},{:.2},{:.2},{:.2},{:.4},-1,-1,-1\n", f.0, d.x0, d.y0, d.x1 - d.x0, d.y1 - d.y0, d.score));
+                for d in dets.iter().filter_map(MotBox::of) {
+                    text.push_str(&d.line(f.0));
                 }
                 Ok(())
             })?;
@@ -150,6 +150,73 @@ pub fn detect_dataset(ds: &mvassoc_datasets::Dataset, frames: &[mvassoc_datasets
     Ok(count)
 }
 
+/// A detection as a MOTChallenge line holds it: corner and size to 1/100
+/// pixel, the score to 1e-4. `serve --detect` takes its boxes through this
+/// too, so that the live answers equal `associate --online --detect`'s.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MotBox {
+    x: f64,
+    y: f64,
+    w: f64,
+    h: f64,
+    conf: f64,
+}
+
+impl MotBox {
+    /// `None` for a box that rounds to no width or height (the MOT reader refuses those).
+    pub fn of(d: &Detection) -> Option<Self> {
+        let r = |v: f64, digits: usize| -> f64 { format!("{v:.digits$}").parse().expect("a formatted number reads back") };
+        let b = Self { x: r(d.x0, 2), y: r(d.y0, 2), w: r(d.x1 - d.x0, 2), h: r(d.y1 - d.y0, 2), conf: r(d.score as f64, 4) };
+        (b.w > 0.0 && b.h > 0.0).then_some(b)
+    }
+
+    /// The line of frame `frame`: `frame,-1,x,y,w,h,conf,-1,-1,-1`.
+    pub fn line(&self, frame: u32) -> String {
+        format!("{frame},-1,{:.2},{:.2},{:.2},{:.2},{:.4},-1,-1,-1\n", self.x, self.y, self.w, self.h, self.conf)
+    }
+
+    /// The box as `--boxes` reads the line back, and its confidence.
+    pub fn pixel_box(&self) -> (mvassoc_geometry::PixelBox, f64) {
+        (mvassoc_geometry::PixelBox { xmin: self.x, ymin: self.y, xmax: self.x + self.w, ymax: self.y + self.h }, self.conf)
+    }
+}
+
+/// `serve --detect`: the detector of `associate --detect` (tiles `auto`,
+/// scores above [`INLINE_MIN_CONF`]) on each camera's image, its boxes as the
+/// MOT files would give them.
+pub struct ServeDetector {
+    net: CenterNet,
+    fingerprint: String,
+}
+
+impl ServeDetector {
+    /// Loads the detector (fetching its weights when absent).
+    pub fn load(detector: DetectorArg, models_dir: Option<&Path>) -> Result<Self> {
+        let net = load(detector, None, models_dir)?;
+        Ok(Self { net, fingerprint: inline_fingerprint(detector) })
+    }
+}
+
+impl mvassoc_stream::serve::FrameDetector for ServeDetector {
+    fn fingerprint(&self) -> String {
+        self.fingerprint.clone()
+    }
+
+    fn detect(&self, image: &image::RgbImage) -> Result<Vec<(mvassoc_geometry::PixelBox, f64)>, String> {
+        let plan = TilePlan::of(image.width(), image.height(), Tiles::Auto, 512);
+        let dets = self.net.detect_tiled(image, &plan, INLINE_MIN_CONF).map_err(|e| e.to_string())?;
+        Ok(dets.iter().filter_map(MotBox::of).map(|b| b.pixel_box()).collect())
+    }
+}
+
+/// What `--detect`'s boxes depend on besides the images.
+fn inline_fingerprint(detector: DetectorArg) -> String {
+    let model = match detector {
+        DetectorArg::Centernet => Model::CenterNet,
+    };
+    format!("{detector:?}|{:?}|tiles=auto|min_conf={INLINE_MIN_CONF}", model.files())
+}
+
 /// `--detect`'s boxes for a run: the detector's MOT files for these frames,
 /// from the cache (`<cache>/detections/<key>/`, the key a digest of every
 /// image's stamp, the model's files and the settings) or detected now and
@@ -157,11 +224,8 @@ pub fn detect_dataset(ds: &mvassoc_datasets::Dataset, frames: &[mvassoc_datasets
 pub fn cached_detections(ds: &mvassoc_datasets::Dataset, frames: &[mvassoc_datasets::FrameId], detector: DetectorArg, cache: &Path, models_dir: Option<&Path>) -> Result<PathBuf> {
     use sha2::{Digest, Sha256};
     anyhow::ensure!(ds.has_images, "{}: no Image_subsets folder: --detect needs the frames", ds.root.display());
-    let model = match detector {
-        DetectorArg::Centernet => Model::CenterNet,
-    };
     let mut h = Sha256::new();
-    h.update(format!("{detector:?}|{:?}|tiles=auto|min_conf={INLINE_MIN_CONF}", model.files()).as_bytes());
+    h.update(inline_fingerprint(detector).as_bytes());
     for &f in frames {
         for c in 0..ds.num_cameras() {
             h.update(mvassoc_pipeline::cache::file_stamp(&ds.image_path(CameraIndex(c), f)).as_bytes());

@@ -116,6 +116,14 @@ pub struct ServeArgs {
     pub theta_sigma: crate::args::ThetaSigmaArgs,
     #[command(flatten)]
     pub matcher: crate::matcher_args::MatcherArgs,
+    /// Find the boxes in each frame's image with a published person detector
+    /// (as `associate --detect`: tiles `auto`, scores above 0.3) instead of
+    /// taking the boxes the message carries: every frame message must name
+    /// its image in the rig's object store (`replay --images`), stored
+    /// before the message is sent. Weights from --models-dir (fetched when
+    /// absent).
+    #[arg(long, value_enum, value_name = "DETECTOR")]
+    pub detect: Option<crate::cmd_detect::DetectorArg>,
     /// How long a frame waits for its missing cameras after the first one
     /// arrived, milliseconds (broker time).
     #[arg(long, default_value_t = 500, value_name = "MS")]
@@ -190,9 +198,24 @@ pub fn serve(a: &ServeArgs) -> Result<()> {
             })
         }
     };
-    eprintln!("serve {rig}: {} cameras, {} overlapping pairs, wait {} ms, {:?}", cams.len(), pairs.len(), a.max_wait_ms, a.method);
+    let detector = match a.detect {
+        Some(d) => Some(Box::new(crate::cmd_detect::ServeDetector::load(d, a.matcher.models_dir.as_deref())?) as Box<dyn mvassoc_stream::serve::FrameDetector>),
+        None => None,
+    };
+    eprintln!(
+        "serve {rig}: {} cameras, {} overlapping pairs, wait {} ms, {:?}{}",
+        cams.len(),
+        pairs.len(),
+        a.max_wait_ms,
+        a.method,
+        match a.detect {
+            Some(d) => format!(", boxes detected ({d:?})"),
+            None => String::new(),
+        }
+    );
     mvassoc_stream::serve::serve(ServeConfig {
         fused,
+        detector,
         connection: a.nats.connection(format!("mvassoc serve {rig}")),
         rig,
         cameras,
@@ -368,6 +391,7 @@ pub fn demo_live_step(ds: &Dataset, run: &crate::args::RunArgs) -> Result<String
         reset: false,
         stop_after: Some(n),
         fused: None,
+        detector: None,
     })?;
     let secs = t.elapsed().as_secs_f64();
     let live = mvassoc_stream::read::identities(&connection, &rig)?;
@@ -447,10 +471,23 @@ pub fn live_stats(a: &LiveStatsArgs) -> Result<()> {
     if a.json {
         println!("{v}");
     } else {
-        println!("rig {rig}: {} frames answered ({:?} .. {:?}), {} with a camera missing", ids.len(), v["first_frame"], v["last_frame"], v["frames_with_cameras_missing"]);
-        println!("latency ms: p50 {:?}, p99 {:?}, max {:?}", q(0.5), q(0.99), lat.last());
+        let span = match (ids.first(), ids.last()) {
+            (Some(f), Some(l)) => format!(" (frames {} .. {})", f.frame, l.frame),
+            _ => String::new(),
+        };
+        let missing = ids.iter().filter(|m| !m.cameras_missing.is_empty()).count();
+        println!("rig {rig}: {} frames answered{span}, {missing} with a camera missing", ids.len());
+        match (q(0.5), q(0.99), lat.last()) {
+            (Some(p50), Some(p99), Some(max)) => println!("latency ms: p50 {p50:.2}, p99 {p99:.2}, max {max:.2}"),
+            _ => println!("latency ms: no frames"),
+        }
         match &dead {
-            Some(d) => println!("dead letters: {} {:?}", d.len(), v["dead_letters_by_reason"]),
+            Some(d) if d.is_empty() => println!("dead letters: 0"),
+            Some(d) => println!(
+                "dead letters: {} ({})",
+                d.len(),
+                reasons.iter().map(|(r, n)| format!("{n} {r}")).collect::<Vec<_>>().join(", ")
+            ),
             None => println!("dead letters: not readable with these credentials"),
         }
     }

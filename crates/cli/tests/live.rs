@@ -667,3 +667,69 @@ fn the_documented_permissions_run_fused_with_images_and_workers() {
     kill_all(workers);
     assert_equal(&live, &batch);
 }
+
+#[test]
+#[ignore = "needs nats-server and the CenterNet model (.ci/run has both)"]
+fn serve_detect_finds_the_boxes_in_the_images_as_associate_detect_does() {
+    let _one = serial();
+    mvassoc_detect::weights::ensure(mvassoc_detect::weights::Model::CenterNet, None).unwrap_or_else(|e| panic!("no CenterNet model and fetching it failed: {e}"));
+    let tmp = tempfile::tempdir().unwrap();
+    // At 768x432 the detector runs the whole image once per view (§11).
+    let ds = tmp.path().join("scene");
+    ok(&["synth", "--out", ds.to_str().unwrap(), "--frames", "4", "--people", "14", "--size", "768x432", "--quiet"]);
+    let out = tmp.path().join("batch");
+    let cache = tmp.path().join("cache");
+    ok(&["associate", "--dataset", ds.to_str().unwrap(), "--method", "geometric", "--online", "--detect", "centernet", "--cache-dir", cache.to_str().unwrap(), "--mosaic", "none", "--out", out.to_str().unwrap()]);
+    let batch = Identities::read(&out.join("identities.json")).unwrap();
+    assert!(batch.frames.iter().map(|f| f.people.len()).sum::<usize>() > 0, "the detector found nobody: nothing is compared");
+    let nats = Nats::start("");
+    ok(&["replay", "--nats", &nats.url(), "--rig", "det", "--dataset", ds.to_str().unwrap(), "--images"]);
+    // The message's own boxes (the annotations') are replaced by the detector's.
+    let url = nats.url();
+    let serve = Command::new(BIN).args(["serve", "--nats", &url, "--rig", "det", "--dataset", ds.to_str().unwrap(), "--detect", "centernet"]).stdout(Stdio::null()).spawn().unwrap();
+    let live = wait_for(&nats, "det", batch.frames.len(), LIMIT);
+    assert_equal(&live, &batch);
+    // A frame message without its image cannot be detected: a dead letter, and the service runs on.
+    let body = r#"{"schema": "mvassoc.frame/1", "rig": "det", "camera": 2, "frame": 500, "image_size": [768, 432], "boxes": []}"#;
+    mvassoc_stream::replay::publish(&nats.connection(), "mvassoc.det.frames.C2", None, body.as_bytes().to_vec()).unwrap();
+    let rig = Rig::new("det").unwrap();
+    let t = Instant::now();
+    let dead = loop {
+        let d = read::dead_letters(&nats.connection(), &rig).unwrap();
+        if !d.is_empty() || t.elapsed() > Duration::from_secs(60) {
+            break d;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    stop(serve);
+    assert_eq!(dead.len(), 1, "{dead:?}");
+    assert!(dead[0].0.starts_with("no image: serve --detect"), "{:?}", dead[0].0);
+    // With docs/DEPLOY.md's permissions: serve reads the camera's images.
+    let nats = Nats::start(&documented_permissions());
+    let url = nats.url();
+    let serve = Command::new(BIN)
+        .args(["serve", "--nats", &url, "--rig", "plaza", "--dataset", ds.to_str().unwrap(), "--detect", "centernet", "--user", "serve", "--password", "s3rve"])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let rig = Rig::new("plaza").unwrap();
+    let t = Instant::now();
+    while read::identities(&as_user(&nats, "serve", "s3rve"), &rig).is_err() {
+        assert!(t.elapsed() < LIMIT, "serve did not create the rig's streams");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    ok(&["replay", "--nats", &url, "--rig", "plaza", "--dataset", ds.to_str().unwrap(), "--frames", "first:2", "--images", "--user", "camera", "--password", "c4m"]);
+    let reader = as_user(&nats, "reader", "r3ad");
+    let t = Instant::now();
+    let live = loop {
+        let v = read::identities(&reader, &rig).unwrap();
+        if v.len() >= 2 {
+            break v;
+        }
+        assert!(t.elapsed() < LIMIT, "the reader saw {} of 2 frames", v.len());
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    stop(serve);
+    // Online: a frame's answer depends on the frames up to it only.
+    assert_equal(&live, &Identities { frames: batch.frames[..2].to_vec(), ..batch });
+}

@@ -57,6 +57,22 @@ pub struct ServeConfig {
     pub stop_after: Option<u64>,
     /// `fused`: the workers match each frame, the engine fuses; `None`: `geometric`.
     pub fused: Option<FusedServe>,
+    /// `--detect`: the boxes come from this detector run on each camera's
+    /// image (from the rig's object store), not from the message.
+    pub detector: Option<Box<dyn FrameDetector>>,
+}
+
+/// A person detector that `serve --detect` runs on each frame message's
+/// image (docs/METHOD.md §10.4): the message's own boxes are replaced by what
+/// it finds there. The boxes must be a function of the image alone, so that a
+/// restarted service finds the same ones.
+pub trait FrameDetector: Send + Sync {
+    /// Everything the boxes depend on besides the image (model files,
+    /// settings); part of the checkpoint's fingerprint.
+    fn fingerprint(&self) -> String;
+    /// The persons in one image: boxes in its pixels and their confidences
+    /// in [0, 1]; the error is one line.
+    fn detect(&self, image: &image::RgbImage) -> Result<Vec<(PixelBox, f64)>, String>;
 }
 
 /// What `serve --method fused` runs with (docs/METHOD.md §10.4): each
@@ -139,6 +155,9 @@ fn fingerprint(cfg: &ServeConfig) -> String {
         h.update(format!("{:?}|{:?}|{:?}|{:?}|{:?};", c.k, c.r, c.t, c.size, c.distortion).as_bytes());
     }
     h.update(format!("{:?}|{:?}|{}", cfg.pairs, cfg.online, cfg.max_wait_ms).as_bytes());
+    if let Some(d) = &cfg.detector {
+        h.update(format!("|detect|{}", d.fingerprint()).as_bytes());
+    }
     if let Some(f) = &cfg.fused {
         h.update(format!("|fused|{:?}|{}|{}", f.options, f.matcher, f.size).as_bytes());
         for g in &f.geometries {
@@ -164,6 +183,9 @@ struct Service {
     /// Frames assembled and not yet answered (`fused`; empty for `geometric`).
     queue: VecDeque<Queued>,
     fused: Option<FusedRun>,
+    /// `--detect`: the rig's image store, opened at the first image (the
+    /// cameras create it; the service only reads).
+    images: Option<object_store::ObjectStore>,
 }
 
 /// Runs the service until it is stopped (SIGINT/SIGTERM: a checkpoint, then
@@ -247,6 +269,7 @@ async fn run(mut cfg: ServeConfig) -> Result<()> {
         fingerprint: fp,
         queue: VecDeque::new(),
         fused,
+        images: None,
     };
     // Frames that were waiting for their matching: their jobs again.
     for f in queue {
@@ -396,13 +419,20 @@ impl Service {
 
     /// One message from the frame stream.
     async fn take(&mut self, subject: &str, headers: Option<&HeaderMap>, payload: &[u8], seq: u64, ms: i64) -> Result<()> {
-        let parsed = parse_frame(&self.cfg.rig, &self.sizes, subject, payload);
+        // Latency counts from here: the detector's time is part of it.
+        let arrived = Instant::now();
+        let mut parsed = parse_frame(&self.cfg.rig, &self.sizes, subject, payload);
+        if let Ok(f) = &mut parsed {
+            if let Err(reason) = self.detect(f).await? {
+                parsed = Err(reason);
+            }
+        }
         let offered = match parsed {
             Ok(f) => {
                 let frame = f.frame;
                 let r = self.assembler.offer(f, ms);
                 if r.is_ok() {
-                    self.arrival.insert(frame, Instant::now());
+                    self.arrival.insert(frame, arrived);
                 }
                 r
             }
@@ -422,12 +452,68 @@ impl Service {
         Ok(())
     }
 
+    /// `--detect`: replaces the frame's boxes by the detector's in its image.
+    /// The inner error is the dead letter's reason (no image, not in the
+    /// store, not its sha256, not decodable, not the calibration's size); the
+    /// outer one a broker that stays away.
+    async fn detect(&mut self, f: &mut crate::schema::CameraFrame) -> Result<Result<(), String>> {
+        if self.cfg.detector.is_none() {
+            return Ok(Ok(()));
+        }
+        let Some(r) = &f.image else {
+            return Ok(Err("no image: serve --detect finds the boxes in the frame's image, which the message must name (replay --images)".into()));
+        };
+        if self.images.is_none() {
+            let bucket = self.cfg.rig.images_bucket();
+            let what = format!("serve {}: opening the object store {bucket}", self.cfg.rig);
+            let js = &self.js;
+            let opened = crate::worker::retrying(&what, || async {
+                match js.get_stream(format!("OBJ_{bucket}")).await {
+                    Ok(_) => js.get_object_store(&bucket).await.map(Some).map_err(|e| anyhow::anyhow!("{e}")),
+                    Err(e) if matches!(e.kind(), jetstream::context::GetStreamErrorKind::JetStream(j) if j.error_code() == jetstream::ErrorCode::STREAM_NOT_FOUND) => Ok(None),
+                    Err(e) => Err(anyhow::anyhow!("{e}")),
+                }
+            })
+            .await?;
+            match opened {
+                Some(s) => self.images = Some(s),
+                None => return Ok(Err(format!("image {}: the rig has no object store {bucket} (the camera stores its images there first)", r.object))),
+            }
+        }
+        let (Some(det), Some(store)) = (&self.cfg.detector, &self.images) else { unreachable!("the detector and the store are there") };
+        let what = format!("serve {}: reading image {}", self.cfg.rig, r.object);
+        let Some(bytes) = crate::worker::retrying(&what, || crate::worker::read_object(store, &r.object)).await? else {
+            return Ok(Err(format!("image {} is not in {}", r.object, self.cfg.rig.images_bucket())));
+        };
+        if mvassoc_pipeline::cache::hex(&Sha256::digest(&bytes)) != r.sha256 {
+            return Ok(Err(format!("image {}: its bytes do not have the message's sha256", r.object)));
+        }
+        let img = match image::load_from_memory(&bytes) {
+            Ok(i) => i.to_rgb8(),
+            Err(e) => return Ok(Err(format!("image {}: cannot decode ({e})", r.object))),
+        };
+        let size = self.sizes[f.camera - 1];
+        if (img.width(), img.height()) != (size.width, size.height) {
+            return Ok(Err(format!("image {} is {}x{}, camera {}'s calibration {}x{}", r.object, img.width(), img.height(), f.camera, size.width, size.height)));
+        }
+        // The detector takes the CPU for a while: the runtime's other tasks
+        // (the client's pings) move to another thread meanwhile.
+        let found = match tokio::task::block_in_place(|| det.detect(&img)) {
+            Ok(v) => v,
+            Err(e) => return Ok(Err(format!("image {}: detector: {e}", r.object))),
+        };
+        f.boxes = found.iter().map(|d| d.0).collect();
+        f.conf = found.iter().map(|d| d.1).collect();
+        Ok(Ok(()))
+    }
+
     /// Messages fetched at once: many for `geometric`; for `fused` about one
-    /// frame's, so that the frames out with the workers stay near `in_flight`.
+    /// frame's, so that the frames out with the workers stay near `in_flight`,
+    /// and for `--detect`, whose messages take a while each.
     fn batch_len(&self) -> usize {
-        match &self.fused {
-            Some(_) => self.cfg.cameras.len().max(1),
-            None => 512,
+        match self.fused.is_some() || self.cfg.detector.is_some() {
+            true => self.cfg.cameras.len().max(1),
+            false => 512,
         }
     }
 
