@@ -96,6 +96,66 @@ pub fn persons_in_both(gt: &FrameAnnotations, a: CameraIndex, b: CameraIndex) ->
         as u64
 }
 
+/// Box heights (pixels) that split a detector's recall and precision:
+/// `[0, 40)`, `[40, 80)`, `[80, 160)`, `[160, 320)`, `[320, inf)`.
+pub const HEIGHT_BINS: [f64; 4] = [40.0, 80.0, 160.0, 320.0];
+
+/// A detector's counts by box height over frames and views (docs/METHOD.md
+/// §11): recall by the annotated box's height (`found` of `truth`), precision
+/// by the detection's (`matched` of `detections`), matched as §5.2 matches.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct HeightBin {
+    /// Lower edge, pixels.
+    pub from_px: f64,
+    /// Upper edge, pixels (infinite for the last).
+    pub to_px: f64,
+    /// Annotated boxes of this height.
+    pub truth: u64,
+    /// Of them, matched by a detection.
+    pub found: u64,
+    /// Detections of this height.
+    pub detections: u64,
+    /// Of them, matched to an annotated box.
+    pub matched: u64,
+}
+
+impl HeightBin {
+    /// `found / truth` (`None` without annotated boxes).
+    pub fn recall(&self) -> Option<f64> {
+        (self.truth > 0).then(|| self.found as f64 / self.truth as f64)
+    }
+
+    /// `matched / detections` (`None` without detections).
+    pub fn precision(&self) -> Option<f64> {
+        (self.detections > 0).then(|| self.matched as f64 / self.detections as f64)
+    }
+}
+
+/// Counts by [`HEIGHT_BINS`] of one view's frames: `(truth, detections)` per frame.
+pub fn by_height<'a>(frames: impl IntoIterator<Item = (&'a [PixelBox], &'a [PixelBox])>) -> Vec<HeightBin> {
+    let edges: Vec<f64> = std::iter::once(0.0).chain(HEIGHT_BINS).chain(std::iter::once(f64::INFINITY)).collect();
+    let mut bins: Vec<HeightBin> = edges.windows(2).map(|w| HeightBin { from_px: w[0], to_px: w[1], ..Default::default() }).collect();
+    let bin = |b: &PixelBox| HEIGHT_BINS.iter().take_while(|&&e| b.height() >= e).count();
+    for (truth, dets) in frames {
+        let matched = match_to_ground_truth(truth, dets, MIN_IOU);
+        let mut found = vec![false; truth.len()];
+        for (d, m) in dets.iter().zip(&matched) {
+            let k = bin(d);
+            bins[k].detections += 1;
+            if let Some(g) = m {
+                bins[k].matched += 1;
+                found[*g] = true;
+            }
+        }
+        for (t, f) in truth.iter().zip(found) {
+            let k = bin(t);
+            bins[k].truth += 1;
+            bins[k].found += u64::from(f);
+        }
+    }
+    bins
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -179,5 +239,20 @@ mod tests {
         let e2e_positives = persons_in_both(&gt, CameraIndex(0), CameraIndex(1));
         assert_eq!(e2e_positives, 3);
         assert_eq!(Counts { fn_: e2e_positives - assoc.tp, ..assoc }, Counts { tp: 2, fp: 1, fn_: 1 }, "end to end: person 3 missed");
+    }
+
+    #[test]
+    fn by_height_counts_each_box_in_its_bin() {
+        // Truth: a 30-px person found, a 100-px person missed, a 400-px person
+        // found; detections: the two matches and a 50-px false alarm.
+        let truth = [bx(0.0, 0.0, 10.0, 30.0), bx(100.0, 0.0, 40.0, 100.0), bx(300.0, 0.0, 150.0, 400.0)];
+        let dets = [bx(0.5, 0.0, 10.0, 30.0), bx(900.0, 0.0, 20.0, 50.0), bx(302.0, 3.0, 150.0, 398.0)];
+        let bins = by_height([(&truth[..], &dets[..]), (&truth[..1], &[][..])]);
+        let got: Vec<(u64, u64, u64, u64)> = bins.iter().map(|b| (b.truth, b.found, b.detections, b.matched)).collect();
+        assert_eq!(got, vec![(2, 1, 1, 1), (0, 0, 1, 0), (1, 0, 0, 0), (0, 0, 0, 0), (1, 1, 1, 1)]);
+        assert_eq!(bins[0].recall(), Some(0.5));
+        assert_eq!(bins[1].precision(), Some(0.0));
+        assert_eq!(bins[3].recall(), None);
+        assert_eq!((bins[4].from_px, bins[4].to_px), (320.0, f64::INFINITY));
     }
 }

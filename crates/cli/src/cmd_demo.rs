@@ -153,6 +153,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         first_frame.0,
         first_frame.0
     );
+    eprintln!("the same association with detector boxes (simulated, and CenterNet from the pixels) ...");
+    let boxes_md = boxes_step(&ds, &run, &opts, matcher.as_ref(), &assoc.metrics, &report)?;
+    write_output(&report.join("boxes.md"), &boxes_md)?;
+    let assoc_html = format!("{assoc_html}{}", md_table_to_html(&boxes_md));
     eprintln!("live mode (replay -> serve through a local nats-server, when there is one) ...");
     let live_md = crate::cmd_live::demo_live_step(&ds, &run)?;
     write_output(&report.join("live.md"), &live_md)?;
@@ -162,10 +166,148 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     println!("{comparison}");
     println!("{robustness}");
     println!("{assoc_md}");
+    println!("{boxes_md}");
     println!("{live_md}");
     println!("report: {}", report.join("index.html").display());
     eprintln!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
     Ok(())
+}
+
+/// One row of the box sources' table.
+#[derive(serde::Serialize)]
+struct BoxesRow {
+    boxes: String,
+    /// The detector against the annotations, pooled over the views (`None`: the annotations).
+    detector: Option<mvassoc_assoc::counts::Scores>,
+    association_f1: f64,
+    end_to_end_f1: Option<f64>,
+    idf1: f64,
+    id_switches: u64,
+}
+
+/// The all-camera association of the demo with each box source: the
+/// annotations, the simulated detector's boxes (when the dataset has them)
+/// and CenterNet's, detected from the frames (when its model can be had; the
+/// report says why not otherwise). For CenterNet also its recall and
+/// precision per view and by box height. Writes `boxes.json`; returns Markdown.
+fn boxes_step(
+    ds: &mvassoc_datasets::Dataset,
+    run: &RunArgs,
+    opts: &mvassoc_pipeline::associate::AssociateOptions,
+    matcher: &dyn mvassoc_matchers::Matcher,
+    annotations: &mvassoc_pipeline::associate::AssociationMetrics,
+    report: &Path,
+) -> Result<String> {
+    use crate::cmd_detect::DetectorArg;
+    let cams: Vec<mvassoc_datasets::CameraIndex> = (0..ds.num_cameras()).map(mvassoc_datasets::CameraIndex).collect();
+    let row = |boxes: &str, m: &mvassoc_pipeline::associate::AssociationMetrics| BoxesRow {
+        boxes: boxes.into(),
+        detector: m.detector_pooled,
+        association_f1: m.multiview.pooled.f1,
+        end_to_end_f1: m.multiview.pooled_end_to_end.map(|s| s.f1),
+        idf1: m.idf1,
+        id_switches: m.id_switches,
+    };
+    let mut rows = vec![row("annotations", annotations)];
+    let mut sources: Vec<(String, PathBuf)> = Vec::new();
+    for (dir, extent) in mvassoc_synth::dataset::DETECTION_DIRS {
+        if ds.root.join(dir).join("C1.txt").is_file() {
+            sources.push((format!("simulated detector, {} ({dir}/)", extent.label()), ds.root.join(dir)));
+        }
+    }
+    let frames = match &run.frames {
+        Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
+        None => ds.frames.clone(),
+    };
+    let cache = run.cache_dir.clone().unwrap_or_else(mvassoc_pipeline::cache::CorrespondenceCache::default_dir);
+    let centernet = "CenterNet-MobileNetV3 from the pixels (tiles auto, > 0.3)";
+    let mut missing = None;
+    match crate::cmd_detect::cached_detections(ds, &frames, DetectorArg::Centernet, &cache, run.matcher.models_dir.as_deref()) {
+        Ok(dir) => sources.push((centernet.into(), dir)),
+        Err(e) => missing = Some(format!("{e:#}")),
+    }
+    let mut detector_md = String::new();
+    let mut by_height_json = serde_json::Value::Null;
+    for (label, dir) in &sources {
+        let r = RunArgs { boxes: Some(dir.clone()), ..run.clone() };
+        let all_pairs = mvassoc_pipeline::associate::overlapping_pairs(ds, &cams);
+        let prepared = r.prepare_pairs(ds, all_pairs, true, Some(matcher))?;
+        let a = mvassoc_pipeline::associate::associate(ds, &prepared, &cams, opts)?;
+        rows.push(row(label, &a.metrics));
+        if label == centernet {
+            let (md, json) = detector_tables(&prepared, &a.metrics, ds.num_cameras());
+            detector_md = md;
+            by_height_json = json;
+        }
+    }
+    write_output(
+        &report.join("boxes.json"),
+        &serde_json::to_string_pretty(&serde_json::json!({"rows": rows, "centernet_by_height": by_height_json, "centernet_missing": missing}))?,
+    )?;
+    let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.2}", 100.0 * v));
+    let mut s = format!(
+        "## Whose boxes: the all-camera association ({}) with annotation and detector boxes\n\n| boxes | detector recall % | detector precision % | detector F1 % (IDF1's bound) | association F1 % (pooled) | end-to-end F1 % | IDF1 % | ID switches |\n|---|---|---|---|---|---|---|---|\n",
+        opts.method
+    );
+    for r in &rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.2} | {} | {:.2} | {} |",
+            r.boxes,
+            pct(r.detector.map(|d| d.recall)),
+            pct(r.detector.map(|d| d.precision)),
+            pct(r.detector.map(|d| d.f1)),
+            100.0 * r.association_f1,
+            pct(r.end_to_end_f1),
+            100.0 * r.idf1,
+            r.id_switches
+        );
+    }
+    match missing {
+        Some(e) => {
+            let _ = writeln!(s, "\nCenterNet was not run: {e} (`mvassoc models fetch centernet` gets it with npm).");
+        }
+        None => s.push_str(&detector_md),
+    }
+    Ok(s)
+}
+
+/// CenterNet's recall and precision per view and by box height (IoU ≥ 0.5
+/// against the annotations, matched as §5.2), as Markdown and JSON.
+fn detector_tables(prepared: &mvassoc_pipeline::run::Prepared, m: &mvassoc_pipeline::associate::AssociationMetrics, n: usize) -> (String, serde_json::Value) {
+    use mvassoc_assoc::detection::by_height;
+    let mut s = String::from("\n### CenterNet per view (IoU ≥ 0.5 against the annotations)\n\n| view | recall % | precision % | F1 % |\n|---|---|---|---|\n");
+    for d in m.detector.iter().flatten() {
+        let _ = writeln!(s, "| C{} | {:.2} | {:.2} | {:.2} |", d.camera, 100.0 * d.scores.recall, 100.0 * d.scores.precision, 100.0 * d.scores.f1);
+    }
+    let Some(truth) = &prepared.ground_truth else { return (s, serde_json::Value::Null) };
+    let mut views = Vec::new();
+    for c in 0..n {
+        let c = mvassoc_datasets::CameraIndex(c);
+        let frames: Vec<(Vec<mvassoc_geometry::PixelBox>, Vec<mvassoc_geometry::PixelBox>)> = truth
+            .iter()
+            .zip(&prepared.annotations)
+            .map(|(t, d)| (t.boxes_in(c).into_iter().map(|x| x.1).collect(), d.boxes_in(c).into_iter().map(|x| x.1).collect()))
+            .collect();
+        views.push(by_height(frames.iter().map(|(t, d)| (t.as_slice(), d.as_slice()))));
+    }
+    let mut pooled = views.first().cloned().unwrap_or_default();
+    for v in views.iter().skip(1) {
+        for (p, b) in pooled.iter_mut().zip(v) {
+            p.truth += b.truth;
+            p.found += b.found;
+            p.detections += b.detections;
+            p.matched += b.matched;
+        }
+    }
+    s.push_str("\n### CenterNet by box height, all views (recall by the annotated box's height, precision by the detection's)\n\n| height px | annotated | recall % | detections | precision % |\n|---|---|---|---|---|\n");
+    let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.1}", 100.0 * v));
+    for b in &pooled {
+        let range = if b.to_px.is_finite() { format!("{}-{}", b.from_px, b.to_px) } else { format!(">= {}", b.from_px) };
+        let _ = writeln!(s, "| {range} | {} | {} | {} | {} |", b.truth, pct(b.recall()), b.detections, pct(b.precision()));
+    }
+    let json = serde_json::json!({"pooled": pooled, "per_view": views});
+    (s, json)
 }
 
 impl DemoArgs {

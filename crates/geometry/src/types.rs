@@ -122,6 +122,10 @@ impl PixelBox {
     pub fn bottom_centre(&self) -> Pixel {
         Pixel::new(0.5 * (self.xmin + self.xmax), self.ymax)
     }
+    /// Bottom minus top (a person's height in the image).
+    pub fn height(&self) -> f64 {
+        self.ymax - self.ymin
+    }
     /// Width times height (0 for an empty box).
     pub fn area(&self) -> f64 {
         (self.xmax - self.xmin).max(0.0) * (self.ymax - self.ymin).max(0.0)
