@@ -49,6 +49,20 @@ pub const VELOCITY_DAMPING: f64 = 0.5;
 /// Steps a track must be seen in before its claims count in full.
 pub const CONFIRMED_HITS: usize = 5;
 
+/// How much a person seen in one view claims a track last continued with a
+/// person seen in two views or more. A single view's person is a false alarm,
+/// a fragment of a split association or a person only one camera sees now;
+/// its position is that view's alone, metres off along the viewing ray for a
+/// far person. At full claim such a person, nearer by chance to a track's
+/// prediction, took the track from the person the other views confirmed, who
+/// then got a new id (the most common id change with detector boxes). Half:
+/// a confirmed person within the gate wins, while a person whose own track it
+/// is, now seen in one view, still keeps it against a rival that is farther
+/// (a strict order, confirmed persons first as ByteTrack takes its confident
+/// detections first, swapped two people whose views alternated; annotation
+/// boxes then lost 1 point of IDF1 on two seeds of six).
+pub const SINGLE_VIEW_CLAIM: f64 = 0.5;
+
 /// Per step a track goes unseen beyond the first, its claims count this much less.
 pub const MISSED_STEP_DECAY: f64 = 0.7;
 
@@ -75,6 +89,10 @@ struct Track {
     vel: [f64; 2],
     last: usize,
     hits: usize,
+    /// The views of the person it was last continued with (0: not known,
+    /// a checkpoint of an older version).
+    #[serde(default)]
+    views: usize,
 }
 
 /// Gives ids to each frame's persons so that the same person keeps one.
@@ -98,46 +116,28 @@ impl GroundTracker {
 
     /// The ids of the next frame's persons, given their ground positions
     /// (`None`: no position, e.g. every foot above the horizon: such a person
-    /// gets an id of its own that no later frame continues).
+    /// gets an id of its own that no later frame continues). Each person
+    /// counts as seen in one view: [`Self::step_observed`] with the views.
     pub fn step(&mut self, positions: &[Option<[f64; 2]>]) -> Vec<u64> {
+        let obs: Vec<Observation> = positions.iter().map(|&pos| Observation { pos, views: 1 }).collect();
+        self.step_observed(&obs)
+    }
+
+    /// The ids of the next frame's persons (docs/METHOD.md §9.2), each with
+    /// the views it was associated across: a person seen in one view claims
+    /// a track last continued with several views at [`SINGLE_VIEW_CLAIM`].
+    pub fn step_observed(&mut self, obs: &[Observation]) -> Vec<u64> {
         let t = self.step;
         self.step += 1;
         let o = self.options;
         self.tracks.retain(|tr| t - tr.last <= o.window);
-        // Predicted positions: the damped velocity extrapolated over at most 3
-        // steps (a longer gap is better served by the last position and a wide
-        // gate).
-        let pred: Vec<([f64; 2], f64)> = self
-            .tracks
-            .iter()
-            .map(|tr| {
-                let gap = (t - tr.last) as f64;
-                let k = VELOCITY_DAMPING * gap.min(3.0);
-                ([tr.pos[0] + tr.vel[0] * k, tr.pos[1] + tr.vel[1] * k], o.gate + o.speed * gap)
-            })
-            .collect();
-        let gain = AffinityMatrix::from_fn(self.tracks.len(), positions.len(), |i, j| match positions[j] {
-            Some(p) => {
-                let (q, g) = pred[i];
-                let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
-                let inside = 1.0 - d2 / (g * g);
-                if inside <= 0.0 {
-                    return -1.0;
-                }
-                let tr = &self.tracks[i];
-                // A track seen more often wins a tie (the older identity).
-                inside * claim(tr.hits, t - tr.last) + 1e-6 * (tr.hits.min(100) as f64)
-            }
-            None => -1.0,
-        });
-        let zeros_t = vec![0.0; self.tracks.len()];
-        let zeros_p = vec![0.0; positions.len()];
-        let pairs = assign_with_unmatched(&gain, &zeros_t, &zeros_p).expect("finite gains");
-        let mut ids = vec![0u64; positions.len()];
-        let mut taken = vec![false; positions.len()];
-        for a in pairs {
-            let p = positions[a.j].expect("only positioned persons have a positive gain");
-            let tr = &mut self.tracks[a.i];
+        let mut ids = vec![0u64; obs.len()];
+        let mut taken = vec![false; obs.len()];
+        let rows: Vec<usize> = (0..self.tracks.len()).collect();
+        let cols: Vec<usize> = (0..obs.len()).collect();
+        for (i, j) in self.matches(t, &rows, &cols, obs) {
+            let p = obs[j].pos.expect("only positioned persons have a positive gain");
+            let tr = &mut self.tracks[i];
             let gap = (t - tr.last) as f64;
             let v = [(p[0] - tr.pos[0]) / gap, (p[1] - tr.pos[1]) / gap];
             // Exponential smoothing of the velocity (half new, half old):
@@ -146,22 +146,68 @@ impl GroundTracker {
             tr.pos = p;
             tr.last = t;
             tr.hits += 1;
-            ids[a.j] = tr.id;
-            taken[a.j] = true;
+            tr.views = obs[j].views;
+            ids[j] = tr.id;
+            taken[j] = true;
         }
-        for (j, p) in positions.iter().enumerate() {
+        for (j, ob) in obs.iter().enumerate() {
             if taken[j] {
                 continue;
             }
             let id = self.next_id;
             self.next_id += 1;
             ids[j] = id;
-            if let Some(p) = p {
-                self.tracks.push(Track { id, pos: *p, vel: [0.0, 0.0], last: t, hits: 1 });
+            if let Some(p) = ob.pos {
+                self.tracks.push(Track { id, pos: p, vel: [0.0, 0.0], last: t, hits: 1, views: ob.views });
             }
         }
         ids
     }
+
+    /// The one-to-one matches (track, person) of step `t` among the tracks
+    /// `rows` and the persons `cols` that maximise the summed gain.
+    fn matches(&self, t: usize, rows: &[usize], cols: &[usize], obs: &[Observation]) -> Vec<(usize, usize)> {
+        let o = self.options;
+        // Predicted positions: the damped velocity extrapolated over at most 3
+        // steps (a longer gap is better served by the last position and a wide
+        // gate).
+        let pred: Vec<([f64; 2], f64)> = rows
+            .iter()
+            .map(|&i| {
+                let tr = &self.tracks[i];
+                let gap = (t - tr.last) as f64;
+                let k = VELOCITY_DAMPING * gap.min(3.0);
+                ([tr.pos[0] + tr.vel[0] * k, tr.pos[1] + tr.vel[1] * k], o.gate + o.speed * gap)
+            })
+            .collect();
+        let gain = AffinityMatrix::from_fn(rows.len(), cols.len(), |r, c| match obs[cols[c]].pos {
+            Some(p) => {
+                let (q, g) = pred[r];
+                let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
+                let inside = 1.0 - d2 / (g * g);
+                if inside <= 0.0 {
+                    return -1.0;
+                }
+                let tr = &self.tracks[rows[r]];
+                // One view's person against a track several views confirmed.
+                let support = if obs[cols[c]].views < 2 && tr.views >= 2 { SINGLE_VIEW_CLAIM } else { 1.0 };
+                // A track seen more often wins a tie (the older identity).
+                inside * claim(tr.hits, t - tr.last) * support + 1e-6 * (tr.hits.min(100) as f64)
+            }
+            None => -1.0,
+        });
+        let pairs = assign_with_unmatched(&gain, &vec![0.0; rows.len()], &vec![0.0; cols.len()]).expect("finite gains");
+        pairs.into_iter().map(|a| (rows[a.i], cols[a.j])).collect()
+    }
+}
+
+/// One person of a frame for the tracker.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    /// Ground position (`None`: none could be computed).
+    pub pos: Option<[f64; 2]>,
+    /// The views the person was associated across (its boxes).
+    pub views: usize,
 }
 
 #[cfg(test)]
@@ -251,5 +297,36 @@ mod tests {
         assert_eq!(tr.step(&[Some([1010.0, 0.0])]), vec![3]);
         // No position: an id of its own.
         assert_eq!(tr.step(&[None]), vec![4]);
+    }
+
+    #[test]
+    fn a_false_alarm_in_one_view_for_three_steps_does_not_take_a_confirmed_track() {
+        // A walks 80 cm per step, seen in 3 views; at steps 4-6 its fused
+        // position is 100 cm off the track's prediction (a far view's foot
+        // jitter) while one view's false alarm sits on the prediction. At full
+        // claim the false alarm would take A's track (gain 1.0 against 0.67).
+        let mut tr = GroundTracker::new(TrackerOptions::for_units(1.0));
+        for t in 0..10 {
+            let x = 80.0 * t as f64;
+            let jitter = (4..=6).contains(&t);
+            let a = Observation { pos: Some([if jitter { x + 60.0 } else { x }, 0.0]), views: 3 };
+            let mut obs = vec![a];
+            if jitter {
+                obs.push(Observation { pos: Some([x - 40.0, 0.0]), views: 1 });
+            }
+            let ids = tr.step_observed(&obs);
+            assert_eq!(ids[0], 1, "step {t}: A keeps its id");
+            if jitter {
+                assert_ne!(ids[1], 1, "step {t}: the false alarm");
+            }
+        }
+        // A person seen in one view keeps its own single-view track against a
+        // confirmed newcomer that is farther (views alternate near the rim of
+        // the cameras' coverage).
+        let mut tr = GroundTracker::new(TrackerOptions::for_units(1.0));
+        let p = |x: f64, views: usize| Observation { pos: Some([x, 0.0]), views };
+        assert_eq!(tr.step_observed(&[p(0.0, 1), p(300.0, 2)]), vec![1, 2]);
+        assert_eq!(tr.step_observed(&[p(250.0, 1), p(50.0, 2)]), vec![2, 1], "nearest tracks, whatever the views");
+        assert!((SINGLE_VIEW_CLAIM - 0.5).abs() < 1e-12);
     }
 }

@@ -18,7 +18,7 @@ use mvassoc_assoc::detection::DetectionScores;
 use mvassoc_assoc::counts::{Counts, Scores};
 use mvassoc_assoc::eval::{end_to_end_bound, CameraPair};
 use mvassoc_assoc::global_eval::{identity_scores, ipaa_sample, pair_counts, pairs_from_ids, pairs_of_equal_ids, IdentityScores, Ipaa, TrackFrame};
-use mvassoc_assoc::global_tracking::{GroundTracker, TrackerOptions};
+use mvassoc_assoc::global_tracking::{GroundTracker, Observation, TrackerOptions};
 use mvassoc_assoc::ground::GroundModel;
 use mvassoc_assoc::multiview::{cluster, cycle_inconsistent, Graph};
 use mvassoc_datasets::identities::{GlobalPerson, IdentityFrame, Identities};
@@ -315,7 +315,7 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
                 }
             }
         }
-        let track_ids = tracker.step(&positions);
+        let track_ids = tracker.step_observed(&observations(&members, &positions));
         let mut frame_ids: Vec<Vec<u64>> = boxes.iter().map(|b| vec![0; b.len()]).collect();
         let mut people = Vec::with_capacity(groups);
         for (l, m) in members.iter().enumerate() {
@@ -333,6 +333,11 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
     }
     let pairwise_pairs: Vec<Vec<Vec<(usize, usize)>>> = solved.into_iter().map(|s| s.1).collect();
     (ids, out_frames, pairwise_pairs, ground_errors)
+}
+
+/// What the tracker sees of a frame's groups: each one's position and views.
+pub(crate) fn observations(members: &[Vec<(usize, usize)>], positions: &[Option<[f64; 2]>]) -> Vec<Observation> {
+    members.iter().zip(positions).map(|(m, &pos)| Observation { pos, views: m.len() }).collect()
 }
 
 /// The online association ([`crate::online`]): the frames in order through
