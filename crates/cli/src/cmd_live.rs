@@ -446,7 +446,7 @@ pub fn live_stats(a: &LiveStatsArgs) -> Result<()> {
         cameras.sort_unstable();
         cameras.dedup();
         let frames = ids.iter().map(|m| mvassoc_datasets::identities::IdentityFrame { frame: m.frame, people: m.people.clone() }).collect();
-        let out = mvassoc_datasets::identities::Identities { method: "live".into(), cameras, frames };
+        let out = mvassoc_datasets::identities::Identities::new("live".into(), cameras, frames);
         out.write(path).with_context(|| format!("--identities {}", path.display()))?;
         let mot = path.parent().map_or_else(|| PathBuf::from("mot"), |p| p.join("mot"));
         out.write_mot(&mot, |_, _, _| 1.0).with_context(|| format!("writing {}", mot.display()))?;

@@ -121,6 +121,20 @@ fn associate_writes_consistent_identities_and_every_output() {
     assert_eq!(mv["per_pair"].as_array().unwrap().len(), 21);
     assert!(m["idf1"].as_f64().unwrap() >= 0.9, "{m}");
     assert_eq!(m["identity"].as_array().unwrap().len(), 7);
+    // The ids no second view ever supported, as identities.json lists them.
+    let ids: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("identities.json")).unwrap()).unwrap();
+    let mut most: BTreeMap<u64, usize> = BTreeMap::new();
+    for f in ids["frames"].as_array().unwrap() {
+        for p in f["people"].as_array().unwrap() {
+            let n = most.entry(p["id"].as_u64().unwrap()).or_default();
+            *n = (*n).max(p["boxes"].as_object().unwrap().len());
+        }
+    }
+    let single: Vec<u64> = most.iter().filter(|(_, &n)| n == 1).map(|(&id, _)| id).collect();
+    assert_eq!(ids["single_view_ids"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect::<Vec<_>>(), single);
+    assert_eq!(m["single_view_ids"].as_u64().unwrap() as usize, single.len());
+    let frag = m["ids_per_person"].as_f64().unwrap();
+    assert!((1.0..1.5).contains(&frag), "annotation boxes: about one id per person, {frag}");
     // Annotation boxes and the exact calibration: the fused positions are
     // within a few centimetres of the annotated ones (positionID cells are 2.5 cm).
     let g = &m["ground_error"];

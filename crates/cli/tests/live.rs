@@ -731,5 +731,5 @@ fn serve_detect_finds_the_boxes_in_the_images_as_associate_detect_does() {
     };
     stop(serve);
     // Online: a frame's answer depends on the frames up to it only.
-    assert_equal(&live, &Identities { frames: batch.frames[..2].to_vec(), ..batch });
+    assert_equal(&live, &Identities { frames: batch.frames[..2].to_vec(), ..batch.clone() });
 }

@@ -27,6 +27,12 @@ pub struct Identities {
     pub cameras: Vec<usize>,
     /// Per frame, in frame order.
     pub frames: Vec<IdentityFrame>,
+    /// The ids seen in one view only, in every frame they appear in (a
+    /// false alarm, a fragment of a split association or a person only one
+    /// camera sees), ascending; [`Identities::new`] fills it. Absent in
+    /// files of earlier versions.
+    #[serde(default)]
+    pub single_view_ids: Vec<u64>,
 }
 
 /// One frame's persons.
@@ -55,6 +61,17 @@ pub struct GlobalPerson {
 }
 
 impl Identities {
+    /// The identities of `frames`, with their [`Self::single_view_ids`].
+    pub fn new(method: String, cameras: Vec<usize>, frames: Vec<IdentityFrame>) -> Self {
+        let mut views: BTreeMap<u64, usize> = BTreeMap::new();
+        for p in frames.iter().flat_map(|f| &f.people) {
+            let n = views.entry(p.id).or_default();
+            *n = (*n).max(p.boxes.len());
+        }
+        let single_view_ids = views.into_iter().filter(|&(_, n)| n <= 1).map(|(id, _)| id).collect();
+        Self { method, cameras, frames, single_view_ids }
+    }
+
     /// Writes `identities.json` atomically (a reader never sees half a file).
     pub fn write(&self, path: &Path) -> Result<(), DatasetError> {
         let text = serde_json::to_string_pretty(self).map_err(|e| DatasetError::new(path, e.to_string()))?;
@@ -147,11 +164,13 @@ mod tests {
         let mut boxes = BTreeMap::new();
         boxes.insert("1".to_string(), [10.0, 20.0, 60.5, 180.0]);
         boxes.insert("3".to_string(), [400.0, 30.0, 440.0, 150.25]);
-        Identities {
-            method: "fused".into(),
-            cameras: vec![1, 2, 3],
-            frames: vec![IdentityFrame { frame: 5, people: vec![GlobalPerson { id: 3, ground: Some([120.5, 410.0]), boxes }] }],
-        }
+        let mut one = BTreeMap::new();
+        one.insert("2".to_string(), [0.0, 0.0, 5.0, 9.0]);
+        Identities::new(
+            "fused".into(),
+            vec![1, 2, 3],
+            vec![IdentityFrame { frame: 5, people: vec![GlobalPerson { id: 3, ground: Some([120.5, 410.0]), boxes }, GlobalPerson { id: 7, ground: None, boxes: one }] }],
+        )
     }
 
     #[test]
@@ -161,8 +180,9 @@ mod tests {
         let v = sample();
         v.write(&p).unwrap();
         assert_eq!(Identities::read(&p).unwrap(), v);
+        assert_eq!(v.single_view_ids, vec![7], "id 7 has one box, id 3 two");
         assert_eq!(v.mot_text(1, |_, _| 1.0), "5,3,10,20,50.5,160,1,-1,-1,-1\n");
-        assert_eq!(v.mot_text(2, |_, _| 1.0), "");
+        assert_eq!(v.mot_text(2, |_, _| 1.0), "5,7,0,0,5,9,1,-1,-1,-1\n");
         v.write_mot(&dir.path().join("mot"), |_, _, _| 0.5).unwrap();
         assert_eq!(std::fs::read_to_string(dir.path().join("mot/C3.txt")).unwrap(), "5,3,400,30,40,120.25,0.5,-1,-1,-1\n");
     }

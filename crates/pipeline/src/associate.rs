@@ -26,7 +26,7 @@ use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations};
 use mvassoc_geometry::{Camera, PixelBox};
 use rayon::prelude::*;
 use serde::Serialize;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 
 /// What the all-camera association takes beyond the prepared pairs.
 #[derive(Clone, Copy, Debug)]
@@ -134,6 +134,18 @@ pub struct AssociationMetrics {
     pub idf1: f64,
     /// ID switches summed over the cameras.
     pub id_switches: u64,
+    /// ID switches per 100 annotated boxes (a person in a view in a frame),
+    /// all cameras together.
+    #[serde(default)]
+    pub id_switches_per_100: f64,
+    /// Fragmentation: the global ids a person's boxes carried over the run
+    /// (boxes matched to the person, all views), mean over the annotated
+    /// persons that were matched at all (1 is perfect).
+    #[serde(default)]
+    pub ids_per_person: f64,
+    /// The ids seen in one view only in every frame ([`Identities::single_view_ids`]).
+    #[serde(default)]
+    pub single_view_ids: usize,
     /// With detections: the detector against the annotations per camera
     /// (§5.2's matching), the bound of each camera's IDF1 (an id can only be
     /// right on a matched box).
@@ -217,7 +229,7 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
         None => solve_batch(ds, prepared, cameras, &pos, opts),
         Some(settings) => solve_online(ds, prepared, cameras, opts, settings)?,
     };
-    let identities = Identities { method: method.to_string(), cameras: cameras.iter().map(|c| c.one_based()).collect(), frames: out_frames };
+    let identities = Identities::new(method.to_string(), cameras.iter().map(|c| c.one_based()).collect(), out_frames);
     let multiview_pairs: Vec<Vec<Vec<(usize, usize)>>> = (0..frames.len())
         .map(|t| prepared.pairs.iter().map(|p| pairs_from_ids(&ids[t][pos[&p.a]], &ids[t][pos[&p.b]])).collect())
         .collect();
@@ -230,6 +242,9 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
         identity: Vec::new(),
         idf1: 0.0,
         id_switches: 0,
+        id_switches_per_100: 0.0,
+        ids_per_person: 0.0,
+        single_view_ids: 0,
         detector: prepared.detector.as_ref().map(|d| cameras.iter().map(|&c| DetectionScores::new(c, frames.len(), d[c.0])).collect()),
         detector_pooled: prepared.detector.as_ref().map(|d| {
             let mut total = Counts::default();
@@ -506,7 +521,24 @@ fn identity_metrics(prepared: &Prepared, cameras: &[CameraIndex], a: &mut Associ
     let (tp, n): (u64, u64) = per_camera.iter().fold((0, 0), |(tp, n), s| (tp + s.idtp, n + s.gt_boxes + s.predicted_boxes));
     a.metrics.idf1 = if n == 0 { 0.0 } else { 2.0 * tp as f64 / n as f64 };
     a.metrics.id_switches = per_camera.iter().map(|s| s.id_switches).sum();
+    let gt_boxes: u64 = per_camera.iter().map(|s| s.gt_boxes).sum();
+    a.metrics.id_switches_per_100 = if gt_boxes == 0 { 0.0 } else { 100.0 * a.metrics.id_switches as f64 / gt_boxes as f64 };
     a.metrics.identity = per_camera;
+    // Each box's person: the annotations' own, or the one a detection was
+    // matched to (§5.2; background has a negative id).
+    let mut carried: HashMap<i64, HashSet<u64>> = HashMap::new();
+    for (t, ann) in prepared.annotations.iter().enumerate() {
+        for (k, &c) in cameras.iter().enumerate() {
+            for ((p, _), &id) in ann.boxes_in(c).into_iter().zip(&a.ids[t][k]) {
+                let person = ann.persons[p].person_id;
+                if person >= 0 {
+                    carried.entry(person).or_default().insert(id);
+                }
+            }
+        }
+    }
+    a.metrics.ids_per_person = if carried.is_empty() { 0.0 } else { carried.values().map(|v| v.len() as f64).sum::<f64>() / carried.len() as f64 };
+    a.metrics.single_view_ids = a.identities.single_view_ids.len();
 }
 
 /// `metrics.md`: the multi-view result beside the pairwise baseline.
@@ -534,7 +566,14 @@ pub fn metrics_markdown(m: &AssociationMetrics) -> String {
             r.triplets
         ));
     }
-    s.push_str(&format!("\nOver time: IDF1 {:.2} %, {} ID switches (summed over the cameras).\n", 100.0 * m.idf1, m.id_switches));
+    s.push_str(&format!(
+        "\nOver time: IDF1 {:.2} %, {} ID switches (summed over the cameras; {:.2} per 100 annotated boxes), {:.2} ids per person (fragmentation; 1 is perfect), {} ids seen in one view only.\n",
+        100.0 * m.idf1,
+        m.id_switches,
+        m.id_switches_per_100,
+        m.ids_per_person,
+        m.single_view_ids
+    ));
     if let Some(d) = &m.detector_pooled {
         s.push_str(&format!(
             "The detector against the annotations (IoU ≥ 0.5): recall {:.2} %, precision {:.2} %, F1 {:.2} % (IDF1 cannot exceed it: an id is right only on a matched box).\n",
@@ -556,7 +595,7 @@ pub fn metrics_markdown(m: &AssociationMetrics) -> String {
         }
     }
     let det = |camera: usize| m.detector.as_ref().and_then(|d| d.iter().find(|x| x.camera == camera)).map_or(String::new(), |x| format!(" {:.2} |", 100.0 * x.scores.f1));
-    let det_head = if m.detector.is_some() { (" detector F1 % |", "---|") } else { ("", "") };
+    let det_head = if m.detector.is_some() { (" detector F1 % (IDF1's bound) |", "---|") } else { ("", "") };
     s.push_str(&format!("\n| camera | IDF1 % | IDP % | IDR % | ID switches |{}\n|---|---|---|---|---|{}\n", det_head.0, det_head.1));
     for c in &m.identity {
         s.push_str(&format!("| C{} | {:.2} | {:.2} | {:.2} | {} |{}\n", c.camera, 100.0 * c.idf1, 100.0 * c.idp, 100.0 * c.idr, c.id_switches, det(c.camera)));
