@@ -93,6 +93,10 @@ struct Track {
     /// a checkpoint of an older version).
     #[serde(default)]
     views: usize,
+    /// Per view (0-based camera position), the person's colours there,
+    /// smoothed over the steps it was continued in that view.
+    #[serde(default)]
+    colours: std::collections::BTreeMap<usize, [f32; 6]>,
 }
 
 /// Gives ids to each frame's persons so that the same person keeps one.
@@ -119,7 +123,7 @@ impl GroundTracker {
     /// gets an id of its own that no later frame continues). Each person
     /// counts as seen in one view: [`Self::step_observed`] with the views.
     pub fn step(&mut self, positions: &[Option<[f64; 2]>]) -> Vec<u64> {
-        let obs: Vec<Observation> = positions.iter().map(|&pos| Observation { pos, views: 1 }).collect();
+        let obs: Vec<Observation> = positions.iter().map(|&pos| Observation { pos, views: 1, colours: Vec::new() }).collect();
         self.step_observed(&obs)
     }
 
@@ -147,6 +151,12 @@ impl GroundTracker {
             tr.last = t;
             tr.hits += 1;
             tr.views = obs[j].views;
+            for &(v, c) in &obs[j].colours {
+                let e = tr.colours.entry(v).or_insert(c);
+                for k in 0..6 {
+                    e[k] = 0.5 * (e[k] + c[k]);
+                }
+            }
             ids[j] = tr.id;
             taken[j] = true;
         }
@@ -158,7 +168,7 @@ impl GroundTracker {
             self.next_id += 1;
             ids[j] = id;
             if let Some(p) = ob.pos {
-                self.tracks.push(Track { id, pos: p, vel: [0.0, 0.0], last: t, hits: 1, views: ob.views });
+                self.tracks.push(Track { id, pos: p, vel: [0.0, 0.0], last: t, hits: 1, views: ob.views, colours: ob.colours.iter().copied().collect() });
             }
         }
         ids
@@ -191,8 +201,9 @@ impl GroundTracker {
                 let tr = &self.tracks[rows[r]];
                 // One view's person against a track several views confirmed.
                 let support = if obs[cols[c]].views < 2 && tr.views >= 2 { SINGLE_VIEW_CLAIM } else { 1.0 };
+                let looks = appearance_factor(&tr.colours, &obs[cols[c]].colours);
                 // A track seen more often wins a tie (the older identity).
-                inside * claim(tr.hits, t - tr.last) * support + 1e-6 * (tr.hits.min(100) as f64)
+                inside * claim(tr.hits, t - tr.last) * support * looks + 1e-6 * (tr.hits.min(100) as f64)
             }
             None => -1.0,
         });
@@ -201,13 +212,49 @@ impl GroundTracker {
     }
 }
 
+/// The least an appearance that does not match leaves of a gain.
+///
+/// A track and a person are compared by the colours of their boxes in the
+/// views both were seen in (torso and legs, `mvassoc_pipeline::appearance`):
+/// the gain is scaled by `floor + (1 − floor) exp(−(d / scale)²)` of the
+/// mean distance `d` (RGB, 0-255 per channel, 6 values). On the synthetic
+/// scenes the same person's boxes in one camera are a median 48 apart, two
+/// people's 97 (seed 6, full-body detections). Floor 0.25 swapped occluded
+/// annotation boxes (their colours are the occluder's: IDF1 100 → 97.6 % on
+/// seed 4); 0.6 kept annotation boxes at 100 % on seeds 3-8 (the two values
+/// tried, BENCHMARKS "Appearance").
+pub const APPEARANCE_FLOOR: f64 = 0.6;
+
+/// The colour distance at which the appearance factor has fallen by 1/e of its range.
+pub const APPEARANCE_SCALE: f64 = 80.0;
+
+/// How alike a track and a person look in the views both were seen in
+/// ([`APPEARANCE_FLOOR`]); 1 without a common view.
+fn appearance_factor(track: &std::collections::BTreeMap<usize, [f32; 6]>, person: &[(usize, [f32; 6])]) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0;
+    for (v, c) in person {
+        if let Some(t) = track.get(v) {
+            sum += t.iter().zip(c).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>().sqrt();
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return 1.0;
+    }
+    let d = sum / n as f64;
+    APPEARANCE_FLOOR + (1.0 - APPEARANCE_FLOOR) * (-(d / APPEARANCE_SCALE).powi(2)).exp()
+}
+
 /// One person of a frame for the tracker.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Observation {
     /// Ground position (`None`: none could be computed).
     pub pos: Option<[f64; 2]>,
     /// The views the person was associated across (its boxes).
     pub views: usize,
+    /// Its colours in each view where they could be read (0-based camera position).
+    pub colours: Vec<(usize, [f32; 6])>,
 }
 
 #[cfg(test)]
@@ -309,10 +356,10 @@ mod tests {
         for t in 0..10 {
             let x = 80.0 * t as f64;
             let jitter = (4..=6).contains(&t);
-            let a = Observation { pos: Some([if jitter { x + 60.0 } else { x }, 0.0]), views: 3 };
+            let a = Observation { pos: Some([if jitter { x + 60.0 } else { x }, 0.0]), views: 3, colours: Vec::new() };
             let mut obs = vec![a];
             if jitter {
-                obs.push(Observation { pos: Some([x - 40.0, 0.0]), views: 1 });
+                obs.push(Observation { pos: Some([x - 40.0, 0.0]), views: 1, colours: Vec::new() });
             }
             let ids = tr.step_observed(&obs);
             assert_eq!(ids[0], 1, "step {t}: A keeps its id");
@@ -324,9 +371,37 @@ mod tests {
         // confirmed newcomer that is farther (views alternate near the rim of
         // the cameras' coverage).
         let mut tr = GroundTracker::new(TrackerOptions::for_units(1.0));
-        let p = |x: f64, views: usize| Observation { pos: Some([x, 0.0]), views };
+        let p = |x: f64, views: usize| Observation { pos: Some([x, 0.0]), views, colours: Vec::new() };
         assert_eq!(tr.step_observed(&[p(0.0, 1), p(300.0, 2)]), vec![1, 2]);
         assert_eq!(tr.step_observed(&[p(250.0, 1), p(50.0, 2)]), vec![2, 1], "nearest tracks, whatever the views");
         assert!((SINGLE_VIEW_CLAIM - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn colours_keep_two_people_apart_when_their_positions_swap() {
+        // A walks along y = 0, B along y = 60 cm, both 80 cm per step; at
+        // step 3 the ground positions, far views' and noisy, put each nearer
+        // the other's lane. By position alone the tracks swap people; A's
+        // torso and legs are red in view 0, B's blue.
+        let red: [f32; 6] = [200.0, 20.0, 20.0, 180.0, 30.0, 30.0];
+        let blue: [f32; 6] = [20.0, 30.0, 200.0, 30.0, 30.0, 180.0];
+        let run = |looks: bool| -> Vec<Vec<u64>> {
+            let mut tr = GroundTracker::new(TrackerOptions::for_units(1.0));
+            let mut out = Vec::new();
+            for t in 0..6 {
+                let x = 80.0 * t as f64;
+                let (a, b) = if t == 3 { ([x + 40.0, 55.0], [x - 40.0, 5.0]) } else { ([x, 0.0], [x, 60.0]) };
+                let c = |v: [f32; 6]| if looks { vec![(0, v)] } else { Vec::new() };
+                out.push(tr.step_observed(&[Observation { pos: Some(a), views: 2, colours: c(red) }, Observation { pos: Some(b), views: 2, colours: c(blue) }]));
+            }
+            out
+        };
+        assert!(run(true).iter().all(|ids| ids == &vec![1, 2]), "{:?}", run(true));
+        assert_eq!(run(false)[3], vec![2, 1], "without colours the positions swap them (the case this guards)");
+        // No common view: no factor; equal colours: full gain.
+        assert_eq!(appearance_factor(&Default::default(), &[(0, red)]), 1.0);
+        assert_eq!(appearance_factor(&[(0, red)].into_iter().collect(), &[(0, red)]), 1.0);
+        let far = appearance_factor(&[(0, red)].into_iter().collect(), &[(0, blue), (3, red)]);
+        assert!((far - APPEARANCE_FLOOR).abs() < 0.01, "{far}");
     }
 }

@@ -64,6 +64,13 @@ pub struct AssociateArgs {
     /// its weight fitted to the frames seen; `serve` runs `geometric`).
     #[arg(long)]
     pub online: bool,
+    /// Track without the appearance cue. By default, when the dataset has
+    /// its frames, the tracker also compares the colours of each person's
+    /// torso and legs in the views a track and a person were both seen in
+    /// (read once and cached beside the correspondences; batch only, not
+    /// --online: docs/METHOD.md §9.2).
+    #[arg(long)]
+    pub no_appearance: bool,
     /// Hand the matching to `mvassoc worker` processes through this NATS
     /// server (JetStream): one job per frame, the images uploaded to the
     /// object store `mvassoc_<--rig>_images`; the results equal the local run's.
@@ -148,7 +155,10 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
         let conn = mvassoc_stream::Connection { url: url.clone(), creds: args.nats_creds.clone(), name: "mvassoc associate".into(), ..Default::default() };
         run.remote = Some(std::sync::Arc::new(mvassoc_stream::worker::NatsMatching::new(conn, &rig)));
     }
-    let prepared = run.prepare_pairs(&ds, pairs, method.needs_matches(), None)?;
+    let mut prepared = run.prepare_pairs(&ds, pairs, method.needs_matches(), None)?;
+    if !args.online && !args.no_appearance {
+        read_colours(&ds, &mut prepared, &run)?;
+    }
     let opts = AssociateOptions {
         method,
         cfg,
@@ -175,6 +185,18 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
 /// Associates a prepared run and writes every output into `out`:
 /// identities.json, mot/, ground.csv, metrics.json, metrics.md, map.png and
 /// a mosaic per frame of `mosaic`.
+/// The tracker's appearance cue for a batch run: each box's colours, when
+/// the dataset has its frames (cached in `--cache-dir`'s `colours/` unless
+/// `--no-cache`).
+pub fn read_colours(ds: &Dataset, prepared: &mut mvassoc_pipeline::run::Prepared, run: &crate::args::RunArgs) -> Result<()> {
+    if !ds.has_images {
+        return Ok(());
+    }
+    let cache = (!run.no_cache).then(|| run.cache_dir.clone().unwrap_or_else(mvassoc_pipeline::cache::CorrespondenceCache::default_dir));
+    prepared.colours = Some(mvassoc_pipeline::appearance::run_colours(ds, &prepared.annotations, cache.as_deref())?);
+    Ok(())
+}
+
 pub fn associate_and_write(
     ds: &Dataset,
     prepared: &mvassoc_pipeline::run::Prepared,

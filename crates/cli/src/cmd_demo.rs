@@ -136,7 +136,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     eprintln!("all cameras at once (fused over every overlapping pair) ...");
     let cams: Vec<mvassoc_datasets::CameraIndex> = (0..ds.num_cameras()).map(mvassoc_datasets::CameraIndex).collect();
     let all_pairs = mvassoc_pipeline::associate::overlapping_pairs(&ds, &cams);
-    let prepared_all = run.prepare_pairs(&ds, all_pairs, true, Some(matcher.as_ref()))?;
+    let mut prepared_all = run.prepare_pairs(&ds, all_pairs, true, Some(matcher.as_ref()))?;
+    crate::cmd_associate::read_colours(&ds, &mut prepared_all, &run)?;
     let opts = mvassoc_pipeline::associate::AssociateOptions {
         method: Method::Fused,
         cfg,
@@ -231,7 +232,8 @@ fn boxes_step(
     for (label, dir) in &sources {
         let r = RunArgs { boxes: Some(dir.clone()), ..run.clone() };
         let all_pairs = mvassoc_pipeline::associate::overlapping_pairs(ds, &cams);
-        let prepared = r.prepare_pairs(ds, all_pairs, true, Some(matcher))?;
+        let mut prepared = r.prepare_pairs(ds, all_pairs, true, Some(matcher))?;
+        crate::cmd_associate::read_colours(ds, &mut prepared, &r)?;
         let a = mvassoc_pipeline::associate::associate(ds, &prepared, &cams, opts)?;
         rows.push(row(label, &a.metrics));
         if label == centernet {

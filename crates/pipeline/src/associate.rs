@@ -134,6 +134,9 @@ pub struct AssociationMetrics {
     pub idf1: f64,
     /// ID switches summed over the cameras.
     pub id_switches: u64,
+    /// Whether the tracker had the boxes' colours (`--no-appearance`, `--online`, no frames: not).
+    #[serde(default)]
+    pub appearance: bool,
     /// ID switches per 100 annotated boxes (a person in a view in a frame),
     /// all cameras together.
     #[serde(default)]
@@ -242,6 +245,7 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
         identity: Vec::new(),
         idf1: 0.0,
         id_switches: 0,
+        appearance: prepared.colours.is_some() && opts.online.is_none(),
         id_switches_per_100: 0.0,
         ids_per_person: 0.0,
         single_view_ids: 0,
@@ -306,6 +310,9 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
     // Ground positions of the groups, then ids over time.
     let model = prepared.pairs.first().map_or_else(GroundModel::default, |p| p.ground.model);
     let mut tracker = GroundTracker::new(opts.tracker);
+    // Each box's colours by camera position, when they were read.
+    let colours: Option<Vec<Vec<Vec<Option<crate::appearance::Colours>>>>> =
+        prepared.colours.as_ref().map(|per_frame| per_frame.iter().map(|f| cameras.iter().map(|c| f[c.0].clone()).collect()).collect());
     let mut ids: Vec<Vec<Vec<u64>>> = Vec::with_capacity(frames.len());
     let mut out_frames = Vec::with_capacity(frames.len());
     let mut ground_errors = Vec::new();
@@ -330,7 +337,7 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
                 }
             }
         }
-        let track_ids = tracker.step_observed(&observations(&members, &positions));
+        let track_ids = tracker.step_observed(&observations(&members, &positions, colours.as_ref().map(|c| &c[t])));
         let mut frame_ids: Vec<Vec<u64>> = boxes.iter().map(|b| vec![0; b.len()]).collect();
         let mut people = Vec::with_capacity(groups);
         for (l, m) in members.iter().enumerate() {
@@ -351,8 +358,16 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
 }
 
 /// What the tracker sees of a frame's groups: each one's position and views.
-pub(crate) fn observations(members: &[Vec<(usize, usize)>], positions: &[Option<[f64; 2]>]) -> Vec<Observation> {
-    members.iter().zip(positions).map(|(m, &pos)| Observation { pos, views: m.len() }).collect()
+pub(crate) fn observations(members: &[Vec<(usize, usize)>], positions: &[Option<[f64; 2]>], colours: Option<&Vec<Vec<Option<crate::appearance::Colours>>>>) -> Vec<Observation> {
+    members
+        .iter()
+        .zip(positions)
+        .map(|(m, &pos)| Observation {
+            pos,
+            views: m.len(),
+            colours: colours.map_or_else(Vec::new, |c| m.iter().filter_map(|&(k, i)| c[k][i].map(|x| (k, x))).collect()),
+        })
+        .collect()
 }
 
 /// The online association ([`crate::online`]): the frames in order through

@@ -8,6 +8,7 @@
 //! [`pair`] (homography, masks) -> [`matching`] (cached correspondences) ->
 //! [`method`] (affinity, assignment, metrics) -> [`sweep`] / [`figures`].
 
+pub mod appearance;
 pub mod associate;
 pub mod associate_figures;
 pub mod cache;

@@ -405,7 +405,7 @@ impl OnlineAssociator {
         let view_box = |k: usize, i: usize| -> &PixelBox { &boxes[k].as_ref().expect("a node's camera is present")[i] };
         let positions: Vec<Option<[f64; 2]>> =
             members.iter().map(|m| fused_ground(m.iter().map(|&(k, i)| (&self.cameras[k], view_box(k, i))), &model)).collect();
-        let track_ids = self.state.tracker.step_observed(&crate::associate::observations(&members, &positions));
+        let track_ids = self.state.tracker.step_observed(&crate::associate::observations(&members, &positions, None));
         let mut ids: Vec<Vec<u64>> = boxes.iter().map(|b| vec![0; b.as_ref().map_or(0, Vec::len)]).collect();
         let mut people = Vec::with_capacity(groups);
         for (l, m) in members.iter().enumerate() {

@@ -55,6 +55,10 @@ pub struct Prepared {
     /// order.
     pub sources: Option<Vec<Vec<Vec<i64>>>>,
     pub stats: MatchStats,
+    /// Each box's colours, per frame, camera (0-based) and box of
+    /// `annotations` ([`crate::appearance::run_colours`]): the tracker's
+    /// appearance cue; `None` when not read (no images, or turned off).
+    pub colours: Option<Vec<Vec<Vec<Option<crate::appearance::Colours>>>>>,
 }
 
 pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
@@ -126,7 +130,7 @@ pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
             Ok(p)
         })
         .collect::<Result<Vec<_>>>()?;
-    Ok(Prepared { geometries, pairs, annotations, ground_truth, detector, confidences, sources, stats })
+    Ok(Prepared { geometries, pairs, annotations, ground_truth, detector, confidences, sources, stats, colours: None })
 }
 
 /// At most this many boxes in one view of one frame (of the views a run
