@@ -335,30 +335,49 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 /// a model that describes them has this median.
 const CHI2_2_MEDIAN: f64 = 1.386_294_361_119_890_6; // 2 ln 2
 
+/// What the search's homography must gain in association score over the
+/// calibration's (polished or not) to be kept, with `pairs` associated pairs:
+/// BIC's `(k / 2) ln n` for its k = 8 parameters. Without it a short clip's
+/// few pairs bought any homography that fitted them a little better: on
+/// 5-frame clips (22 people, exact or 0.25° / 5 cm calibrations) the far pair
+/// (5,6) fell to 76-93 % association F1 with annotation boxes where the
+/// calibration alone gave 100 % (BENCHMARKS "Short clips"). The calibration
+/// polished where it stands need only do better than the calibration: at the
+/// full penalty too, 20-frame scenes at 0.25° / 5 cm lost refinements they
+/// needed (pooled F1 of the paper pairs 99.94 → 99.72 %).
+pub fn refinement_penalty(pairs: usize) -> f64 {
+    4.0 * (pairs.max(2) as f64).ln()
+}
+
 /// Refines the pair's ground homography `h0` (a → b, from the calibration)
 /// from the feet of all frames.
 pub fn refine(h0: &Homography, frames: &[FrameFeet], m: &GroundModel, opts: &RefineOptions) -> Refinement {
     let hints = hint(frames);
     let start = GroundTransfer::new(*h0, &hints).expect("the calibration's ground homography is invertible");
     let (pol_cal, it_cal) = polish(&start, frames, m, opts.search_scale, opts);
-    let (_, score_cal) = associate_all(&pol_cal, frames, m);
-    let mut kept = (pol_cal, it_cal, Start::Calibration, score_cal);
+    let (assoc_cal, score_cal) = associate_all(&pol_cal, frames, m);
+    let (_, score_unrefined) = associate_all(&start, frames, m);
+    // The search's homography, from anywhere in the wide gate, must pay for
+    // the 8 parameters it moves: its association score (a log-likelihood
+    // ratio per box, ground::score) must gain more than BIC's (k / 2) ln n
+    // over the calibration's; the calibration polished where it stands need
+    // only do better than the calibration.
+    let mut kept = (pol_cal, it_cal, Start::Calibration, score_cal - score_unrefined);
     if let Some(found) = search(&start, frames, m, opts) {
         let (pol, it) = polish(&found, frames, m, 2.0, opts);
-        let (_, s) = associate_all(&pol, frames, m);
-        if s > kept.3 {
-            kept = (pol, it, Start::Search, s);
+        let (assoc, s) = associate_all(&pol, frames, m);
+        let n: usize = assoc.iter().chain(&assoc_cal).map(Vec::len).sum::<usize>() / 2;
+        if s - score_cal.max(score_unrefined) > refinement_penalty(n) {
+            kept = (pol, it, Start::Search, s - score_unrefined);
         }
     }
-    let (gt, iterations, mut start_kind, _) = kept;
+    let (gt, iterations, start_kind, gain) = kept;
     let (assoc, _) = associate_all(&gt, frames, m);
     let pairs: usize = assoc.iter().map(Vec::len).sum();
-    let gt = if pairs < opts.min_pairs {
-        start_kind = Start::Unrefined;
-        start
-    } else {
-        gt
-    };
+    if pairs < opts.min_pairs || gain <= 0.0 {
+        // What the calibration says, uncertainty included.
+        return unrefined(h0, frames, m);
+    }
     finish(h0, &start, gt, frames, m, iterations, start_kind)
 }
 

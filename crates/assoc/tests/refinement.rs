@@ -176,3 +176,27 @@ fn recovers_when_thirty_percent_of_the_nearest_partners_are_wrong() {
     assert!(fp * 2 < replaced, "{fp} of {replaced} strangers taken");
     assert_ne!(r.start, Start::Unrefined);
 }
+
+#[test]
+fn five_frames_without_common_people_do_not_buy_a_searched_homography() {
+    // Views a and b see different people (independent draws), so no foot pair
+    // is true: whatever a homography fits among them is chance, and the
+    // search's must not pay for its 8 parameters (issue 29, short clips).
+    let (desc, cams) = cameras();
+    let m = GroundModel::default();
+    let focal = |c: &Camera| 0.5 * (c.k[(0, 0)] + c.k[(1, 1)]);
+    for (a, b) in [(0, 3), (4, 5), (5, 6)] {
+        let feet: Vec<FrameFeet> = (0..5)
+            .map(|t| {
+                let (ba, _) = boxes(&desc, &cams[a], 300 + t, 22);
+                let (bb, _) = boxes(&desc, &cams[b], 900 + t, 22);
+                FrameFeet { a: Feet::of(&ba, focal(&cams[a])), b: Feet::of(&bb, focal(&cams[b])) }
+            })
+            .collect();
+        let h = truth(&cams[a], &cams[b]);
+        let r = refine(&h, &feet, &m, &RefineOptions::default());
+        // Not the search's free homography. (The calibration polished where it
+        // stands may still drift on chance pairs: issue 29's note.)
+        assert_ne!(r.start, Start::Search, "pair ({},{}): the search refined from chance pairs ({} pairs)", a + 1, b + 1, r.pairs);
+    }
+}

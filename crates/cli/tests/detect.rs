@@ -102,3 +102,46 @@ fn associate_detect_runs_the_detector_inline_and_caches_its_boxes() {
     let o = mvassoc(&["associate", "--dataset", ds.to_str().unwrap(), "--detect", "centernet", "--boxes", "x", "--out", "y"]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("cannot be used with"));
 }
+
+#[test]
+#[ignore = "needs the CenterNet model (.ci/run fetches it)"]
+fn on_a_frame_of_the_embedded_scene_the_port_gives_the_references_rows() {
+    // SPEC §7's parity on a synthetic frame: camera 1 of `synth --seed 7`
+    // (25 people, 1920x1080), whose rows TF.js 4.22 (CPU) computed
+    // (`tools/detector/reference.mjs --fixture`); the real frames are in
+    // crates/detect/tests/centernet_parity.rs.
+    use sha2::{Digest, Sha256};
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join("ds");
+    let o = mvassoc(&["synth", "--out", ds.to_str().unwrap(), "--frames", "1", "--people", "25", "--seed", "7", "--cameras", "1", "--quiet"]);
+    assert!(o.status.success(), "{}", last_line(&o));
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/detector/centernet_synth_seed7_c1.json");
+    let f: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&fixture).unwrap()).unwrap();
+    let img = image::open(ds.join("Image_subsets/C1/00000000.png")).unwrap().to_rgb8();
+    let sha: String = Sha256::digest(img.as_raw()).iter().map(|b| format!("{b:02x}")).collect();
+    assert_eq!(
+        sha,
+        f["image"]["rgb8_sha256"].as_str().unwrap(),
+        "the renderer's pixels changed: write the fixture again (tools/detector/README.md, `reference.mjs --fixture` on this frame)"
+    );
+    let model = mvassoc_detect::weights::ensure(mvassoc_detect::weights::Model::CenterNet, None).unwrap_or_else(|e| panic!("no CenterNet model: {e}"));
+    let net = mvassoc_detect::centernet::CenterNet::load(&model).unwrap();
+    let ours = net.raw(&img).unwrap();
+    let iou = |a: &[f64], b: &[f64]| {
+        let i = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0) * (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+        i / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - i)
+    };
+    let theirs: Vec<Vec<f64>> = f["detections_raw"].as_array().unwrap().iter().map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()).collect();
+    let persons: Vec<&Vec<f64>> = theirs.iter().filter(|r| r[5] == 0.0 && r[4] > 0.2).collect();
+    assert!(!persons.is_empty(), "the fixture has persons above 0.2");
+    for t in persons {
+        let best = ours
+            .iter()
+            .map(|o| o.iter().map(|&x| x as f64).collect::<Vec<f64>>())
+            .filter(|o| o[5] == 0.0)
+            .map(|o| (iou(&o, t), (o[4] - t[4]).abs()))
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .expect("the port has person rows");
+        assert!(best.0 >= 0.95 && best.1 <= 1e-3, "reference row {t:?}: best IoU {}, score difference {}", best.0, best.1);
+    }
+}
