@@ -404,4 +404,30 @@ mod tests {
         let far = appearance_factor(&[(0, red)].into_iter().collect(), &[(0, blue), (3, red)]);
         assert!((far - APPEARANCE_FLOOR).abs() < 0.01, "{far}");
     }
+
+    #[test]
+    fn a_person_who_leaves_for_eight_frames_comes_back_with_the_same_id() {
+        // A stands at x = 0 for 3 steps, is unseen for 8 (behind a pillar, or
+        // out of every view), and comes back 3 m away, still within the window
+        // (10) and the gate grown for the gap (75 + 9 x 100 cm). B, 12 m off,
+        // walks throughout and keeps its own id; C appears 20 m away meanwhile
+        // and gets a new one.
+        let mut tr = GroundTracker::new(TrackerOptions::for_units(1.0));
+        let p = |x: f64, y: f64| Observation { pos: Some([x, y]), views: 3, colours: Vec::new() };
+        for t in 0..3 {
+            assert_eq!(tr.step_observed(&[p(0.0, 0.0), p(1200.0, 50.0 * t as f64)]), vec![1, 2]);
+        }
+        for t in 3..11 {
+            let mut obs = vec![p(1200.0, 50.0 * t as f64)];
+            if t == 6 {
+                obs.push(p(2000.0, 2000.0));
+            }
+            let ids = tr.step_observed(&obs);
+            assert_eq!(ids[0], 2, "step {t}: B");
+            if t == 6 {
+                assert_eq!(ids[1], 3, "C is new");
+            }
+        }
+        assert_eq!(tr.step_observed(&[p(300.0, 0.0), p(1200.0, 550.0)]), vec![1, 2], "A back after 8 unseen steps");
+    }
 }
