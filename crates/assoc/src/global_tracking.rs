@@ -430,4 +430,20 @@ mod tests {
         }
         assert_eq!(tr.step_observed(&[p(300.0, 0.0), p(1200.0, 550.0)]), vec![1, 2], "A back after 8 unseen steps");
     }
+
+    #[test]
+    fn two_people_crossing_keep_their_ids_while_one_is_missed_in_two_views() {
+        // A walks along y = 0 towards +x, B along y = 120 cm towards -x, 80 cm
+        // per step; they pass at step 5. At steps 4-6 B is missed in two of its
+        // three views: its position is the remaining view's alone, pulled 70 cm
+        // towards A's lane along that view's ray.
+        let mut tr = GroundTracker::new(TrackerOptions::for_units(1.0));
+        for t in 0..10 {
+            let (xa, xb) = (80.0 * t as f64, 800.0 - 80.0 * t as f64);
+            let missed = (4..=6).contains(&t);
+            let b = Observation { pos: Some([xb, if missed { 50.0 } else { 120.0 }]), views: if missed { 1 } else { 3 }, colours: Vec::new() };
+            let a = Observation { pos: Some([xa, 0.0]), views: 3, colours: Vec::new() };
+            assert_eq!(tr.step_observed(&[a, b]), vec![1, 2], "step {t}");
+        }
+    }
 }
