@@ -289,10 +289,7 @@ impl RunArgs {
         matcher: Option<&dyn mvassoc_matchers::Matcher>,
     ) -> Result<Prepared> {
         anyhow::ensure!(self.plane_height_cm.is_finite(), "--plane-height-cm {} is not a number", self.plane_height_cm);
-        let frames = match &self.frames {
-            Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
-            None => ds.frames.clone(),
-        };
+        let frames = crate::common::selected_frames(ds, self.frames.as_deref())?;
         let ground = self.ground.settings()?;
         anyhow::ensure!(self.min_conf.is_finite(), "--min-conf {} is not a number", self.min_conf);
         let detected = match self.detect {

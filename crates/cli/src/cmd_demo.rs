@@ -216,10 +216,7 @@ fn boxes_step(
             sources.push((format!("simulated detector, {} ({dir}/)", extent.label()), ds.root.join(dir)));
         }
     }
-    let frames = match &run.frames {
-        Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
-        None => ds.frames.clone(),
-    };
+    let frames = crate::common::selected_frames(ds, run.frames.as_deref())?;
     let cache = run.cache_dir.clone().unwrap_or_else(mvassoc_pipeline::cache::CorrespondenceCache::default_dir);
     let centernet = "CenterNet-MobileNetV3 from the pixels (tiles auto, > 0.3)";
     let mut missing = None;

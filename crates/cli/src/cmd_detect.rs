@@ -109,10 +109,7 @@ pub fn run(a: &DetectArgs) -> Result<()> {
     let root = a.dataset.as_ref().expect("clap requires --dataset or --image");
     let ds = mvassoc_datasets::Dataset::open(root, None)?;
     anyhow::ensure!(ds.has_images, "{}: no Image_subsets folder: detection needs the frames", ds.root.display());
-    let frames = match &a.frames {
-        Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
-        None => ds.frames.clone(),
-    };
+    let frames = crate::common::selected_frames(&ds, a.frames.as_deref())?;
     let net = load(a.detector, a.model.as_deref(), a.models_dir.as_deref())?;
     let count = detect_dataset(&ds, &frames, &net, a.tiles, a.min_conf, &a.out)?;
     let mut out = std::io::stderr();

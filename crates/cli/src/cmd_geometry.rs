@@ -79,10 +79,7 @@ fn refine_pair(
     b: mvassoc_datasets::CameraIndex,
     args: &HomographyArgs,
 ) -> Result<mvassoc_assoc::refine::Refinement> {
-    let frames = match &args.frames {
-        Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
-        None => ds.frames.clone(),
-    };
+    let frames = crate::common::selected_frames(ds, args.frames.as_deref())?;
     let annotations = frames.iter().map(|&f| ds.annotations(f)).collect::<Result<Vec<_>, _>>()?;
     let geom = mvassoc_pipeline::pair::PairGeometry::new(ds, a, b, args.size, args.plane_height_cm)?;
     let prepared = mvassoc_pipeline::method::PreparedPair::new(&ds.description, &geom, &annotations, None, &Default::default())?;

@@ -275,10 +275,7 @@ pub struct ReplayArgs {
 /// the boxes in the order the batch command reads them.
 pub fn dataset_frames(ds: &Dataset, frames: Option<&str>, boxes: Option<&std::path::Path>, min_conf: f64, images: bool) -> Result<Vec<(u32, Vec<CameraBoxes>)>> {
     anyhow::ensure!(!images || ds.has_images, "--images: {} has no Image_subsets", ds.root.display());
-    let frames = match frames {
-        Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
-        None => ds.frames.clone(),
-    };
+    let frames = crate::common::selected_frames(ds, frames)?;
     let detections = boxes.map(|d| Detections::read_dir(d, ds.num_cameras(), min_conf)).transpose()?;
     let mut out = Vec::with_capacity(frames.len());
     for f in frames {

@@ -88,6 +88,14 @@ pub fn write_output(path: &std::path::Path, text: &str) -> Result<()> {
     Ok(())
 }
 
+/// The frames of `--frames SPEC` (`A-B`, `0,5,10`, `first:N`), or all of the dataset's.
+pub fn selected_frames(ds: &mvassoc_datasets::Dataset, spec: Option<&str>) -> anyhow::Result<Vec<mvassoc_datasets::FrameId>> {
+    match spec {
+        Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg),
+        None => Ok(ds.frames.clone()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -471,6 +471,29 @@ fn as_user(nats: &Nats, user: &str, password: &str) -> Connection {
     Connection { user: Some(user.into()), password: Some(password.into()), ..nats.connection() }
 }
 
+/// With docs/DEPLOY.md's users: waits until `serve` has created the rig's streams.
+fn wait_for_streams(nats: &Nats, rig: &Rig) {
+    let t = Instant::now();
+    while read::identities(&as_user(nats, "serve", "s3rve"), rig).is_err() {
+        assert!(t.elapsed() < LIMIT, "serve did not create the rig's streams");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// With docs/DEPLOY.md's users: the identities the reader sees once there are `n`.
+fn reader_sees(nats: &Nats, rig: &Rig, n: usize) -> Vec<IdentitiesMessage> {
+    let reader = as_user(nats, "reader", "r3ad");
+    let t = Instant::now();
+    loop {
+        let v = read::identities(&reader, rig).unwrap();
+        if v.len() >= n {
+            return v;
+        }
+        assert!(t.elapsed() < LIMIT, "the reader saw {} of {n} frames", v.len());
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
 #[test]
 #[ignore = "needs nats-server (.ci/run installs it)"]
 fn the_documented_permissions_let_each_role_do_its_job_and_no_more() {
@@ -478,23 +501,10 @@ fn the_documented_permissions_let_each_role_do_its_job_and_no_more() {
     let nats = Nats::start(&documented_permissions());
     let serve = serve_child(&nats, "plaza", &["--user", "serve", "--password", "s3rve"]);
     // The camera may look up its stream but not create it: serve first.
-    let t = Instant::now();
-    while read::identities(&as_user(&nats, "serve", "s3rve"), &Rig::new("plaza").unwrap()).is_err() {
-        assert!(t.elapsed() < LIMIT, "serve did not create the rig's streams");
-        std::thread::sleep(Duration::from_millis(200));
-    }
-    replay(&nats, "plaza", &["--frames", "0-5", "--user", "camera", "--password", "c4m"]);
     let rig = Rig::new("plaza").unwrap();
-    let reader = as_user(&nats, "reader", "r3ad");
-    let t = Instant::now();
-    let live = loop {
-        let v = read::identities(&reader, &rig).unwrap();
-        if v.len() >= 2 {
-            break v;
-        }
-        assert!(t.elapsed() < LIMIT, "the reader saw {} of 2 frames", v.len());
-        std::thread::sleep(Duration::from_millis(200));
-    };
+    wait_for_streams(&nats, &rig);
+    replay(&nats, "plaza", &["--frames", "0-5", "--user", "camera", "--password", "c4m"]);
+    let live = reader_sees(&nats, &rig, 2);
     stop(serve);
     assert_eq!(live.iter().map(|m| m.frame).collect::<Vec<_>>(), vec![0, 5]);
     assert!(read::identities(&as_user(&nats, "camera", "c4m"), &rig).is_err(), "a camera must not read the identities");
@@ -646,23 +656,10 @@ fn the_documented_permissions_run_fused_with_images_and_workers() {
     let nats = Nats::start(&documented_permissions());
     let serve = serve_fused(&nats, "plaza", &ds, &["--user", "serve", "--password", "s3rve"]);
     let rig = Rig::new("plaza").unwrap();
-    let t = Instant::now();
-    while read::identities(&as_user(&nats, "serve", "s3rve"), &rig).is_err() {
-        assert!(t.elapsed() < LIMIT, "serve did not create the rig's streams");
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    wait_for_streams(&nats, &rig);
     let workers = vec![worker(&nats, &["--user", "worker", "--password", "w0rk"])];
     ok(&["replay", "--nats", &nats.url(), "--rig", "plaza", "--dataset", ds.to_str().unwrap(), "--images", "--user", "camera", "--password", "c4m"]);
-    let reader = as_user(&nats, "reader", "r3ad");
-    let t = Instant::now();
-    let live = loop {
-        let v = read::identities(&reader, &rig).unwrap();
-        if v.len() >= batch.frames.len() {
-            break v;
-        }
-        assert!(t.elapsed() < LIMIT, "the reader saw {} of {} frames", v.len(), batch.frames.len());
-        std::thread::sleep(Duration::from_millis(200));
-    };
+    let live = reader_sees(&nats, &rig, batch.frames.len());
     stop(serve);
     kill_all(workers);
     assert_equal(&live, &batch);
@@ -713,22 +710,9 @@ fn serve_detect_finds_the_boxes_in_the_images_as_associate_detect_does() {
         .spawn()
         .unwrap();
     let rig = Rig::new("plaza").unwrap();
-    let t = Instant::now();
-    while read::identities(&as_user(&nats, "serve", "s3rve"), &rig).is_err() {
-        assert!(t.elapsed() < LIMIT, "serve did not create the rig's streams");
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    wait_for_streams(&nats, &rig);
     ok(&["replay", "--nats", &url, "--rig", "plaza", "--dataset", ds.to_str().unwrap(), "--frames", "first:2", "--images", "--user", "camera", "--password", "c4m"]);
-    let reader = as_user(&nats, "reader", "r3ad");
-    let t = Instant::now();
-    let live = loop {
-        let v = read::identities(&reader, &rig).unwrap();
-        if v.len() >= 2 {
-            break v;
-        }
-        assert!(t.elapsed() < LIMIT, "the reader saw {} of 2 frames", v.len());
-        std::thread::sleep(Duration::from_millis(200));
-    };
+    let live = reader_sees(&nats, &rig, 2);
     stop(serve);
     // Online: a frame's answer depends on the frames up to it only.
     assert_equal(&live, &Identities { frames: batch.frames[..2].to_vec(), ..batch.clone() });

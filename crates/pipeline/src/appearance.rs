@@ -13,6 +13,9 @@ use std::path::Path;
 /// Torso then legs, RGB medians in 0-255.
 pub type Colours = [f32; 6];
 
+/// One frame's colours: per camera (0-based), per box (`None`: not readable).
+pub type FrameColours = Vec<Vec<Option<Colours>>>;
+
 /// The rows of a box's height (fractions from its top) of the torso and of
 /// the legs, and the middle columns (fractions of its width) both are read in.
 const TORSO: (f64, f64) = (0.2, 0.5);
@@ -54,7 +57,7 @@ pub fn colours(img: &RgbImage, b: &PixelBox) -> Option<Colours> {
 /// parts are not in the image. The frames are read once and the colours
 /// kept in `cache` (`<cache>/colours/`, one file per frame and camera, keyed
 /// by the image's stamp and the boxes), so that a second run reads no image.
-pub fn run_colours(ds: &Dataset, annotations: &[FrameAnnotations], cache: Option<&Path>) -> anyhow::Result<Vec<Vec<Vec<Option<Colours>>>>> {
+pub fn run_colours(ds: &Dataset, annotations: &[FrameAnnotations], cache: Option<&Path>) -> anyhow::Result<Vec<FrameColours>> {
     use rayon::prelude::*;
     let n = ds.num_cameras();
     let jobs: Vec<(usize, usize)> = (0..annotations.len()).flat_map(|t| (0..n).map(move |c| (t, c))).collect();

@@ -310,9 +310,6 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
     // Ground positions of the groups, then ids over time.
     let model = prepared.pairs.first().map_or_else(GroundModel::default, |p| p.ground.model);
     let mut tracker = GroundTracker::new(opts.tracker);
-    // Each box's colours by camera position, when they were read.
-    let colours: Option<Vec<Vec<Vec<Option<crate::appearance::Colours>>>>> =
-        prepared.colours.as_ref().map(|per_frame| per_frame.iter().map(|f| cameras.iter().map(|c| f[c.0].clone()).collect()).collect());
     let mut ids: Vec<Vec<Vec<u64>>> = Vec::with_capacity(frames.len());
     let mut out_frames = Vec::with_capacity(frames.len());
     let mut ground_errors = Vec::new();
@@ -337,7 +334,7 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
                 }
             }
         }
-        let track_ids = tracker.step_observed(&observations(&members, &positions, colours.as_ref().map(|c| &c[t])));
+        let track_ids = tracker.step_observed(&observations(&members, &positions, prepared.colours.as_ref().map(|c| (&c[t], cameras))));
         let mut frame_ids: Vec<Vec<u64>> = boxes.iter().map(|b| vec![0; b.len()]).collect();
         let mut people = Vec::with_capacity(groups);
         for (l, m) in members.iter().enumerate() {
@@ -358,14 +355,20 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
 }
 
 /// What the tracker sees of a frame's groups: each one's position and views.
-pub(crate) fn observations(members: &[Vec<(usize, usize)>], positions: &[Option<[f64; 2]>], colours: Option<&Vec<Vec<Option<crate::appearance::Colours>>>>) -> Vec<Observation> {
+/// `colours`: the frame's colours per dataset camera and box, and the
+/// cameras associated (a member's `k` is a position among them).
+pub(crate) fn observations(
+    members: &[Vec<(usize, usize)>],
+    positions: &[Option<[f64; 2]>],
+    colours: Option<(&crate::appearance::FrameColours, &[CameraIndex])>,
+) -> Vec<Observation> {
     members
         .iter()
         .zip(positions)
         .map(|(m, &pos)| Observation {
             pos,
             views: m.len(),
-            colours: colours.map_or_else(Vec::new, |c| m.iter().filter_map(|&(k, i)| c[k][i].map(|x| (k, x))).collect()),
+            colours: colours.map_or_else(Vec::new, |(c, cams)| m.iter().filter_map(|&(k, i)| c[cams[k].0][i].map(|x| (k, x))).collect()),
         })
         .collect()
 }

@@ -58,7 +58,7 @@ pub struct Prepared {
     /// Each box's colours, per frame, camera (0-based) and box of
     /// `annotations` ([`crate::appearance::run_colours`]): the tracker's
     /// appearance cue; `None` when not read (no images, or turned off).
-    pub colours: Option<Vec<Vec<Vec<Option<crate::appearance::Colours>>>>>,
+    pub colours: Option<Vec<crate::appearance::FrameColours>>,
 }
 
 pub fn prepare(spec: &RunSpec, progress: &ProgressBar) -> Result<Prepared> {
