@@ -22,6 +22,10 @@ pub struct Dataset {
     pub frames: Vec<FrameId>,
     /// Whether `Image_subsets` exists.
     pub has_images: bool,
+    /// Whether `annotations_positions` exists. A rig's own recordings
+    /// (`mvassoc ingest`) have images and no annotations: their frames are
+    /// those with an image in every view, each with no annotated person.
+    pub has_annotations: bool,
 }
 
 impl Dataset {
@@ -78,6 +82,11 @@ impl Dataset {
                 }),
             }
         };
+        // A rig described by one cameras.json at the root (`mvassoc ingest --calibration FILE`).
+        let own_json = root.join(CAMERAS_JSON_FILE);
+        if calibration.is_none() && own_intr.is_none() && own_json.is_file() {
+            return Self::calibration(root, kind, Some(&own_json));
+        }
         Ok(match calibration {
             None => {
                 let intr_dir = own_intr.ok_or_else(|| {
@@ -160,9 +169,10 @@ impl Dataset {
     pub fn open_with(root: &Path, kind: Option<DatasetKind>, calibration: Option<&Path>) -> Result<Self, DatasetError> {
         let (description, cameras, rendered) = Self::calibration(root, kind, calibration)?;
         let ann_dir = root.join("annotations_positions");
-        let annotated = list_frames(&ann_dir, &["json"])?;
         let img_dir = root.join("Image_subsets");
         let has_images = img_dir.is_dir();
+        let has_annotations = ann_dir.is_dir() || !has_images;
+        let annotated = if has_annotations { Some(list_frames(&ann_dir, &["json"])?) } else { None };
         let frames = if has_images {
             let mut common = annotated;
             for c in 0..cameras.len() {
@@ -171,11 +181,14 @@ impl Dataset {
                 }
                 let d = img_dir.join(format!("C{}", c + 1));
                 let imgs = list_frames(&d, &["png", "jpg", "jpeg"])?;
-                common = common.intersection(&imgs).copied().collect();
+                common = Some(match common {
+                    Some(s) => s.intersection(&imgs).copied().collect(),
+                    None => imgs,
+                });
             }
-            common
+            common.unwrap_or_default()
         } else {
-            annotated
+            annotated.unwrap_or_default()
         };
         if frames.is_empty() {
             return Err(DatasetError::new(
@@ -183,7 +196,7 @@ impl Dataset {
                 "no frame has annotations (and images in every camera); nothing to evaluate",
             ));
         }
-        Ok(Self { root: root.to_path_buf(), description, cameras, frames: frames.into_iter().collect(), has_images })
+        Ok(Self { root: root.to_path_buf(), description, cameras, frames: frames.into_iter().collect(), has_images, has_annotations })
     }
 
     /// Number of cameras (7 for WILDTRACK).
@@ -205,6 +218,9 @@ impl Dataset {
 
     /// Reads and checks the annotations of a frame (boxes at native resolution).
     pub fn annotations(&self, f: FrameId) -> Result<FrameAnnotations, DatasetError> {
+        if !self.has_annotations {
+            return Ok(FrameAnnotations { frame: f, persons: Vec::new() });
+        }
         parse_annotations(&self.annotation_path(f), f, self.num_cameras())
     }
 
@@ -271,6 +287,9 @@ impl Dataset {
         Ok(chosen)
     }
 }
+
+/// The rig file a dataset may hold at its root instead of `calibrations/`.
+pub const CAMERAS_JSON_FILE: &str = "cameras.json";
 
 /// Name of the metadata file `mvassoc synth` writes at a dataset's root.
 pub const SYNTH_METADATA_FILE: &str = "mvassoc-synth.json";

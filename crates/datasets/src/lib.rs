@@ -25,7 +25,7 @@ pub use calibration::{
     distortion_from_opencv, parse_extrinsics, parse_intrinsics, read_intrinsics, write_extrinsics, write_intrinsics, Intrinsics,
 };
 pub use cameras_json::{read_cameras_json, write_cameras_json, GroundGrid, RigCalibration};
-pub use dataset::{intrinsic_dir, load_cameras, load_cameras_from, load_rgb, Dataset};
+pub use dataset::{intrinsic_dir, load_cameras, load_cameras_from, load_rgb, Dataset, CAMERAS_JSON_FILE, SYNTH_METADATA_FILE};
 pub use ids::{CameraIndex, FrameId};
 pub use description::{DatasetDescription, DatasetKind};
 pub use detections::{parse_mot, Detection, Detections, SIMULATED_SOURCES_DIR};
