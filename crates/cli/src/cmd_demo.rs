@@ -61,6 +61,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                     calib_error: mvassoc_geometry::CalibrationError::EXACT,
                     calib_seed: 0,
                     detections: true,
+                    video: false,
                     quiet: false,
                 };
                 mvassoc_synth::cli::run(&synth)?;

@@ -183,14 +183,25 @@ impl MotBox {
 /// MOT files would give them.
 pub struct ServeDetector {
     net: CenterNet,
+    tiles: Tiles,
     fingerprint: String,
 }
 
 impl ServeDetector {
     /// Loads the detector (fetching its weights when absent).
     pub fn load(detector: DetectorArg, models_dir: Option<&Path>) -> Result<Self> {
+        Self::with_tiles(detector, Tiles::Auto, models_dir)
+    }
+
+    /// [`Self::load`] with other tiles (`camera --tiles`: fewer tiles keep
+    /// up with real time on a small machine).
+    pub fn with_tiles(detector: DetectorArg, tiles: Tiles, models_dir: Option<&Path>) -> Result<Self> {
         let net = load(detector, None, models_dir)?;
-        Ok(Self { net, fingerprint: inline_fingerprint(detector) })
+        let fingerprint = match tiles {
+            Tiles::Auto => inline_fingerprint(detector),
+            t => format!("{}|{t:?}", inline_fingerprint(detector)),
+        };
+        Ok(Self { net, tiles, fingerprint })
     }
 }
 
@@ -200,7 +211,7 @@ impl mvassoc_stream::serve::FrameDetector for ServeDetector {
     }
 
     fn detect(&self, image: &image::RgbImage) -> Result<Vec<(mvassoc_geometry::PixelBox, f64)>, String> {
-        let plan = TilePlan::of(image.width(), image.height(), Tiles::Auto, 512);
+        let plan = TilePlan::of(image.width(), image.height(), self.tiles, 512);
         let dets = self.net.detect_tiled(image, &plan, INLINE_MIN_CONF).map_err(|e| e.to_string())?;
         Ok(dets.iter().filter_map(MotBox::of).map(|b| b.pixel_box()).collect())
     }

@@ -36,7 +36,7 @@ pub struct NatsArgs {
 }
 
 impl NatsArgs {
-    fn connection(&self, name: String) -> Connection {
+    pub fn connection(&self, name: String) -> Connection {
         Connection {
             url: self.nats.clone(),
             creds: self.creds.clone(),

@@ -11,6 +11,7 @@ mod cmd_geometry;
 mod cmd_live;
 mod cmd_sweep;
 mod cmd_synth;
+mod cmd_video;
 mod cmd_match;
 mod cmd_models;
 mod cmd_robustness;
@@ -73,6 +74,8 @@ enum Command {
     Replay(cmd_live::ReplayArgs),
     LiveStats(cmd_live::LiveStatsArgs),
     Worker(cmd_live::WorkerArgs),
+    Ingest(cmd_video::IngestArgs),
+    Camera(cmd_video::CameraArgs),
 }
 
 /// The matchers' stage spans (`tracing`) with their times on stderr when `MVASSOC_TRACE`
@@ -104,6 +107,8 @@ fn main() -> ExitCode {
         Command::Replay(a) => cmd_live::replay(a),
         Command::LiveStats(a) => cmd_live::live_stats(a),
         Command::Worker(a) => cmd_live::worker(a),
+        Command::Ingest(a) => cmd_video::ingest(a),
+        Command::Camera(a) => cmd_video::camera(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

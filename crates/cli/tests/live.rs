@@ -717,3 +717,137 @@ fn serve_detect_finds_the_boxes_in_the_images_as_associate_detect_does() {
     // Online: a frame's answer depends on the frames up to it only.
     assert_equal(&live, &Identities { frames: batch.frames[..2].to_vec(), ..batch.clone() });
 }
+
+// ---- `mvassoc camera`: video files and streams in (docs/METHOD.md §11) ----
+
+/// A 64x48 video of `n` frames at `fps`, each frame showing its number.
+fn counter_video(path: &Path, n: u32, fps: f64) {
+    let ff = mvassoc_video::Ffmpeg::locate().unwrap();
+    let frames = (0..n).map(|k| Ok(mvassoc_video::counter::draw(k, 64, 48)));
+    mvassoc_video::encode(&ff, frames, path, &mvassoc_video::EncodeOptions { fps, ..Default::default() }).unwrap();
+}
+
+fn camera_child(nats: &Nats, rig: &str, camera: usize, source: &str, extra: &[&str]) -> Child {
+    let url = nats.url();
+    let c = camera.to_string();
+    Command::new(BIN)
+        .args(["camera", "--nats", &url, "--rig", rig, "--camera", &c, "--source", source])
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits for a child's end; its exit status and stderr.
+fn finish(c: Child) -> (bool, String) {
+    let o = c.wait_with_output().unwrap();
+    (o.status.success(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+/// The rig's frame messages once there are `n` (or all after `limit`).
+fn frames_when(nats: &Nats, rig: &Rig, n: usize, limit: Duration) -> Vec<mvassoc_stream::schema::FrameMessage> {
+    let t = Instant::now();
+    loop {
+        let v = read::frames(&nats.connection(), rig).unwrap_or_default();
+        if v.len() >= n || t.elapsed() > limit {
+            return v;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+#[ignore = "needs nats-server and FFmpeg (.ci/run installs both)"]
+fn camera_plays_a_file_in_real_time_publishes_every_frame_once_and_resumes_after_a_kill() {
+    let _one = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let video = tmp.path().join("c1.mp4");
+    counter_video(&video, 32, 4.0);
+    let nats = Nats::start("");
+    let rig = Rig::new("cam").unwrap();
+    let started = Instant::now();
+    let mut cam = camera_child(&nats, "cam", 1, video.to_str().unwrap(), &["--images", "--fps", "4"]);
+    let first = frames_when(&nats, &rig, 12, LIMIT);
+    // Played in real time: 12 frames at 4 frames/s take 2.75 s at least.
+    assert!(started.elapsed() >= Duration::from_millis(2750), "12 frames after {:?}: not paced", started.elapsed());
+    assert!(first.len() < 32, "the camera was not killed mid-file");
+    cam.kill().unwrap(); // SIGKILL: no chance to say where it stopped
+    cam.wait().unwrap();
+    let before = read::frames(&nats.connection(), &rig).unwrap().len();
+    let (ok, log) = finish(camera_child(&nats, "cam", 1, video.to_str().unwrap(), &["--images", "--fps", "4"]));
+    assert!(ok, "{log}");
+    assert!(log.contains(&format!("resumed after frame {}", before - 1)), "{log}");
+    assert!(log.contains(&format!(": {} published, 0 undelivered", 32 - before)), "the restarted camera sent again what the broker had: {log}");
+    // Every frame once, in order, each image the frame it names.
+    let all = read::frames(&nats.connection(), &rig).unwrap();
+    assert_eq!(all.iter().map(|f| f.frame).collect::<Vec<_>>(), (0..32).collect::<Vec<u32>>());
+    for f in &all {
+        let img = f.image.as_ref().expect("--images names the image");
+        let bytes = read::object(&nats.connection(), &rig.images_bucket(), &img.object).unwrap().expect("the image is in the store");
+        let shown = mvassoc_video::counter::read(&image::load_from_memory(&bytes).unwrap().to_rgb8());
+        assert_eq!((shown, f.image_size), (f.frame, [64, 48]), "{}", img.object);
+    }
+}
+
+#[test]
+#[ignore = "needs nats-server and FFmpeg (.ci/run installs both)"]
+fn camera_opens_a_dropped_or_stalled_stream_again_and_gives_up_on_one_that_refuses() {
+    let _one = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let video = tmp.path().join("c.mkv");
+    counter_video(&video, 12, 4.0);
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let url = format!("http://127.0.0.1:{port}/cam");
+    // A live stream: FFmpeg serving the video once, in real time, to one client.
+    let server = || {
+        let ff = mvassoc_video::Ffmpeg::locate().unwrap();
+        Command::new(&ff.ffmpeg)
+            .args(["-hide_banner", "-loglevel", "error", "-re", "-i", video.to_str().unwrap(), "-c", "copy", "-f", "mpegts", "-listen", "1", &url])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let nats = Nats::start("");
+    let rig = Rig::new("live").unwrap();
+    let mut first = server();
+    // (A connection that only looks is a client too: the first server
+    // serves the camera, so it is started before the camera and not probed.)
+    std::thread::sleep(Duration::from_millis(500));
+    let cam = camera_child(&nats, "live", 1, &url, &["--images", "--fps", "4", "--retries", "2", "--stall", "1"]);
+    first.wait().unwrap(); // the stream ends: the camera opens it again
+    let mut second = server();
+    second.wait().unwrap();
+    // Then a server that takes the connection and sends nothing: a stall.
+    let silent = std::net::TcpListener::bind(("127.0.0.1", port)).unwrap();
+    let hold = std::thread::spawn(move || {
+        let mut held = Vec::new();
+        for s in silent.incoming().take(2) {
+            held.push(s);
+        }
+        std::thread::sleep(Duration::from_secs(5));
+    });
+    let (ok, log) = finish(cam);
+    let _ = hold.join();
+    assert!(!ok, "a stream that keeps failing ends the camera: {log}");
+    let last = log.lines().last().unwrap();
+    assert!(last.starts_with(&format!("error: camera C1: {url}: gave up after 3 tries")), "{log}");
+    assert!(log.contains("the stream ended; opening it again"), "{log}");
+    assert!(log.contains("(stalled)"), "{log}");
+    // Both plays published: frame numbers distinct and rising, images whole.
+    let all = read::frames(&nats.connection(), &rig).unwrap();
+    let numbers: Vec<u32> = all.iter().map(|f| f.frame).collect();
+    assert!(numbers.windows(2).all(|w| w[0] < w[1]), "{numbers:?}");
+    assert!(all.len() >= 16, "{} frames from two plays of 12: {numbers:?}\n{log}", all.len());
+    for f in &all {
+        let img = f.image.as_ref().unwrap();
+        assert!(read::object(&nats.connection(), &rig.images_bucket(), &img.object).unwrap().is_some());
+    }
+    // A stream nobody serves: one line naming it.
+    let nobody = format!("http://127.0.0.1:{}/none", std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port());
+    let (ok, log) = finish(camera_child(&nats, "live", 2, &nobody, &["--images", "--retries", "1"]));
+    assert!(!ok);
+    let last = log.lines().last().unwrap();
+    assert!(last.starts_with(&format!("error: camera C2: {nobody}: gave up after 2 tries")), "{log}");
+}

@@ -11,6 +11,7 @@
 #![warn(missing_docs)]
 
 pub mod assemble;
+pub mod camera;
 pub mod connect;
 pub mod local;
 pub mod names;

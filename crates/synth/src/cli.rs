@@ -58,6 +58,14 @@ pub struct SynthArgs {
     /// which `associate --boxes` scores what a correct association gets.
     #[arg(long)]
     pub detections: bool,
+    /// Also write `videos/C1.mp4 …`: each camera's frames as H.264 (libx264,
+    /// CRF 18) at 2 frames/s, one video frame per frame of the dataset,
+    /// all seven starting together (creation_time 2026-12-18T12:00:00Z): a
+    /// rig's recordings for `mvassoc ingest --fps 2 --frame-step 5` and
+    /// `mvassoc camera --frame-step 5`, which number their frames as this
+    /// dataset does. Needs FFmpeg (Debian's `ffmpeg`, or MVASSOC_FFMPEG).
+    #[arg(long)]
+    pub video: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -106,6 +114,8 @@ impl SynthArgs {
 /// Runs `mvassoc synth`.
 pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     let cfg = args.config()?;
+    // Before rendering: a missing FFmpeg should not cost a render.
+    let ff = if args.video { Some(mvassoc_video::Ffmpeg::locate()?) } else { None };
     let bar = if args.quiet {
         indicatif::ProgressBar::hidden()
     } else {
@@ -119,6 +129,9 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     render_dataset(&cfg, |done, _| bar.set_position(done as u64))
         .with_context(|| format!("mvassoc synth --out {}", cfg.out.display()))?;
     bar.finish_and_clear();
+    if let Some(ff) = &ff {
+        write_videos(ff, &cfg)?;
+    }
     if !args.quiet {
         eprintln!(
             "wrote {} frames x {} cameras ({} people, {}) to {}",
@@ -128,6 +141,26 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
             cfg.size,
             cfg.out.display()
         );
+    }
+    Ok(())
+}
+
+/// When the rendered rig's recordings start (`synth --video`).
+pub const VIDEO_START: &str = "2026-12-18T12:00:00Z";
+
+/// `videos/C<n>.mp4` from the rendered frames, in frame order.
+fn write_videos(ff: &mvassoc_video::Ffmpeg, cfg: &SynthConfig) -> anyhow::Result<()> {
+    let dir = cfg.out.join("videos");
+    std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    let o = mvassoc_video::EncodeOptions { fps: 2.0, crf: 18, creation_time: Some(VIDEO_START.into()), start_pts: None };
+    for &c in &cfg.cameras {
+        let images = cfg.out.join("Image_subsets").join(format!("C{}", c + 1));
+        let frames = (0..cfg.frames).map(|k| {
+            let p = images.join(format!("{:08}.png", k * 5));
+            Ok(mvassoc_datasets::load_rgb(&p)?)
+        });
+        let out = dir.join(format!("C{}.mp4", c + 1));
+        mvassoc_video::encode(ff, frames, &out, &o)?;
     }
     Ok(())
 }

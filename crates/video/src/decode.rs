@@ -69,9 +69,17 @@ pub struct DecodeOptions {
     /// Start reading here (seconds of the source's clock; FFmpeg seeks to the
     /// key frame before it and drops what precedes it exactly).
     pub seek: Option<f64>,
-    /// Give up when no frame came for this long (a stalled stream).
+    /// Give up when no frame came for this long (a stalled stream); the
+    /// first frame may take [`FIRST_FRAME_SLACK`] longer (FFmpeg reads a
+    /// stream's first second to learn its format).
     pub stall: Option<Duration>,
+    /// Times from the source's first frame (0) instead of its own clock: a
+    /// live stream, whose clock is unknown before it plays.
+    pub from_zero: bool,
 }
+
+/// How much longer than `stall` a source's first frame may take.
+pub const FIRST_FRAME_SLACK: Duration = Duration::from_secs(5);
 
 enum Item {
     Frame(ffmpeg_sidecar::event::OutputVideoFrame),
@@ -91,6 +99,7 @@ pub struct Decoder {
     stall: Option<Duration>,
     errors: Vec<String>,
     done: bool,
+    delivered: u64,
 }
 
 /// Starts decoding `source` (a file or URL) at `ticks`.
@@ -105,12 +114,18 @@ pub fn decode(ff: &Ffmpeg, source: &str, ticks: Ticks, opts: &DecodeOptions) -> 
     }
     // The source's own timestamps all the way through: `t` in the select
     // expression and showinfo's pts_time are its presentation times.
-    cmd.arg("-copyts");
+    if !opts.from_zero {
+        cmd.arg("-copyts");
+    }
     if let Some(s) = opts.seek.filter(|s| *s > 0.0) {
         cmd.args(["-ss", &format!("{s:.6}")]);
     }
     if source.starts_with("rtsp://") {
         cmd.args(["-rtsp_transport", "tcp"]);
+    }
+    if opts.from_zero {
+        // A live stream's format from its first second (FFmpeg's default is 5).
+        cmd.args(["-analyzeduration", "1000000"]);
     }
     cmd.input(source);
     cmd.args(["-an", "-sn", "-dn"]);
@@ -158,6 +173,7 @@ pub fn decode(ff: &Ffmpeg, source: &str, ticks: Ticks, opts: &DecodeOptions) -> 
         stall: opts.stall,
         errors: Vec::new(),
         done: false,
+        delivered: 0,
     })
 }
 
@@ -202,12 +218,14 @@ impl Iterator for Decoder {
     fn next(&mut self) -> Option<Result<Frame>> {
         loop {
             if let Some(f) = self.pair() {
+                self.delivered += 1;
                 return Some(f);
             }
             if self.done {
                 return None;
             }
-            let item = match self.stall {
+            let wait = self.stall.map(|d| if self.delivered == 0 { d + FIRST_FRAME_SLACK } else { d });
+            let item = match wait {
                 Some(d) => match self.rx.recv_timeout(d) {
                     Ok(i) => Some(i),
                     Err(RecvTimeoutError::Timeout) => {
