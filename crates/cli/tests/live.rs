@@ -851,3 +851,50 @@ fn camera_opens_a_dropped_or_stalled_stream_again_and_gives_up_on_one_that_refus
     let last = log.lines().last().unwrap();
     assert!(last.starts_with(&format!("error: camera C2: {nobody}: gave up after 2 tries")), "{log}");
 }
+
+#[test]
+#[ignore = "needs nats-server, FFmpeg and the CenterNet model (.ci/run has all three)"]
+fn seven_cameras_from_video_files_answer_as_associate_detect_on_the_same_frames() {
+    let _one = serial();
+    mvassoc_detect::weights::ensure(mvassoc_detect::weights::Model::CenterNet, None).unwrap_or_else(|e| panic!("no CenterNet model and fetching it failed: {e}"));
+    let tmp = tempfile::tempdir().unwrap();
+    // The embedded scene as a rig's recordings: seven H.264 files.
+    let ds = tmp.path().join("scene");
+    ok(&["synth", "--out", ds.to_str().unwrap(), "--frames", "4", "--people", "14", "--size", "768x432", "--video", "--quiet"]);
+    // The batch side: the same recordings ingested, detected, associated.
+    let ing = tmp.path().join("ingested");
+    let mut args: Vec<String> = ["ingest", "--calibration", ds.to_str().unwrap(), "--fps", "2", "--frame-step", "5", "--out", ing.to_str().unwrap()].map(String::from).to_vec();
+    for c in 1..=7 {
+        args.extend(["--video".into(), format!("C{c}={}", ds.join(format!("videos/C{c}.mp4")).display())]);
+    }
+    ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let out = tmp.path().join("batch");
+    let cache = tmp.path().join("cache");
+    ok(&["associate", "--dataset", ing.to_str().unwrap(), "--method", "geometric", "--online", "--detect", "centernet", "--cache-dir", cache.to_str().unwrap(), "--mosaic", "none", "--out", out.to_str().unwrap()]);
+    let batch = Identities::read(&out.join("identities.json")).unwrap();
+    assert_eq!(batch.frames.iter().map(|f| f.frame).collect::<Vec<_>>(), vec![0, 5, 10, 15]);
+    assert!(batch.frames.iter().map(|f| f.people.len()).sum::<usize>() > 0, "the detector found nobody: nothing is compared");
+    // The live side: seven camera processes, each decoding and detecting
+    // its own file (as fast as they can: seven detectors on this machine's
+    // two cores do not keep up with 2 frames/s each), and serve.
+    let nats = Nats::start("");
+    let url = nats.url();
+    let serve = Command::new(BIN)
+        .args(["serve", "--nats", &url, "--rig", "vid", "--dataset", ing.to_str().unwrap(), "--max-wait-ms", "120000"])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let cams: Vec<Child> = (1..=7)
+        .map(|c| {
+            let src = ds.join(format!("videos/C{c}.mp4"));
+            camera_child(&nats, "vid", c, src.to_str().unwrap(), &["--detect", "centernet", "--fps", "2", "--frame-step", "5", "--no-pacing", "--calibration", ing.to_str().unwrap()])
+        })
+        .collect();
+    for c in cams {
+        let (ok, log) = finish(c);
+        assert!(ok && log.contains(": 4 published, 0 undelivered, 0 dropped"), "{log}");
+    }
+    let live = wait_for(&nats, "vid", batch.frames.len(), LIMIT);
+    stop(serve);
+    assert_equal(&live, &batch);
+}
