@@ -163,6 +163,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let live_md = crate::cmd_live::demo_live_step(&ds, &run)?;
     write_output(&report.join("live.md"), &live_md)?;
     let assoc_html = format!("{assoc_html}{}", md_table_to_html(&live_md));
+    eprintln!("video in (the frames as recordings -> seven cameras -> serve, when FFmpeg and nats-server are there) ...");
+    let video_md = crate::cmd_video::demo_video_step(&ds, &run, &args.dir)?;
+    write_output(&report.join("video.md"), &video_md)?;
+    let assoc_html = format!("{assoc_html}{}", md_table_to_html(&video_md));
     write_output(&report.join("index.html"), &index_html(&title, &best, &comparison, &robustness, &assoc_html, &figures, &report))?;
     println!("{}", std::fs::read_to_string(report.join("table2.md"))?);
     println!("{comparison}");
@@ -170,6 +174,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     println!("{assoc_md}");
     println!("{boxes_md}");
     println!("{live_md}");
+    println!("{video_md}");
     println!("report: {}", report.join("index.html").display());
     eprintln!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
     Ok(())

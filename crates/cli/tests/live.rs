@@ -316,12 +316,19 @@ fn command_line_errors_are_one_line() {
         (vec!["serve", "--nats", "nats://127.0.0.1:1", "--rig", "a.b", "--dataset", ds], "error: --rig: rig name 'a.b' has '.'"),
         (vec!["replay", "--nats", "nats://127.0.0.1:1", "--rig", "r", "--dataset", ds, "--drop-cameras", "9"], "error: camera 9 does not exist"),
         (vec!["serve", "--nats", "nats://127.0.0.1:1", "--rig", "r", "--dataset", ds, "--method", "fused", "--in-flight", "0"], "error: --in-flight 0 must be at least 1"),
+        // The video commands (their arguments are checked before FFmpeg is looked for).
+        (vec!["camera", "--nats", "nats://127.0.0.1:1", "--rig", "r", "--camera", "1", "--source", "a.mp4"], "error: --detect or --images"),
+        (vec!["camera", "--nats", "nats://127.0.0.1:1", "--rig", "r", "--camera", "1", "--source", "a.mp4", "--images", "--epoch", "noon"], "error: --epoch: 'noon' is not an ISO 8601 time"),
+        (vec!["camera", "--nats", "nats://127.0.0.1:1", "--rig", "r", "--camera", "9", "--source", "a.mp4", "--images", "--calibration", ds], "error: --camera 9: the calibration has cameras 1..7"),
+        (vec!["ingest", "--video", "C1=a.mp4", "--calibration", ds, "--out", "o", "--sync", "offsets:C2"], "error: invalid value 'offsets:C2' for '--sync <HOW>': 'C2' is not C<n>=SECONDS"),
+        (vec!["ingest", "--video", "C0=a.mp4", "--calibration", ds, "--out", "o"], "error: invalid value 'C0=a.mp4' for '--video <C<n>=FILE>': 'C0' is not a camera"),
     ] {
         let o = mvassoc(&args);
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{args:?}");
-        let last = err.lines().last().unwrap_or("");
-        assert!(last.starts_with(want), "{args:?}: {err}");
+        // clap's own refusals (status 2) say it first, then point at --help.
+        let line = if o.status.code() == Some(2) { err.lines().next() } else { err.lines().last() };
+        assert!(line.unwrap_or("").starts_with(want), "{args:?}: {err}");
     }
 }
 
@@ -718,7 +725,7 @@ fn serve_detect_finds_the_boxes_in_the_images_as_associate_detect_does() {
     assert_equal(&live, &Identities { frames: batch.frames[..2].to_vec(), ..batch.clone() });
 }
 
-// ---- `mvassoc camera`: video files and streams in (docs/METHOD.md §11) ----
+// ---- `mvassoc camera`: video files and streams in (docs/METHOD.md §12) ----
 
 /// A 64x48 video of `n` frames at `fps`, each frame showing its number.
 fn counter_video(path: &Path, n: u32, fps: f64) {

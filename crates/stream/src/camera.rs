@@ -1,4 +1,4 @@
-//! `mvassoc camera`: a camera of a live rig (docs/METHOD.md §11.2). It reads
+//! `mvassoc camera`: a camera of a live rig (docs/METHOD.md §12.4). It reads
 //! a video file (played in real time) or a live stream (`rtsp://`,
 //! `http://`, ... through FFmpeg) at the rig's frame rate, finds the
 //! persons in each frame with a detector, and publishes the frame messages

@@ -120,7 +120,7 @@ pub fn probe(ff: &Ffmpeg, source: &str) -> Result<Probe> {
         .with_context(|| format!("{source}: cannot run {}", ff.ffprobe.display()))?;
     if !out.status.success() {
         let why = String::from_utf8_lossy(&out.stderr);
-        let why = why.lines().map(str::trim).filter(|l| !l.is_empty()).last().unwrap_or("ffprobe failed").to_string();
+        let why = why.lines().map(str::trim).rfind(|l| !l.is_empty()).unwrap_or("ffprobe failed").to_string();
         bail!("{source}: not a readable video ({why})");
     }
     parse_probe(source, &out.stdout)

@@ -1,4 +1,4 @@
-//! Video in and out for mvassoc (docs/METHOD.md §11): a rig's recordings
+//! Video in and out for mvassoc (docs/METHOD.md §12): a rig's recordings
 //! and live streams decoded at the rig's frame rate, each frame with its
 //! source time, the cameras aligned on one clock; and frames encoded into
 //! H.264 for the embedded scene's videos.
