@@ -356,7 +356,9 @@ pub fn demo_video_step(ds: &mvassoc_datasets::Dataset, run: &crate::args::RunArg
         cameras: ids.cameras.clone(),
         pairs,
         online: OnlineOptions { ground, tracker, pair_exclusivity: true, schedule: RefitSchedule::default() },
-        max_wait_ms: 500,
+        // The cameras ran unpaced, one after another on these cores: their
+        // messages of one frame were stored seconds apart (broker time).
+        max_wait_ms: 600_000,
         checkpoint_every: 25,
         reset: false,
         stop_after: Some(n),
@@ -366,6 +368,9 @@ pub fn demo_video_step(ds: &mvassoc_datasets::Dataset, run: &crate::args::RunArg
     let live = mvassoc_stream::read::identities(&connection, &rig)?;
     let same = live.len() == batch.identities.frames.len()
         && live.iter().zip(&batch.identities.frames).all(|(l, b)| l.frame == b.frame && l.people == b.people);
+    if let Some((l, b)) = live.iter().zip(&batch.identities.frames).find(|(l, b)| l.frame != b.frame || l.people != b.people) {
+        eprintln!("video step: frame {} differs: live {:?}\nbatch {:?}", l.frame, l.people, b.people);
+    }
     let published: u64 = stats.iter().map(|s| s.published).sum();
     let lost: u64 = stats.iter().map(|s| s.undelivered + s.behind).sum();
     let m = &batch.metrics;
