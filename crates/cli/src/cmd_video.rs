@@ -188,6 +188,9 @@ pub struct CameraArgs {
     /// Stop after this many frames.
     #[arg(long, value_name = "N")]
     pub max_frames: Option<u64>,
+    /// RTSP over TCP (interleaved: through NAT and firewalls, nothing lost) or UDP.
+    #[arg(long, default_value = "tcp", value_parser = ["tcp", "udp"], value_name = "tcp|udp")]
+    pub rtsp_transport: String,
     /// Model cache folder (default: $MVASSOC_MODELS_DIR, else the XDG cache).
     #[arg(long, value_name = "DIR")]
     pub models_dir: Option<PathBuf>,
@@ -229,6 +232,7 @@ pub fn camera(a: &CameraArgs) -> Result<()> {
         retries: a.retries,
         stall: Duration::from_secs_f64(a.stall),
         max_frames: a.max_frames,
+        rtsp_transport: Some(a.rtsp_transport.clone()),
     };
     eprintln!("camera C{} of {rig}: {} ({}) at {} frames/s", a.camera, a.source, if is_stream(&a.source) { "stream" } else { "file" }, a.fps);
     let stats = run_camera(&cfg, &ff).with_context(|| format!("camera C{}", a.camera))?;
@@ -270,7 +274,7 @@ pub fn demo_video_step(ds: &mvassoc_datasets::Dataset, run: &crate::args::RunArg
     let t = std::time::Instant::now();
     let vdir = dir.join("videos");
     std::fs::create_dir_all(&vdir)?;
-    let o = mvassoc_video::EncodeOptions { fps: 2.0, crf: 18, creation_time: Some(mvassoc_synth::cli::VIDEO_START.into()), start_pts: None };
+    let o = mvassoc_video::EncodeOptions { fps: 2.0, crf: 18, creation_time: Some(mvassoc_synth::cli::VIDEO_START.into()), start_pts: None, keyframe_every: None };
     let mut videos = Vec::new();
     for c in 0..ds.num_cameras() {
         let path = vdir.join(format!("C{}.mp4", c + 1));
@@ -341,6 +345,7 @@ pub fn demo_video_step(ds: &mvassoc_datasets::Dataset, run: &crate::args::RunArg
                     retries: 0,
                     stall: Duration::from_secs(30),
                     max_frames: None,
+                    rtsp_transport: None,
                 };
                 let ff = &ff;
                 s.spawn(move || run_camera(&cfg, ff))

@@ -795,6 +795,16 @@ fn camera_plays_a_file_in_real_time_publishes_every_frame_once_and_resumes_after
         let shown = mvassoc_video::counter::read(&image::load_from_memory(&bytes).unwrap().to_rgb8());
         assert_eq!((shown, f.image_size), (f.frame, [64, 48]), "{}", img.object);
     }
+    // As docs/DEPLOY.md's camera user: it publishes, and a restart may read where to resume.
+    let nats = Nats::start(&documented_permissions());
+    let serve = serve_child(&nats, "plaza", &["--user", "serve", "--password", "s3rve"]);
+    wait_for_streams(&nats, &Rig::new("plaza").unwrap());
+    let as_camera = ["--images", "--no-pacing", "--max-frames", "3", "--user", "camera", "--password", "c4m"];
+    let (ok, log) = finish(camera_child(&nats, "plaza", 1, video.to_str().unwrap(), &as_camera));
+    assert!(ok, "{log}");
+    let (ok, log) = finish(camera_child(&nats, "plaza", 1, video.to_str().unwrap(), &as_camera));
+    stop(serve);
+    assert!(ok && log.contains("resumed after frame 2") && !log.contains("cannot read the last frame"), "{log}");
 }
 
 #[test]
@@ -904,4 +914,61 @@ fn seven_cameras_from_video_files_answer_as_associate_detect_on_the_same_frames(
     let live = wait_for(&nats, "vid", batch.frames.len(), LIMIT);
     stop(serve);
     assert_equal(&live, &batch);
+}
+
+#[test]
+#[ignore = "needs nats-server, FFmpeg and an RTSP server (.ci/run installs them: tools/ensure_ffmpeg.sh)"]
+fn camera_reads_an_rtsp_stream() {
+    let _one = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let video = tmp.path().join("c.mkv");
+    // A key frame every second: the camera joins the stream where it is.
+    let ff = mvassoc_video::Ffmpeg::locate().unwrap();
+    let frames = (0..80).map(|k| Ok(mvassoc_video::counter::draw(k, 64, 48)));
+    mvassoc_video::encode(&ff, frames, &video, &mvassoc_video::EncodeOptions { fps: 8.0, keyframe_every: Some(8), ..Default::default() }).unwrap();
+    let free = || std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let (clients, sources) = (free(), free());
+    // Debian's rtsp-server-perl: sources push (RECORD) on one port, clients
+    // PLAY on the other, over UDP only (it refuses TCP's interleaved SETUP).
+    let bin = std::env::var("MVASSOC_RTSP_SERVER").unwrap_or_else(|_| "rtsp-server-perl".into());
+    let mut server = Command::new(&bin)
+        .args(["--clientport", &clients.to_string(), "--serverport", &sources.to_string()])
+        .args(["--client_listen_address", "127.0.0.1", "--source_listen_address", "127.0.0.1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{bin}: cannot start ({e}): install Debian's rtsp-server-perl or set MVASSOC_RTSP_SERVER"));
+    let t = Instant::now();
+    while TcpStream::connect(("127.0.0.1", sources)).is_err() {
+        assert!(t.elapsed() < Duration::from_secs(20), "the RTSP server did not listen");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut push = Command::new(&ff.ffmpeg)
+        .args(["-hide_banner", "-loglevel", "error", "-re", "-i", video.to_str().unwrap(), "-c", "copy", "-f", "rtsp"])
+        .arg(format!("rtsp://127.0.0.1:{sources}/cam"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(1));
+    let nats = Nats::start("");
+    let url = format!("rtsp://127.0.0.1:{clients}/cam");
+    let (ok, log) = finish(camera_child(&nats, "rtsp", 3, &url, &["--images", "--fps", "4", "--max-frames", "8", "--retries", "3", "--rtsp-transport", "udp"]));
+    let _ = push.kill();
+    let _ = server.kill();
+    let _ = (push.wait(), server.wait());
+    assert!(ok, "{log}");
+    let rig = Rig::new("rtsp").unwrap();
+    let all = read::frames(&nats.connection(), &rig).unwrap();
+    assert_eq!(all.len(), 8, "{log}");
+    // 4 of the stream's 8 frames/s: the pictures two frames apart, in order.
+    let shown: Vec<u32> = all
+        .iter()
+        .map(|f| {
+            let bytes = read::object(&nats.connection(), &rig.images_bucket(), &f.image.as_ref().unwrap().object).unwrap().unwrap();
+            mvassoc_video::counter::read(&image::load_from_memory(&bytes).unwrap().to_rgb8())
+        })
+        .collect();
+    assert!(shown.windows(2).all(|w| w[1] == w[0] + 2), "{shown:?}");
+    assert!(all.windows(2).all(|w| w[1].frame == w[0].frame + 1), "frame numbers one apart");
 }

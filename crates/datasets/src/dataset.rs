@@ -545,6 +545,10 @@ mod calibration_choice_tests {
         std::fs::remove_dir_all(t.path().join("calibrations")).unwrap();
         let ds = Dataset::open_with(t.path(), None, Some(&json)).unwrap();
         assert_eq!((ds.cameras.len(), ds.description.camera_names[5].as_str()), (6, "cam6"));
+        // A cameras.json at the root is the rig without --calibration (an ingested rig's).
+        let ds = Dataset::open(t.path(), None).unwrap();
+        assert_eq!(ds.cameras.len(), 6);
+        std::fs::remove_file(&json).unwrap();
         assert!(Dataset::open(t.path(), None).is_err());
     }
 }

@@ -64,6 +64,8 @@ pub struct CameraConfig {
     pub stall: Duration,
     /// Stop after publishing this many frames (`None`: to the end of a file, forever for a stream).
     pub max_frames: Option<u64>,
+    /// RTSP over `tcp` (`None`) or `udp`.
+    pub rtsp_transport: Option<String>,
 }
 
 /// What a camera did.
@@ -213,7 +215,7 @@ pub fn run_camera(cfg: &CameraConfig, ff: &Ffmpeg) -> Result<CameraStats> {
         };
         // A restarted file: from two seconds before the resume point (a key frame).
         let seek = file_probe.as_ref().map(|_| (next_tick as f64 / cfg.fps - 2.0).max(0.0));
-        let opts = DecodeOptions { realtime: cfg.realtime && !stream, seek: seek.filter(|s| *s > 0.0), stall: Some(cfg.stall), from_zero: stream };
+        let opts = DecodeOptions { realtime: cfg.realtime && !stream, seek: seek.filter(|s| *s > 0.0), stall: Some(cfg.stall), from_zero: stream, rtsp_transport: cfg.rtsp_transport.clone() };
         let mut frames = match decode(ff, &cfg.source, ticks, &opts) {
             Ok(d) => d,
             Err(e) if stream => {

@@ -152,7 +152,7 @@ pub const VIDEO_START: &str = "2026-12-18T12:00:00Z";
 fn write_videos(ff: &mvassoc_video::Ffmpeg, cfg: &SynthConfig) -> anyhow::Result<()> {
     let dir = cfg.out.join("videos");
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-    let o = mvassoc_video::EncodeOptions { fps: 2.0, crf: 18, creation_time: Some(VIDEO_START.into()), start_pts: None };
+    let o = mvassoc_video::EncodeOptions { fps: 2.0, crf: 18, creation_time: Some(VIDEO_START.into()), start_pts: None, keyframe_every: None };
     for &c in &cfg.cameras {
         let images = cfg.out.join("Image_subsets").join(format!("C{}", c + 1));
         let frames = (0..cfg.frames).map(|k| {

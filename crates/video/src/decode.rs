@@ -76,6 +76,9 @@ pub struct DecodeOptions {
     /// Times from the source's first frame (0) instead of its own clock: a
     /// live stream, whose clock is unknown before it plays.
     pub from_zero: bool,
+    /// RTSP over `tcp` (interleaved: through NAT and firewalls, no loss)
+    /// or `udp`; `None`: TCP.
+    pub rtsp_transport: Option<String>,
 }
 
 /// How much longer than `stall` a source's first frame may take.
@@ -120,8 +123,8 @@ pub fn decode(ff: &Ffmpeg, source: &str, ticks: Ticks, opts: &DecodeOptions) -> 
     if let Some(s) = opts.seek.filter(|s| *s > 0.0) {
         cmd.args(["-ss", &format!("{s:.6}")]);
     }
-    if source.starts_with("rtsp://") {
-        cmd.args(["-rtsp_transport", "tcp"]);
+    if source.starts_with("rtsp://") || source.starts_with("rtsps://") {
+        cmd.args(["-rtsp_transport", opts.rtsp_transport.as_deref().unwrap_or("tcp")]);
     }
     if opts.from_zero {
         // A live stream's format from its first second (FFmpeg's default is 5).
@@ -150,7 +153,7 @@ pub fn decode(ff: &Ffmpeg, source: &str, ticks: Ticks, opts: &DecodeOptions) -> 
                     if let Some(t) = showinfo_pts(&line) {
                         Item::Pts(t)
                     } else if matches!(level, LogLevel::Error | LogLevel::Fatal) {
-                        Item::Error(line)
+                        Item::Error(line.trim_start_matches("[error]").trim_start_matches("[fatal]").trim().to_string())
                     } else {
                         continue;
                     }

@@ -22,11 +22,14 @@ pub struct EncodeOptions {
     /// The first frame's presentation time in seconds (a recorder that
     /// stamps a shared clock into the timestamps); 0 when `None`.
     pub start_pts: Option<f64>,
+    /// A key frame at least every this many frames (a live stream's
+    /// viewers start at one); libx264's default (250) when `None`.
+    pub keyframe_every: Option<u32>,
 }
 
 impl Default for EncodeOptions {
     fn default() -> Self {
-        Self { fps: 2.0, crf: 18, creation_time: None, start_pts: None }
+        Self { fps: 2.0, crf: 18, creation_time: None, start_pts: None, keyframe_every: None }
     }
 }
 
@@ -47,6 +50,9 @@ pub fn encode(ff: &Ffmpeg, frames: impl IntoIterator<Item = Result<RgbImage>>, o
         .args(["-c:v", "libx264", "-preset", "veryfast", "-crf", &o.crf.to_string(), "-pix_fmt", "yuv420p"]);
     if let Some(t) = &o.creation_time {
         cmd.args(["-metadata", &format!("creation_time={t}")]);
+    }
+    if let Some(g) = o.keyframe_every {
+        cmd.args(["-g", &g.max(1).to_string()]);
     }
     if let Some(t) = o.start_pts {
         cmd.args(["-output_ts_offset", &format!("{t:.6}")]);

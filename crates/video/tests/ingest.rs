@@ -12,7 +12,7 @@ const H: u32 = 48;
 /// A 10 frames/s video of `n` frames showing `first`, `first + 1`, ...
 fn counter_video(ff: &Ffmpeg, path: &Path, first: u32, n: u32, creation_time: Option<&str>, start_pts: Option<f64>) {
     let frames = (0..n).map(|k| Ok(counter::draw(first + k, W, H)));
-    let o = EncodeOptions { fps: 10.0, crf: 18, creation_time: creation_time.map(str::to_string), start_pts };
+    let o = EncodeOptions { fps: 10.0, crf: 18, creation_time: creation_time.map(str::to_string), start_pts, keyframe_every: None };
     assert_eq!(encode(ff, frames, path, &o).unwrap(), n as u64);
 }
 
