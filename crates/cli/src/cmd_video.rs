@@ -45,7 +45,8 @@ pub struct IngestArgs {
     /// WILDTRACK's layout, or a dataset folder that holds one.
     #[arg(long, value_name = "FILE|DIR")]
     pub calibration: PathBuf,
-    /// Output frames per second (WILDTRACK's annotations: 2).
+    /// Output frames per second (WILDTRACK's annotations: 2). Default: every
+    /// frame of the first camera.
     #[arg(long, value_name = "F", conflicts_with = "every")]
     pub fps: Option<f64>,
     /// Every N-th frame of the first camera instead of --fps (1: every frame).

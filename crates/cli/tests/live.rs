@@ -972,3 +972,37 @@ fn camera_reads_an_rtsp_stream() {
     assert!(shown.windows(2).all(|w| w[1] == w[0] + 2), "{shown:?}");
     assert!(all.windows(2).all(|w| w[1].frame == w[0].frame + 1), "frame numbers one apart");
 }
+
+#[test]
+#[ignore = "needs nats-server and FFmpeg (.ci/run installs both)"]
+fn camera_counts_every_frame_it_could_not_deliver_while_the_broker_was_down() {
+    let _one = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let video = tmp.path().join("c1.mp4");
+    counter_video(&video, 40, 4.0);
+    let mut nats = Nats::start("");
+    let cam = camera_child(&nats, "down", 1, video.to_str().unwrap(), &["--images", "--fps", "4"]);
+    let rig = Rig::new("down").unwrap();
+    frames_when(&nats, &rig, 6, LIMIT);
+    // The broker is away for 4 s (same store, same port), the file plays on.
+    nats.stop();
+    std::thread::sleep(Duration::from_secs(4));
+    nats.spawn();
+    let (ok, log) = finish(cam);
+    assert!(ok, "{log}");
+    let line = log.lines().rev().find(|l| l.contains(" published, ")).unwrap();
+    let n = |what: &str| -> u64 {
+        let before = &line[..line.find(what).unwrap_or_else(|| panic!("{what} in {line}"))];
+        before.trim_end().rsplit([' ', ',']).next().unwrap().parse().unwrap()
+    };
+    let (published, undelivered, behind) = (n(" published"), n(" undelivered"), n(" dropped behind"));
+    eprintln!("with the broker away: {line}");
+    // Every one of the 40 frames is published, or counted as not.
+    assert_eq!(published + undelivered + behind, 40, "{log}");
+    assert!(undelivered + behind > 0, "the broker was down for 4 s of a 10 s file: {log}");
+    let stored = read::frames(&nats.connection(), &rig).unwrap();
+    let numbers: Vec<u32> = stored.iter().map(|f| f.frame).collect();
+    assert!(numbers.windows(2).all(|w| w[0] < w[1]), "each frame once, in order: {numbers:?}");
+    // A frame whose acknowledgement was lost may be stored and still counted undelivered.
+    assert!(stored.len() as u64 >= published && stored.len() as u64 <= published + undelivered, "{} stored: {log}", stored.len());
+}
