@@ -158,7 +158,7 @@ pub struct CameraArgs {
     #[arg(long, value_name = "DETECTOR")]
     pub detect: Option<crate::cmd_detect::DetectorArg>,
     /// The detector's tiles: auto (as `associate --detect`), none (the whole
-    /// image once: about 8x faster on a 1080p view), or a tile size.
+    /// image once: about 10x faster on a 1080p view, 186 ms against 1.8 s on 2 cores), or a tile size.
     #[arg(long, default_value = "auto", value_name = "auto|none|N", requires = "detect")]
     pub tiles: Tiles,
     /// Upload each frame's image (PNG) to the rig's object store and name it in the message.
