@@ -205,8 +205,7 @@ pub fn camera(a: &CameraArgs) -> Result<()> {
     let epoch = mvassoc_video::sync::unix_seconds(&a.epoch).context("--epoch")?;
     let size = match &a.calibration {
         Some(p) => {
-            let (root, file) = if p.is_file() { (p.parent().unwrap_or(p.as_path()).to_path_buf(), Some(p.as_path())) } else { (p.clone(), None) };
-            let (_, cams) = mvassoc_datasets::Dataset::open_calibration(&root, None, file).with_context(|| format!("--calibration {}", p.display()))?;
+            let (_, _, _, cams) = crate::cmd_live::rig_calibration(None, Some(p), None).with_context(|| format!("--calibration {}", p.display()))?;
             let cam = cams.get(a.camera - 1).with_context(|| format!("--camera {}: the calibration has cameras 1..{}", a.camera, cams.len()))?;
             Some(cam.size)
         }
@@ -253,11 +252,8 @@ pub fn camera(a: &CameraArgs) -> Result<()> {
 /// Returns the report's Markdown section (saying what is missing, when
 /// something is).
 pub fn demo_video_step(ds: &mvassoc_datasets::Dataset, run: &crate::args::RunArgs, dir: &std::path::Path) -> Result<String> {
-    use mvassoc_assoc::global_tracking::TrackerOptions;
     use mvassoc_datasets::CameraIndex;
-    use mvassoc_pipeline::associate::{associate, overlapping_pairs, AssociateOptions};
-    use mvassoc_pipeline::method::{Config, Method};
-    use mvassoc_pipeline::online::{OnlineOptions, RefitSchedule};
+    use mvassoc_pipeline::associate::{associate, overlapping_pairs};
     use mvassoc_stream::serve::ServeConfig;
     let head = "## Video in (seven recordings, seven `mvassoc camera`s with CenterNet, `serve`)\n\n";
     let ff = match Ffmpeg::locate() {
@@ -315,10 +311,7 @@ pub fn demo_video_step(ds: &mvassoc_datasets::Dataset, run: &crate::args::RunArg
     r.boxes = Some(mot);
     r.ground.no_refine = true;
     let prepared = r.prepare_pairs(&ids, pairs.clone(), false, None)?;
-    let tracker = TrackerOptions::for_units(ids.description.units_per_cm);
-    let ground = run.ground.settings()?;
-    let online = mvassoc_pipeline::online::OnlineSettings { schedule: RefitSchedule::default(), ground };
-    let opts = AssociateOptions { method: Method::Geometric, cfg: Config::default(), tracker, pair_exclusivity: true, online: Some(online) };
+    let (opts, online) = crate::cmd_live::demo_online(&ids, run)?;
     let batch = associate(&ids, &prepared, &cams, &opts)?;
     // Live: seven cameras and serve through a local broker.
     let server = mvassoc_stream::local::LocalServer::start(&bin)?;
@@ -361,7 +354,7 @@ pub fn demo_video_step(ds: &mvassoc_datasets::Dataset, run: &crate::args::RunArg
         rig: rig.clone(),
         cameras: ids.cameras.clone(),
         pairs,
-        online: OnlineOptions { ground, tracker, pair_exclusivity: true, schedule: RefitSchedule::default() },
+        online,
         // The cameras ran unpaced, one after another on these cores: their
         // messages of one frame were stored seconds apart (broker time).
         max_wait_ms: 600_000,
@@ -372,11 +365,11 @@ pub fn demo_video_step(ds: &mvassoc_datasets::Dataset, run: &crate::args::RunArg
         detector: None,
     })?;
     let live = mvassoc_stream::read::identities(&connection, &rig)?;
-    let same = live.len() == batch.identities.frames.len()
-        && live.iter().zip(&batch.identities.frames).all(|(l, b)| l.frame == b.frame && l.people == b.people);
-    if let Some((l, b)) = live.iter().zip(&batch.identities.frames).find(|(l, b)| l.frame != b.frame || l.people != b.people) {
-        eprintln!("video step: frame {} differs: live {:?}\nbatch {:?}", l.frame, l.people, b.people);
+    let differs = crate::cmd_live::first_difference(&live, &batch.identities);
+    if let Some(f) = differs {
+        eprintln!("video step: frame {f} differs between serve and associate --online");
     }
+    let same = differs.is_none();
     let published: u64 = stats.iter().map(|s| s.published).sum();
     let lost: u64 = stats.iter().map(|s| s.undelivered + s.behind).sum();
     let m = &batch.metrics;

@@ -19,14 +19,11 @@ use crate::names::Rig;
 use crate::replay::{frame_message, CameraBoxes};
 use crate::schema::{FrameMessage, ImageRef};
 use crate::serve::FrameDetector;
-use crate::worker::UPLOAD_CHUNK;
 use anyhow::{bail, Context, Result};
 use async_nats::jetstream::{self, object_store};
 use async_nats::HeaderMap;
-use image::ImageEncoder;
 use mvassoc_geometry::ImageSize;
 use mvassoc_video::{decode, probe, DecodeOptions, Ffmpeg, Ticks};
-use sha2::{Digest, Sha256};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -145,10 +142,7 @@ impl Publisher {
     }
 
     async fn upload(&self, name: &str, png: &[u8]) -> Result<ImageRef> {
-        let store = self.images.as_ref().context("no image store")?;
-        let meta = object_store::ObjectMetadata { name: name.to_string(), chunk_size: Some(UPLOAD_CHUNK), ..Default::default() };
-        store.put(meta, &mut &png[..]).await.map_err(|e| anyhow::anyhow!("uploading {name}: {e}"))?;
-        Ok(ImageRef { object: name.to_string(), sha256: mvassoc_pipeline::cache::hex(&Sha256::digest(png)) })
+        crate::replay::put_image(self.images.as_ref().context("no image store")?, name, png).await
     }
 
     /// The last frame number the stream holds for `subject` (`None`: none);
@@ -304,9 +298,7 @@ pub fn run_camera(cfg: &CameraConfig, ff: &Ffmpeg) -> Result<CameraStats> {
             };
             let result: Result<()> = rt.block_on(async {
                 let image = if cfg.images {
-                    let mut png = Vec::new();
-                    image::codecs::png::PngEncoder::new_with_quality(&mut png, image::codecs::png::CompressionType::Fast, image::codecs::png::FilterType::Adaptive)
-                        .write_image(f.image.as_raw(), size.width, size.height, image::ExtendedColorType::Rgb8)?;
+                    let png = mvassoc_video::ingest::png(&f.image)?;
                     Some(publisher.upload(&format!("C{}/{frame:08}.png", cfg.camera), &png).await?)
                 } else {
                     None

@@ -89,14 +89,20 @@ async fn upload_images(js: &jetstream::Context, cfg: &ReplayConfig) -> Result<Ha
             continue;
         }
         let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the image", path.display()))?;
-        let sha256 = mvassoc_pipeline::cache::hex(&Sha256::digest(&bytes));
         let name = format!("C{camera}/{}", path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()));
-        let meta = object_store::ObjectMetadata { name: name.clone(), chunk_size: Some(UPLOAD_CHUNK), ..Default::default() };
-        store.put(meta, &mut bytes.as_slice()).await.map_err(|e| anyhow::anyhow!("uploading {}: {e}", path.display()))?;
-        refs.insert(path.clone(), ImageRef { object: name, sha256 });
+        let image = put_image(&store, &name, &bytes).await.with_context(|| path.display().to_string())?;
+        refs.insert(path.clone(), image);
     }
     eprintln!("replay {}: {} images in {bucket}", cfg.rig, refs.len());
     Ok(refs)
+}
+
+/// Stores one frame's image in the rig's object store as `name`; its
+/// reference for the frame message (the name and the bytes' SHA-256).
+pub(crate) async fn put_image(store: &object_store::ObjectStore, name: &str, bytes: &[u8]) -> Result<ImageRef> {
+    let meta = object_store::ObjectMetadata { name: name.to_string(), chunk_size: Some(UPLOAD_CHUNK), ..Default::default() };
+    store.put(meta, &mut &bytes[..]).await.map_err(|e| anyhow::anyhow!("uploading {name}: {e}"))?;
+    Ok(ImageRef { object: name.to_string(), sha256: mvassoc_pipeline::cache::hex(&Sha256::digest(bytes)) })
 }
 
 /// Acknowledgements in flight at most (the broker stores in arrival order;

@@ -81,9 +81,7 @@ struct Settings<'a> {
 
 /// Writes `bytes` to `path` through a temporary file beside it.
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_file_name(format!(".{}.partial", path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned())));
-    std::fs::write(&tmp, bytes).with_context(|| format!("{}: cannot write", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot write", path.display()))
+    Ok(mvassoc_datasets::io::write_atomic(path, bytes)?)
 }
 
 /// Copies the calibration into `out` and returns the rig it describes.
@@ -123,8 +121,9 @@ fn copy_calibration(src: &Path, out: &Path) -> Result<Dataset> {
     Ok(Dataset { root: out.to_path_buf(), description, cameras, frames: Vec::new(), has_images: true, has_annotations: false })
 }
 
-/// The frame's PNG, fast to write (ingest is bound by it at 1080p).
-fn png(img: &image::RgbImage) -> Result<Vec<u8>> {
+/// A frame's PNG, fast to write (ingest is bound by it at 1080p; a camera
+/// with `--images` writes one per frame).
+pub fn png(img: &image::RgbImage) -> Result<Vec<u8>> {
     let mut buf = Vec::with_capacity(img.as_raw().len() / 2);
     PngEncoder::new_with_quality(&mut buf, CompressionType::Fast, FilterType::Adaptive)
         .write_image(img.as_raw(), img.width(), img.height(), image::ExtendedColorType::Rgb8)?;
