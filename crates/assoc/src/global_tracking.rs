@@ -446,4 +446,27 @@ mod tests {
             assert_eq!(tr.step_observed(&[a, b]), vec![1, 2], "step {t}");
         }
     }
+
+    #[test]
+    fn a_person_cut_by_the_image_border_keeps_its_id() {
+        // A walks along y = 0 (80 cm per step) out of view 1 through its left
+        // border; B walks beside it, 150 cm away. While A's box in view 1 is
+        // cut (steps 3-5) its bottom centre moves inward by half the lost
+        // width, so view 1 puts A's feet 40, 60, 80 cm off towards B's lane and
+        // the fused position of the two views is half that off; from step 6 A
+        // is out of view 1 and seen by view 2 alone (its own, unbiased
+        // position), a single-view person whose claim is halved against B's.
+        let mut tr = GroundTracker::new(TrackerOptions::for_units(1.0));
+        for t in 0..10 {
+            let x = 80.0 * t as f64;
+            let (ya, views) = match t {
+                3..=5 => (0.5 * (40.0 + 20.0 * (t - 3) as f64), 2),
+                6.. => (0.0, 1),
+                _ => (0.0, 2),
+            };
+            let a = Observation { pos: Some([x, ya]), views, colours: Vec::new() };
+            let b = Observation { pos: Some([x + 30.0, 150.0]), views: 3, colours: Vec::new() };
+            assert_eq!(tr.step_observed(&[b, a]), vec![1, 2], "step {t}");
+        }
+    }
 }

@@ -171,26 +171,40 @@ impl GroundTransfer {
     /// alone is more than 16 beyond `g²`: nothing that uses `d²` tells such
     /// pairs apart).
     pub fn terms(&self, fa: &Feet, i: usize, fb: &Feet, j: usize, m: &GroundModel) -> (f64, f64) {
-        let (va, vb) = (fa.variance(i, m), fb.variance(j, m));
-        let (m_ab, r_ab) = one_way(&self.h_ab, &fa.points[i], va, &fb.points[j], vb);
-        let (m_ba, r_ba) = one_way(&self.h_ba, &fb.points[j], vb, &fa.points[i], va);
-        let maha = 0.5 * (m_ab + m_ba);
-        // The logarithms are most of the cost of a frame's pairs, and a pair
-        // this far outside the gate is decided without them: every use of d²
-        // compares it with at most g² + 12.5 (fused's evidence bound and the
-        // clustering floor) or clips its score at 0, and d² ≥ the Mahalanobis part.
-        if maha > m.gate * m.gate + LOGDET_SKIP_MARGIN || !maha.is_finite() {
-            return (maha, if maha.is_finite() { 0.0 } else { f64::INFINITY });
+        let ca = carry(&self.h_ab, &fa.points[i]);
+        let cb = carry(&self.h_ba, &fb.points[j]);
+        terms_of(ca.as_ref(), cb.as_ref(), fa, i, fb, j, m)
+    }
+
+    /// Both views' feet carried into the other view, once per frame: what
+    /// [`Self::terms`] computes for each foot again for every partner (a
+    /// frame's n_a x n_b pairs need only n_a + n_b homography applications
+    /// and Jacobians; the pairs' terms are then the same to the bit).
+    pub fn carry(&self, fa: &Feet, fb: &Feet) -> CarriedFeet {
+        CarriedFeet {
+            ab: fa.points.iter().map(|p| carry(&self.h_ab, p)).collect(),
+            ba: fb.points.iter().map(|p| carry(&self.h_ba, p)).collect(),
         }
-        (maha, 0.5 * (r_ab.ln().max(0.0) + r_ba.ln().max(0.0)))
+    }
+
+    /// [`Self::terms`] from the feet [`Self::carry`] carried.
+    pub fn terms_carried(&self, c: &CarriedFeet, fa: &Feet, i: usize, fb: &Feet, j: usize, m: &GroundModel) -> (f64, f64) {
+        terms_of(c.ab[i].as_ref(), c.ba[j].as_ref(), fa, i, fb, j, m)
+    }
+
+    /// [`Self::d2`] from the feet [`Self::carry`] carried.
+    pub fn d2_carried(&self, c: &CarriedFeet, fa: &Feet, i: usize, fb: &Feet, j: usize, m: &GroundModel) -> f64 {
+        let (maha, logdet) = self.terms_carried(c, fa, i, fb, j, m);
+        maha + logdet
     }
 
     /// `d²` for every pair of boxes of one frame, row-major `n_a x n_b`.
     pub fn d2_matrix(&self, fa: &Feet, fb: &Feet, m: &GroundModel) -> Vec<f64> {
+        let c = self.carry(fa, fb);
         let mut out = Vec::with_capacity(fa.len() * fb.len());
         for i in 0..fa.len() {
             for j in 0..fb.len() {
-                out.push(self.d2(fa, i, fb, j, m));
+                out.push(self.d2_carried(&c, fa, i, fb, j, m));
             }
         }
         out
@@ -203,19 +217,56 @@ impl GroundTransfer {
     }
 }
 
+/// One view's feet carried into the other by a [`GroundTransfer`]: each
+/// foot's image and `J Jᵀ` there (`None` where it maps behind the camera or
+/// to infinity), both ways.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CarriedFeet {
+    ab: Vec<Option<Carried>>,
+    ba: Vec<Option<Carried>>,
+}
+
+/// A foot's image under a homography and `J Jᵀ` of the mapping there.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Carried {
+    image: Pixel,
+    jjt: Matrix2<f64>,
+}
+
+fn carry(h: &Homography, p: &Pixel) -> Option<Carried> {
+    let image = h.apply_in_front(p)?;
+    let j = h.jacobian(p)?;
+    Some(Carried { image, jjt: j * j.transpose() })
+}
+
+/// [`GroundTransfer::terms`] of foot `i` of a and `j` of b, carried.
+fn terms_of(ca: Option<&Carried>, cb: Option<&Carried>, fa: &Feet, i: usize, fb: &Feet, j: usize, m: &GroundModel) -> (f64, f64) {
+    let (va, vb) = (fa.variance(i, m), fb.variance(j, m));
+    let (m_ab, r_ab) = one_way(ca, va, &fb.points[j], vb);
+    let (m_ba, r_ba) = one_way(cb, vb, &fa.points[i], va);
+    let maha = 0.5 * (m_ab + m_ba);
+    // The logarithms are most of the cost of a frame's pairs, and a pair
+    // this far outside the gate is decided without them: every use of d²
+    // compares it with at most g² + 12.5 (fused's evidence bound and the
+    // clustering floor) or clips its score at 0, and d² ≥ the Mahalanobis part.
+    if maha > m.gate * m.gate + LOGDET_SKIP_MARGIN || !maha.is_finite() {
+        return (maha, if maha.is_finite() { 0.0 } else { f64::INFINITY });
+    }
+    (maha, 0.5 * (r_ab.ln().max(0.0) + r_ba.ln().max(0.0)))
+}
+
 /// How far beyond the gate's `g²` the Mahalanobis part of `d²` may be before
 /// [`GroundTransfer::terms`] leaves out the log-determinant (which is ≥ 0).
 const LOGDET_SKIP_MARGIN: f64 = 16.0;
 
-/// For the transfer of `p` (variance `va` per axis) by `h` onto `q`
-/// (variance `vb`): `eᵀ S⁻¹ e` and `det S / vb²` (whose logarithm is the
+/// For the transfer of a foot (variance `va` per axis), carried by `h`, onto
+/// `q` (variance `vb`): `eᵀ S⁻¹ e` and `det S / vb²` (whose logarithm is the
 /// log-determinant term) with `S = J va Jᵀ + vb I`.
-fn one_way(h: &Homography, p: &Pixel, va: f64, q: &Pixel, vb: f64) -> (f64, f64) {
+fn one_way(c: Option<&Carried>, va: f64, q: &Pixel, vb: f64) -> (f64, f64) {
     const NONE: (f64, f64) = (f64::INFINITY, f64::INFINITY);
-    let Some(t) = h.apply_in_front(p) else { return NONE };
-    let Some(j) = h.jacobian(p) else { return NONE };
-    let s: Matrix2<f64> = j * j.transpose() * va + Matrix2::identity() * vb;
-    let e = t - q;
+    let Some(c) = c else { return NONE };
+    let s: Matrix2<f64> = c.jjt * va + Matrix2::identity() * vb;
+    let e = c.image - q;
     // Closed-form 2x2 inverse: s is symmetric positive definite when vb > 0.
     let det = s[(0, 0)] * s[(1, 1)] - s[(0, 1)] * s[(1, 0)];
     if det.is_nan() || det <= 0.0 || det.is_infinite() {
@@ -331,5 +382,30 @@ mod tests {
         let q = h.apply(&pa).unwrap();
         let fb = Feet { points: vec![q], heights: vec![50.0], focal: 1000.0 };
         assert!(gt.d2(&fa, 0, &fb, 0, &GroundModel::default()).is_infinite());
+    }
+
+    #[test]
+    fn carried_feet_give_each_pair_the_same_terms_to_the_bit() {
+        // 3 feet in a, 5 in b, a homography under which one foot of each
+        // view maps behind the other camera (w < 0): every (i, j), both ways.
+        let h = Homography(nalgebra::Matrix3::new(1.1, 0.05, 20.0, -0.02, 0.9, 15.0, 1e-4, 2e-4, 1.0));
+        let boxes = |v: &[(f64, f64, f64)]| v.iter().map(|&(x, y, hgt)| PixelBox { xmin: x - 10.0, ymin: y - hgt, xmax: x + 10.0, ymax: y }).collect::<Vec<_>>();
+        let fa = Feet::of(&boxes(&[(100.0, 400.0, 120.0), (-30000.0, 500.0, 40.0), (900.0, 700.0, 300.0)]), 1000.0);
+        let fb = Feet::of(&boxes(&[(120.0, 380.0, 110.0), (600.0, 300.0, 60.0), (5.0, 9000.0, 50.0), (1000.0, 800.0, 200.0), (300.0, 450.0, 90.0)]), 1100.0);
+        let gt = GroundTransfer::new(h, &[]).unwrap();
+        let c = gt.carry(&fa, &fb);
+        let m = GroundModel::default();
+        let mut infinite = 0;
+        for i in 0..fa.len() {
+            for j in 0..fb.len() {
+                let (x, y) = (gt.terms(&fa, i, &fb, j, &m), gt.terms_carried(&c, &fa, i, &fb, j, &m));
+                assert_eq!((x.0.to_bits(), x.1.to_bits()), (y.0.to_bits(), y.1.to_bits()), "pair ({i}, {j})");
+                assert_eq!(gt.d2(&fa, i, &fb, j, &m).to_bits(), gt.d2_carried(&c, &fa, i, &fb, j, &m).to_bits());
+                infinite += x.0.is_infinite() as usize;
+            }
+        }
+        assert!(infinite > 0 && infinite < fa.len() * fb.len(), "some pairs behind a camera, not all: {infinite}");
+        let d = gt.d2_matrix(&fa, &fb, &m);
+        assert_eq!(d[fb.len() + 3].to_bits(), gt.d2(&fa, 1, &fb, 3, &m).to_bits(), "row-major");
     }
 }

@@ -27,7 +27,7 @@
 //! calibration refinement cannot do worse than not refining by more than the
 //! fit's noise).
 
-use crate::ground::{score, Feet, GroundModel, GroundTransfer};
+use crate::ground::{score, CarriedFeet, Feet, GroundModel, GroundTransfer};
 use crate::{assign_with_unmatched, AffinityMatrix};
 use mvassoc_geometry::{fit_homography_weighted, homography_from_4, Homography, Pixel};
 use rand::{Rng, SeedableRng};
@@ -108,9 +108,14 @@ pub struct Refinement {
 /// Associates one frame: pairs with the largest total score, each box free
 /// to stay unmatched. `extra` (row-major, optional) is added to the scores.
 pub fn associate(gt: &GroundTransfer, f: &FrameFeet, m: &GroundModel, extra: Option<&[f64]>) -> Vec<(usize, usize)> {
+    associate_carried(gt, &gt.carry(&f.a, &f.b), f, m, extra)
+}
+
+/// [`associate`] with the frame's feet already carried by `gt`.
+fn associate_carried(gt: &GroundTransfer, c: &CarriedFeet, f: &FrameFeet, m: &GroundModel, extra: Option<&[f64]>) -> Vec<(usize, usize)> {
     let (na, nb) = (f.a.len(), f.b.len());
     let s = AffinityMatrix::from_fn(na, nb, |i, j| {
-        let g = score(gt.d2(&f.a, i, &f.b, j, m), m.gate).max(-1e6);
+        let g = score(gt.d2_carried(c, &f.a, i, &f.b, j, m), m.gate).max(-1e6);
         g + extra.map_or(0.0, |e| e[i * nb + j])
     });
     assign_with_unmatched(&s, &vec![0.0; na], &vec![0.0; nb])
@@ -125,8 +130,9 @@ fn associate_all(gt: &GroundTransfer, frames: &[FrameFeet], m: &GroundModel) -> 
     let per: Vec<(Vec<(usize, usize)>, f64)> = frames
         .par_iter()
         .map(|f| {
-            let pairs = associate(gt, f, m, None);
-            let total = pairs.iter().map(|&(i, j)| score(gt.d2(&f.a, i, &f.b, j, m), m.gate)).sum();
+            let c = gt.carry(&f.a, &f.b);
+            let pairs = associate_carried(gt, &c, f, m, None);
+            let total = pairs.iter().map(|&(i, j)| score(gt.d2_carried(&c, &f.a, i, &f.b, j, m), m.gate)).sum();
             (pairs, total)
         })
         .collect();
@@ -228,9 +234,10 @@ fn search(start: &GroundTransfer, frames: &[FrameFeet], m: &GroundModel, opts: &
     let mut weights: Vec<f64> = Vec::new();
     for &t in &used {
         let f = &frames[t];
+        let c = start.carry(&f.a, &f.b);
         for i in 0..f.a.len() {
             for j in 0..f.b.len() {
-                let d2 = start.d2(&f.a, i, &f.b, j, &wide);
+                let d2 = start.d2_carried(&c, &f.a, i, &f.b, j, &wide);
                 if d2 < wide.gate * wide.gate {
                     cands.push(Candidate { frame: t, i, j });
                     weights.push((-0.5 * d2).exp());
@@ -261,13 +268,18 @@ fn search(start: &GroundTransfer, frames: &[FrameFeet], m: &GroundModel, opts: &
         }
     }
     let msac = |gt: &GroundTransfer| -> f64 {
-        groups
-            .iter()
-            .map(|(t, i, js)| {
-                let f = &frames[*t];
-                js.iter().map(|&j| score(gt.d2(&f.a, *i, &f.b, j, m), m.gate)).fold(0.0f64, f64::max)
-            })
-            .sum()
+        // The groups come frame by frame: each frame's feet are carried once.
+        let mut carried: Option<(usize, CarriedFeet)> = None;
+        let mut total = 0.0;
+        for (t, i, js) in &groups {
+            let f = &frames[*t];
+            if carried.as_ref().map(|c| c.0) != Some(*t) {
+                carried = Some((*t, gt.carry(&f.a, &f.b)));
+            }
+            let c = &carried.as_ref().expect("just set").1;
+            total += js.iter().map(|&j| score(gt.d2_carried(c, &f.a, *i, &f.b, j, m), m.gate)).fold(0.0f64, f64::max);
+        }
+        total
     };
     let hints = hint(frames);
     let mut best = (msac(start), *start);
