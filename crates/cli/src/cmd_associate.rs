@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 /// of cameras), where a pair's score counts nothing for two boxes that the
 /// pair's own one-to-one answer gives to others; persons are then tracked on
 /// the ground plane so each keeps one id from frame to frame. Writes to --out: identities.json, mot/C1.txt
-/// ... (MOTChallenge, the global ids), ground.csv (frame, id, X, Y), metrics.json
+/// ... (MOTChallenge, the global ids), run.json (the inputs, for `mvassoc view`), ground.csv (frame, id, X, Y), metrics.json
 /// and metrics.md (pooled F1 over all pairs, IPAA, cycle consistency, IDF1
 /// and ID switches, each pair solved alone beside; the fused positions'
 /// distance to the annotated ones; with --boxes, the detector's own F1, which
@@ -171,7 +171,7 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
         Some(spec) => ds.select_frames(spec).map_err(anyhow::Error::msg)?,
         None => prepared.annotations.first().map(|a| vec![a.frame]).unwrap_or_default(),
     };
-    let r = associate_and_write(&ds, &prepared, &cams, &opts, &args.out, &mosaic)?;
+    let r = associate_and_write(&ds, &args.run, &prepared, &cams, &opts, &args.out, &mosaic)?;
     let json = serde_json::to_string_pretty(&r.metrics)?;
     if args.json {
         println!("{json}");
@@ -182,9 +182,6 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
     Ok(())
 }
 
-/// Associates a prepared run and writes every output into `out`:
-/// identities.json, mot/, ground.csv, metrics.json, metrics.md, map.png and
-/// a mosaic per frame of `mosaic`.
 /// The tracker's appearance cue for a batch run: each box's colours, when
 /// the dataset has its frames (cached in `--cache-dir`'s `colours/` unless
 /// `--no-cache`).
@@ -197,8 +194,13 @@ pub fn read_colours(ds: &Dataset, prepared: &mut mvassoc_pipeline::run::Prepared
     Ok(())
 }
 
+/// Associates a prepared run and writes every output into `out`:
+/// identities.json, run.json (the inputs, for `mvassoc view`), mot/,
+/// ground.csv, metrics.json, metrics.md, map.png and a mosaic per frame of
+/// `mosaic`.
 pub fn associate_and_write(
     ds: &Dataset,
+    run: &crate::args::RunArgs,
     prepared: &mvassoc_pipeline::run::Prepared,
     cams: &[CameraIndex],
     opts: &AssociateOptions,
@@ -210,6 +212,7 @@ pub fn associate_and_write(
     let r = associate(ds, prepared, cams, opts)?;
     bar.finish_and_clear();
     r.identities.write(&out.join("identities.json")).context("writing identities")?;
+    run_record(run, opts.method, cams).write(out)?;
     // MOTChallenge confidences: the detector's, or 1 for annotation boxes.
     let conf = confidences(prepared, cams, &r);
     r.identities
@@ -227,6 +230,20 @@ pub fn associate_and_write(
         mvassoc_pipeline::figures::save_png(&out.join(format!("mosaic_{}.png", f.0)), &img)?;
     }
     Ok(r)
+}
+
+/// run.json: what the run was on, for `mvassoc view`.
+pub(crate) fn run_record(run: &crate::args::RunArgs, method: Method, cams: &[CameraIndex]) -> mvassoc_report::RunRecord {
+    use mvassoc_report::run_record::absolute;
+    mvassoc_report::RunRecord {
+        tool: "mvassoc associate".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        dataset: absolute(&run.dataset.dataset),
+        calibration: run.dataset.calibration.as_deref().map(absolute),
+        boxes: run.boxes.as_deref().map(absolute),
+        method: method.to_string(),
+        cameras: cams.iter().map(|c| c.one_based()).collect(),
+    }
 }
 
 /// (1-based camera, frame, global id) → the detection's confidence, with --boxes.

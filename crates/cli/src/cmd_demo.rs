@@ -40,6 +40,10 @@ pub struct DemoArgs {
     /// Correspondence cache folder (default: $MVASSOC_CACHE_DIR, else the XDG cache).
     #[arg(long, value_name = "DIR")]
     pub cache_dir: Option<PathBuf>,
+    /// Leave out the live and video steps (they start a nats-server, and
+    /// FFmpeg and seven cameras, when those are installed).
+    #[arg(long)]
+    pub no_live: bool,
 }
 
 pub fn run(args: &DemoArgs) -> Result<()> {
@@ -98,7 +102,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let comparison = comparison_markdown(&results, &cfg);
     write_output(&report.join("methods.md"), &comparison)?;
     let title = format!("# Table 2 reproduced on {} ({} frames, {})", ds.root.display(), prepared.annotations.len(), args.matcher_label());
-    let (_, best) = sweep_and_write(&prepared.pairs, &cfg, &report, &title)?;
+    let (rows, best) = sweep_and_write(&prepared.pairs, &cfg, &report, &title)?;
     let first = prepared.annotations[0].frame.0.to_string();
     let figures = draw(&ds, &prepared, &first, Method::Fused, &cfg, &report.join("figures"))?;
     // How the methods survive calibration error: WILDTRACK's own level and the stress level.
@@ -147,27 +151,39 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         online: None,
     };
     let first_frame = prepared_all.annotations[0].frame;
-    let assoc = crate::cmd_associate::associate_and_write(&ds, &prepared_all, &cams, &opts, &report.join("associate"), &[first_frame])?;
+    let assoc = crate::cmd_associate::associate_and_write(&ds, &run, &prepared_all, &cams, &opts, &report.join("associate"), &[first_frame])?;
     let assoc_md = mvassoc_pipeline::associate::metrics_markdown(&assoc.metrics);
-    let assoc_html = format!(
-        "{}<img src=\"associate/map.png\" alt=\"bird's-eye map of the identities\">\n<img src=\"associate/mosaic_{}.png\" alt=\"the views of frame {} with global ids\">\n<p>Files: <a href=\"associate/identities.json\">identities.json</a>, <a href=\"associate/metrics.json\">metrics.json</a>, <a href=\"associate/ground.csv\">ground.csv</a>, associate/mot/C1.txt ...</p>\n",
-        md_table_to_html(&assoc_md),
-        first_frame.0,
-        first_frame.0
-    );
     eprintln!("the same association with detector boxes (simulated, and CenterNet from the pixels) ...");
     let boxes_md = boxes_step(&ds, &run, &opts, matcher.as_ref(), &assoc.metrics, &report)?;
     write_output(&report.join("boxes.md"), &boxes_md)?;
-    let assoc_html = format!("{assoc_html}{}", md_table_to_html(&boxes_md));
-    eprintln!("live mode (replay -> serve through a local nats-server, when there is one) ...");
-    let live_md = crate::cmd_live::demo_live_step(&ds, &run)?;
+    let (live_md, video_md) = if args.no_live {
+        ("## Live mode\n\nNot run (--no-live).\n".to_string(), String::new())
+    } else {
+        eprintln!("live mode (replay -> serve through a local nats-server, when there is one) ...");
+        let live_md = crate::cmd_live::demo_live_step(&ds, &run)?;
+        eprintln!("video in (the frames as recordings -> seven cameras -> serve, when FFmpeg and nats-server are there) ...");
+        (live_md, crate::cmd_video::demo_video_step(&ds, &run, &args.dir)?)
+    };
     write_output(&report.join("live.md"), &live_md)?;
-    let assoc_html = format!("{assoc_html}{}", md_table_to_html(&live_md));
-    eprintln!("video in (the frames as recordings -> seven cameras -> serve, when FFmpeg and nats-server are there) ...");
-    let video_md = crate::cmd_video::demo_video_step(&ds, &run, &args.dir)?;
     write_output(&report.join("video.md"), &video_md)?;
-    let assoc_html = format!("{assoc_html}{}", md_table_to_html(&video_md));
-    write_output(&report.join("index.html"), &index_html(&title, &best, &comparison, &robustness, &assoc_html, &figures, &report))?;
+    eprintln!("the interactive viewer (report/viewer.html) ...");
+    let record = crate::cmd_associate::run_record(&run, opts.method, &cams);
+    let viewer = viewer_step(&ds, &assoc, &record, &report)?;
+    let min_confidence = prepared.pairs.iter().flat_map(|p| &p.matches).flat_map(|m| m.confidence.iter().copied()).reduce(f32::min);
+    let inputs = IndexInputs {
+        args,
+        ds: &ds,
+        frames: prepared.annotations.len(),
+        results: &results,
+        rows: &rows,
+        best: &best,
+        assoc: &assoc.metrics,
+        figures: &figures,
+        mosaic_frame: first_frame.0,
+        min_confidence,
+        viewer: &viewer,
+    };
+    write_output(&report.join("index.html"), &index_page(&inputs, &report)?.html())?;
     println!("{}", std::fs::read_to_string(report.join("table2.md"))?);
     println!("{comparison}");
     println!("{robustness}");
@@ -178,6 +194,22 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     println!("report: {}", report.join("index.html").display());
     eprintln!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
     Ok(())
+}
+
+/// The viewer of the all-camera association (report/viewer.html), from the
+/// association in memory and the record `associate_and_write` wrote of it.
+fn viewer_step(ds: &mvassoc_datasets::Dataset, assoc: &mvassoc_pipeline::associate::Association, record: &mvassoc_report::RunRecord, report: &Path) -> Result<mvassoc_report::ViewerSummary> {
+    let ids = &assoc.identities;
+    let opts = mvassoc_report::ViewerOptions {
+        title: format!("mvassoc viewer: the demo on {}", ds.root.display()),
+        subtitle: crate::cmd_view::describe(record),
+        metrics: Some(serde_json::to_value(&assoc.metrics)?),
+        ..Default::default()
+    };
+    let bar = crate::progress::bar((ids.frames.len() * ids.cameras.len()) as u64, "viewer");
+    let v = mvassoc_report::build_viewer(ids, Some(ds), &opts, report, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    Ok(v)
 }
 
 /// One row of the box sources' table.
@@ -352,77 +384,218 @@ fn comparison_markdown(results: &[PairResult], cfg: &Config) -> String {
     s
 }
 
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+/// The demo's index.html: a summary first (what ran, the headline numbers,
+/// what they say), then each step's tables and figures with captions.
+struct IndexInputs<'a> {
+    args: &'a DemoArgs,
+    ds: &'a mvassoc_datasets::Dataset,
+    frames: usize,
+    results: &'a [PairResult],
+    rows: &'a [GridRow],
+    best: &'a [GridRow],
+    assoc: &'a mvassoc_pipeline::associate::AssociationMetrics,
+    figures: &'a [PathBuf],
+    /// The frame drawn as associate/mosaic_FRAME.png.
+    mosaic_frame: u32,
+    min_confidence: Option<f32>,
+    viewer: &'a mvassoc_report::ViewerSummary,
 }
 
-/// A Markdown table as an HTML table (the only Markdown the report has).
-fn md_table_to_html(md: &str) -> String {
-    let mut html = String::new();
-    let mut in_table = false;
-    for line in md.lines() {
-        let l = line.trim();
-        if l.starts_with('|') {
-            if l.contains("---") {
-                continue;
-            }
-            let cells: Vec<&str> = l.trim_matches('|').split('|').map(str::trim).collect();
-            let tag = if in_table { "td" } else { "th" };
-            if !in_table {
-                html.push_str("<table>\n");
-                in_table = true;
-            }
-            html.push_str("<tr>");
-            for c in cells {
-                let _ = write!(html, "<{tag}>{}</{tag}>", esc(c));
-            }
-            html.push_str("</tr>\n");
-        } else {
-            if in_table {
-                html.push_str("</table>\n");
-                in_table = false;
-            }
-            if let Some(h) = l.strip_prefix("## ") {
-                let _ = writeln!(html, "<h2>{}</h2>", esc(h));
-            } else if let Some(h) = l.strip_prefix("# ") {
-                let _ = writeln!(html, "<h2>{}</h2>", esc(h));
-            } else if !l.is_empty() {
-                let _ = writeln!(html, "<p>{}</p>", esc(l));
-            }
-        }
+fn index_page(i: &IndexInputs, report: &Path) -> Result<mvassoc_report::index::IndexPage> {
+    use mvassoc_report::index::{AllCameraHeadline, IndexPage, PairHeadline, Section};
+    let read = |name: &str| std::fs::read_to_string(report.join(name)).unwrap_or_default();
+    let rel = |p: &Path| p.strip_prefix(report).unwrap_or(p).display().to_string();
+    let synthetic = i.ds.root.join(mvassoc_datasets::SYNTH_METADATA_FILE).is_file();
+    let mut what_ran = vec![format!(
+        "Dataset {} ({}, {} cameras, {}{}); matcher {} at {} working resolution; methods {} on the paper's eight camera pairs, each pair's 48 configurations of the paper's sweep, then all {} overlapping pairs at once with identities over time.",
+        i.ds.root.display(),
+        if synthetic { "the synthetic WILDTRACK-format scene" } else { "WILDTRACK layout" },
+        i.ds.num_cameras(),
+        frames_text(i.frames),
+        if synthetic { format!(", {} people", i.args.people) } else { String::new() },
+        i.args.matcher_label(),
+        i.args.size,
+        Method::ALL.iter().map(|m| m.to_string()).collect::<Vec<_>>().join(", "),
+        i.assoc.pairs.len(),
+    )];
+    what_ran.push("Calibration: the dataset's own, then perturbed at 0.25° / 5 cm (WILDTRACK's own error) and 1° / 20 cm. Boxes: the annotations, then the simulated detector's and CenterNet's from the pixels where they can be had.".into());
+    let mut pairs = Vec::new();
+    for b in i.best {
+        let of = |m: &str| i.results.iter().find(|r| r.pair == b.pair && r.method == m).map(|r| r.scores.f1);
+        let best_method = i.results.iter().filter(|r| r.pair == b.pair).max_by(|x, y| x.scores.f1.total_cmp(&y.scores.f1));
+        let [x, y] = b.pair.one_based();
+        pairs.push(PairHeadline {
+            pair: format!("{x},{y}"),
+            paper: paper_row([x, y]).map(|r| r.f1 / 100.0),
+            best_of_48: b.scores.f1,
+            best_of_48_config: format!("{}, theta {}, sigma {}", b.metric, b.theta, b.sigma),
+            best_method: best_method.map_or(0.0, |r| r.scores.f1),
+            best_method_name: best_method.map_or(String::new(), |r| r.method.clone()),
+            geometric: of("geometric").unwrap_or(0.0),
+        });
     }
-    if in_table {
-        html.push_str("</table>\n");
+    let a = i.assoc;
+    let all_cameras = Some(AllCameraHeadline {
+        method: a.method.to_string(),
+        pairs: a.pairs.len(),
+        pooled_f1: a.multiview.pooled.f1,
+        ipaa_100: a.multiview.ipaa.ipaa_100,
+        idf1: a.idf1,
+        id_switches: a.id_switches,
+        pairwise_f1: a.pairwise.pooled.f1,
+        pairwise_ipaa_100: a.pairwise.ipaa.ipaa_100,
+    });
+    let mut notes = Vec::new();
+    let (flat, maps) = theta_flat(i.rows);
+    if !flat.is_empty() {
+        notes.push(format!(
+            "the heatmaps' rows are identical (F1 does not change with theta) for {}: {}",
+            if flat.len() == maps { format!("every pair, with M4 and M5 ({maps} heatmaps)") } else { flat.join(", ") },
+            match i.min_confidence {
+                Some(c) if c as f64 >= *mvassoc_pipeline::sweep::THETAS.last().expect("thetas") => format!(
+                    "every correspondence of the matcher has a confidence of at least {c:.2}, above the largest theta ({}), so the threshold removes none",
+                    mvassoc_pipeline::sweep::THETAS.last().expect("thetas")
+                ),
+                Some(c) => format!("the correspondences the thresholds remove (the lowest confidence is {c:.2}) never change an assignment"),
+                None => "the thresholds remove no correspondence that changes an assignment".into(),
+            }
+        ));
     }
-    html
-}
-
-fn rel(p: &Path, base: &Path) -> String {
-    p.strip_prefix(base).unwrap_or(p).display().to_string()
-}
-
-fn index_html(title: &str, best: &[GridRow], comparison: &str, robustness: &str, associate: &str, figures: &[PathBuf], report: &Path) -> String {
-    let table2 = std::fs::read_to_string(report.join("table2.md")).unwrap_or_default();
-    let mut h = String::from(
-        "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>mvassoc report</title>\n<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}th{background:#eee}img{max-width:100%;margin:4px 0}.grid{display:grid;grid-template-columns:1fr 1fr;gap:8px}</style></head><body>\n",
-    );
-    let _ = writeln!(h, "<h1>{}</h1>", esc(title.trim_start_matches("# ")));
-    h.push_str(&md_table_to_html(&table2));
-    h.push_str(&md_table_to_html(comparison));
-    h.push_str(&md_table_to_html(robustness));
-    h.push_str("<img src=\"robustness.png\" alt=\"F1 against calibration error\">\n");
-    h.push_str(associate);
-    h.push_str("<h2>F1 over theta x sigma (best outlined in red)</h2>\n<div class=\"grid\">\n");
-    for r in best {
-        for m in ["M4", "M5"] {
+    let heat_note = notes.first().map(|n| format!("<p class=\"note\">Note: {}</p>\n", mvassoc_report::html::esc(n))).unwrap_or_default();
+    let best_all = i.best.iter().filter(|b| (b.scores.f1 - 1.0).abs() < 1e-12).count();
+    if best_all == i.best.len() && !i.best.is_empty() {
+        notes.push("every pair reaches 100 % F1 in some configuration: with so few frames or people Table 2 cannot tell the configurations apart (several cells are outlined as best).".into());
+    }
+    let heat_figs: Vec<(String, String)> = i
+        .best
+        .iter()
+        .flat_map(|r| {
             let [a, b] = r.pair.one_based();
-            let _ = writeln!(h, "<img src=\"heatmaps/f1_{a}-{b}_{m}.png\" alt=\"F1 heatmap pair {a},{b} {m}\">");
+            ["M4", "M5"].map(|m| (format!("heatmaps/f1_{a}-{b}_{m}.png"), format!("F1 % of pair ({a},{b}) with {m} over theta (rows) and sigma in pixels (columns); the best outlined in red")))
+        })
+        .collect();
+    let mut sections = vec![
+        Section {
+            id: "table2".into(),
+            title: "Table 2, reproduced".into(),
+            intro: "One row per camera pair (cameras 1-based): the best of the paper's 48 configurations (metric M4 or M5, theta a match-confidence threshold, sigma in pixels) by micro F1, beside the paper's figures for LoFTR on real WILDTRACK. Precision, recall and F1 in %.".into(),
+            markdown: read("table2.md"),
+            figures: Vec::new(),
+            html: String::new(),
+        },
+        Section {
+            id: "methods".into(),
+            title: "Every method at the default configuration".into(),
+            intro: "One row per camera pair, one column per method, F1 in %; the paper's best beside (docs/METHOD.md names each method).".into(),
+            markdown: read("methods.md"),
+            figures: Vec::new(),
+            html: String::new(),
+        },
+        Section {
+            id: "robustness".into(),
+            title: "Robustness to calibration error".into(),
+            intro: "One row per method and calibration error level (rotation in degrees, camera centre in cm): F1 in %, the worst (pair, seed) and the mean over pairs and seeds; then the same pairs with detector boxes, one row per pair, scored end to end against the annotations.".into(),
+            markdown: read("robustness.md") + "\n" + &read("detections.md") + "\n" + &read("detections_full_body.md"),
+            figures: vec![("robustness.png".into(), "F1 % against calibration error per method: thick lines the mean over pairs and seeds, dashed the worst pair".into())],
+            html: String::new(),
+        },
+        Section {
+            id: "all-cameras".into(),
+            title: "All cameras at once, identities over time".into(),
+            intro: "Rows: the all-camera association and each pair solved alone; pooled precision, recall and F1 over every pair, IPAA (the share of (frame, pair) samples whose association is 100 / 90 / 80 % right) in %; IDF1 and ID switches over time; then one row per pair.".into(),
+            markdown: read("associate/metrics.md"),
+            figures: vec![
+                ("associate/map.png".into(), "The ground from above (world units): cameras, their fields of view, every identity's track".into()),
+                (format!("associate/mosaic_{}.png", i.mosaic_frame), "The views of the first frame, boxes coloured and labelled by global id".into()),
+            ],
+            html: "<p>Files: <a href=\"associate/identities.json\">identities.json</a>, <a href=\"associate/metrics.json\">metrics.json</a>, <a href=\"associate/ground.csv\">ground.csv</a>, associate/mot/C1.txt ...</p>\n".into(),
+        },
+        Section {
+            id: "boxes".into(),
+            title: "Whose boxes: annotations against detectors".into(),
+            intro: "One row per box source: the detector's recall, precision and F1 against the annotations (IoU ≥ 0.5), then the all-camera association's pooled F1, end-to-end F1, IDF1 (bounded by the detector's F1) in % and ID switches.".into(),
+            markdown: read("boxes.md"),
+            figures: Vec::new(),
+            html: String::new(),
+        },
+        Section {
+            id: "live".into(),
+            title: "Live mode".into(),
+            intro: "The frames replayed through a local NATS JetStream server to `mvassoc serve`, compared frame by frame with the batch online association.".into(),
+            markdown: read("live.md") + "\n" + &read("video.md"),
+            figures: Vec::new(),
+            html: String::new(),
+        },
+        Section {
+            id: "heatmaps".into(),
+            title: "F1 over theta and sigma".into(),
+            intro: "One heatmap per pair and metric: rows theta (the match-confidence threshold), columns sigma (pixels), cells F1 in %, the best configuration outlined in red.".into(),
+            markdown: String::new(),
+            figures: heat_figs,
+            html: heat_note,
+        },
+        Section {
+            id: "figures".into(),
+            title: "Associations drawn".into(),
+            intro: "For each pair, the first frame's association by fused (green: correct, red: wrong), and view a warped onto view b by the ground homography.".into(),
+            markdown: String::new(),
+            figures: i.figures.iter().map(|f| (rel(f), rel(f))).collect(),
+            html: String::new(),
+        },
+    ];
+    sections.insert(
+        0,
+        Section {
+            id: "viewer".into(),
+            title: "Interactive viewer".into(),
+            intro: format!(
+                "viewer.html: every frame ({}) and view with boxes coloured by global id, the map, click an identity to follow it, the ground truth as green/red links per camera pair. Static, works offline.",
+                i.viewer.frames
+            ),
+            markdown: String::new(),
+            figures: Vec::new(),
+            html: "<p><a href=\"viewer.html\">Open the viewer</a></p>\n".into(),
+        },
+    );
+    sections.push(Section {
+        id: "files".into(),
+        title: "Files".into(),
+        intro: "Machine-readable results beside the tables.".into(),
+        markdown: String::new(),
+        figures: Vec::new(),
+        html: "<p><a href=\"results.json\">results.json</a>, <a href=\"table2.csv\">table2.csv</a>, <a href=\"grid.csv\">grid.csv</a>, <a href=\"methods.md\">methods.md</a>, <a href=\"robustness.csv\">robustness.csv</a>, <a href=\"boxes.json\">boxes.json</a>.</p>\n".into(),
+    });
+    Ok(IndexPage {
+        title: format!("mvassoc report: {} ({}, {})", i.ds.root.display(), frames_text(i.frames), i.args.matcher_label()),
+        what_ran,
+        pairs,
+        all_cameras,
+        notes,
+        sections,
+    })
+}
+
+fn frames_text(n: usize) -> String {
+    format!("{n} frame{}", if n == 1 { "" } else { "s" })
+}
+
+/// The (pair, metric) whose F1 is the same at every theta for every sigma,
+/// and how many (pair, metric) there are.
+fn theta_flat(rows: &[GridRow]) -> (Vec<String>, usize) {
+    let mut out = Vec::new();
+    let mut keys: Vec<(mvassoc_assoc::eval::CameraPair, Method)> = Vec::new();
+    for r in rows {
+        if !keys.contains(&(r.pair, r.metric)) {
+            keys.push((r.pair, r.metric));
         }
     }
-    h.push_str("</div>\n<h2>Associations (fused; green: correct, red: wrong) and the homography warp of view a onto view b</h2>\n");
-    for f in figures {
-        let _ = writeln!(h, "<img src=\"{}\" alt=\"{}\">", rel(f, report), rel(f, report));
+    for &(pair, metric) in &keys {
+        let cells: Vec<&GridRow> = rows.iter().filter(|r| r.pair == pair && r.metric == metric).collect();
+        let flat = cells.iter().all(|c| cells.iter().filter(|d| d.sigma == c.sigma).all(|d| d.scores.f1 == c.scores.f1));
+        if flat {
+            let [a, b] = pair.one_based();
+            out.push(format!("({a},{b}) {metric}"));
+        }
     }
-    h.push_str("<p>Files: <a href=\"results.json\">results.json</a>, <a href=\"table2.csv\">table2.csv</a>, <a href=\"grid.csv\">grid.csv</a>, <a href=\"methods.md\">methods.md</a>, <a href=\"robustness.csv\">robustness.csv</a>.</p>\n</body></html>\n");
-    h
+    (out, keys.len())
 }

@@ -12,6 +12,7 @@ mod cmd_live;
 mod cmd_sweep;
 mod cmd_synth;
 mod cmd_video;
+mod cmd_view;
 mod cmd_match;
 mod cmd_models;
 mod cmd_robustness;
@@ -76,6 +77,7 @@ enum Command {
     Worker(cmd_live::WorkerArgs),
     Ingest(cmd_video::IngestArgs),
     Camera(cmd_video::CameraArgs),
+    View(cmd_view::ViewArgs),
 }
 
 /// The matchers' stage spans (`tracing`) with their times on stderr when `MVASSOC_TRACE`
@@ -109,6 +111,7 @@ fn main() -> ExitCode {
         Command::Worker(a) => cmd_live::worker(a),
         Command::Ingest(a) => cmd_video::ingest(a),
         Command::Camera(a) => cmd_video::camera(a),
+        Command::View(a) => cmd_view::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -103,6 +103,28 @@ impl DatasetDescription {
         Some(WorldPoint::new(self.origin.0 + self.cell * col, self.origin.1 + self.cell * row, 0.0))
     }
 
+    /// The world unit's name for axis labels: `cm` (WILDTRACK), `m`
+    /// (MultiviewX), else `world unit`.
+    pub fn unit_name(&self) -> &'static str {
+        match self.units_per_cm {
+            u if (u - 1.0).abs() < 1e-9 => "cm",
+            u if (u - 0.01).abs() < 1e-9 => "m",
+            _ => "world unit",
+        }
+    }
+
+    /// The ground grid's extent `(xmin, xmax, ymin, ymax)` in world units
+    /// (the centres of its corner cells).
+    pub fn grid_extent(&self) -> (f64, f64, f64, f64) {
+        let (c, r) = (self.grid_cols as i64, self.grid_rows as i64);
+        let corners = [0, c - 1, (r - 1) * c, r * c - 1];
+        let pts: Vec<_> = corners.iter().filter_map(|&p| self.position_to_world(p)).collect();
+        let fold = |f: fn(&WorldPoint) -> f64| pts.iter().map(f).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        let (x0, x1) = fold(|p| p.x);
+        let (y0, y1) = fold(|p| p.y);
+        (x0, x1, y0, y1)
+    }
+
     /// The positionID of the grid cell nearest a ground point, or `None`
     /// outside the grid.
     pub fn world_to_position(&self, x: f64, y: f64) -> Option<i64> {

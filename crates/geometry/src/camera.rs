@@ -280,6 +280,33 @@ impl Camera {
         Camera { k: s * self.k, r: self.r, t: self.t, size, distortion: self.distortion }
     }
 
+    /// The camera's field of view on the ground: its image border
+    /// back-projected to Z = 0 (96 points, clockwise in the image from the
+    /// top-left corner); the rays that miss the ground (above the horizon) or
+    /// meet it farther than `far` world units from the camera are cut at
+    /// `far` along their horizontal direction.
+    pub fn ground_footprint(&self, far: f64) -> Vec<(f64, f64)> {
+        let (w, h) = (self.size.width as f64 - 1.0, self.size.height as f64 - 1.0);
+        let n = 24;
+        let t = |k: usize| k as f64 / n as f64;
+        let border = (0..n)
+            .map(|k| Pixel::new(w * t(k), 0.0))
+            .chain((0..n).map(|k| Pixel::new(w, h * t(k))))
+            .chain((0..n).map(|k| Pixel::new(w * (1.0 - t(k)), h)))
+            .chain((0..n).map(|k| Pixel::new(0.0, h * (1.0 - t(k)))));
+        let c = self.centre();
+        border
+            .map(|p| match self.back_project_to_plane(&p, 0.0) {
+                Some(g) if ((g.x - c.x).powi(2) + (g.y - c.y).powi(2)).sqrt() <= far => (g.x, g.y),
+                _ => {
+                    let d = self.ray_direction(&p);
+                    let n = (d.x * d.x + d.y * d.y).sqrt().max(1e-9);
+                    (c.x + far * d.x / n, c.y + far * d.y / n)
+                }
+            })
+            .collect()
+    }
+
     /// The viewing ray of a pixel as given as a world direction (not normalised).
     pub fn ray_direction(&self, p: &Pixel) -> Vector3<f64> {
         self.ray_direction_ideal(&self.undistort_pixel(p))

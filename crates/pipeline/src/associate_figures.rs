@@ -8,7 +8,7 @@ use anyhow::{anyhow, Result};
 use image::{Rgb, RgbImage};
 use mvassoc_datasets::identities::{IdentityFrame, Identities};
 use mvassoc_datasets::{CameraIndex, Dataset};
-use mvassoc_geometry::{Camera, Pixel, PixelBox};
+use mvassoc_geometry::PixelBox;
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -17,60 +17,12 @@ fn colour(id: u64) -> [u8; 3] {
     PALETTE[(id as usize).wrapping_mul(7) % PALETTE.len()]
 }
 
-/// The ground grid's extent `(xmin, xmax, ymin, ymax)` in world units.
-fn grid_extent(ds: &Dataset) -> (f64, f64, f64, f64) {
-    let d = &ds.description;
-    let (c, r) = (d.grid_cols as i64, d.grid_rows as i64);
-    let corners = [0, c - 1, (r - 1) * c, r * c - 1];
-    let pts: Vec<_> = corners.iter().filter_map(|&p| d.position_to_world(p)).collect();
-    let fold = |f: fn(&mvassoc_geometry::WorldPoint) -> f64| {
-        pts.iter().map(f).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
-    };
-    let (x0, x1) = fold(|p| p.x);
-    let (y0, y1) = fold(|p| p.y);
-    (x0, x1, y0, y1)
-}
-
-/// A camera's field of view on the ground: its image border back-projected
-/// to Z = 0, the rays that miss the ground (above the horizon) cut at
-/// `far` world units from the camera.
-fn ground_footprint(cam: &Camera, far: f64) -> Vec<(f64, f64)> {
-    let (w, h) = (cam.size.width as f64 - 1.0, cam.size.height as f64 - 1.0);
-    let n = 24;
-    let mut border = Vec::new();
-    for k in 0..n {
-        border.push(Pixel::new(w * k as f64 / n as f64, 0.0));
-    }
-    for k in 0..n {
-        border.push(Pixel::new(w, h * k as f64 / n as f64));
-    }
-    for k in 0..n {
-        border.push(Pixel::new(w * (1.0 - k as f64 / n as f64), h));
-    }
-    for k in 0..n {
-        border.push(Pixel::new(0.0, h * (1.0 - k as f64 / n as f64)));
-    }
-    let c = cam.centre();
-    border
-        .iter()
-        .map(|p| match cam.back_project_to_plane(p, 0.0) {
-            Some(g) if ((g.x - c.x).powi(2) + (g.y - c.y).powi(2)).sqrt() <= far => (g.x, g.y),
-            _ => {
-                // Along the ray's horizontal direction, `far` away.
-                let d = cam.ray_direction(p);
-                let n = (d.x * d.x + d.y * d.y).sqrt().max(1e-9);
-                (c.x + far * d.x / n, c.y + far * d.y / n)
-            }
-        })
-        .collect()
-}
-
 /// The bird's-eye map: ground grid, cameras (dot and number), their fields
 /// of view on the ground (outlines), and each identity's track (a polyline of
 /// its fused ground positions, in its colour, labelled with its id).
 pub fn map(path: &Path, ds: &Dataset, cameras: &[CameraIndex], ids: &Identities) -> Result<()> {
     register_font();
-    let (gx0, gx1, gy0, gy1) = grid_extent(ds);
+    let (gx0, gx1, gy0, gy1) = ds.description.grid_extent();
     let (sx, sy) = (gx1 - gx0, gy1 - gy0);
     let margin = 0.35 * sx.max(sy);
     let centres: Vec<_> = cameras.iter().map(|c| ds.cameras[c.0].centre()).collect();
@@ -99,13 +51,20 @@ pub fn map(path: &Path, ds: &Dataset, cameras: &[CameraIndex], ids: &Identities)
             .y_label_area_size(50)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|e| anyhow!("{e}"))?;
-        chart.configure_mesh().x_desc("X (world)").y_desc("Y (world)").light_line_style(WHITE).draw().map_err(|e| anyhow!("{e}"))?;
+        let unit = ds.description.unit_name();
+        chart
+            .configure_mesh()
+            .x_desc(format!("X ({unit})"))
+            .y_desc(format!("Y ({unit})"))
+            .light_line_style(WHITE)
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
         chart
             .draw_series(std::iter::once(Rectangle::new([(gx0, gy0), (gx1, gy1)], RGBColor(235, 235, 235).filled())))
             .map_err(|e| anyhow!("{e}"))?;
         let far = 1.5 * sx.max(sy);
         for (k, c) in cameras.iter().enumerate() {
-            let mut fp = ground_footprint(&ds.cameras[c.0], far);
+            let mut fp = ds.cameras[c.0].ground_footprint(far);
             fp.push(fp[0]);
             let col = RGBColor(90, 90, 200).mix(0.6);
             chart.draw_series(std::iter::once(PathElement::new(fp, col.stroke_width(1)))).map_err(|e| anyhow!("{e}"))?;

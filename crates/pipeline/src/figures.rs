@@ -40,11 +40,19 @@ pub fn save_png(path: &Path, img: &RgbImage) -> Result<()> {
 /// metric, with the value in each cell and the best cell outlined.
 pub fn f1_heatmap(path: &Path, title: &str, rows: &[&GridRow]) -> Result<()> {
     register_font();
-    let (w, h) = (720u32, 420u32);
+    let (w, h) = (720u32, 444u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let whole = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        whole.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let (root, legend) = whole.split_vertically(420);
+        legend
+            .draw(&Text::new(
+                "cell: F1 % (colour from dark blue, 0, to yellow, 100); red outline: the best F1 (every tie)",
+                (12, 2),
+                ("sans-serif", 14).into_font().color(&BLACK),
+            ))
+            .map_err(|e| anyhow!("{e}"))?;
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 22))
             .margin(12)
@@ -58,7 +66,7 @@ pub fn f1_heatmap(path: &Path, title: &str, rows: &[&GridRow]) -> Result<()> {
             .configure_mesh()
             .disable_mesh()
             .x_desc("sigma (px)")
-            .y_desc("theta")
+            .y_desc("theta (min. match confidence)")
             .x_labels(SIGMAS.len())
             .y_labels(THETAS.len())
             .x_label_formatter(&|x| label(*x, &SIGMAS))
@@ -88,7 +96,7 @@ pub fn f1_heatmap(path: &Path, title: &str, rows: &[&GridRow]) -> Result<()> {
             ))
             .map_err(|e| anyhow!("{e}"))?;
         }
-        root.present().map_err(|e| anyhow!("{e}"))?;
+        whole.present().map_err(|e| anyhow!("{e}"))?;
     }
     let img = RgbImage::from_raw(w, h, buf).ok_or_else(|| anyhow!("heatmap buffer"))?;
     save_png(path, &img)
@@ -327,7 +335,7 @@ mod tests {
         let p = d.path().join("h.png");
         f1_heatmap(&p, "pair 1,4 M4", &rows.iter().collect::<Vec<_>>()).unwrap();
         let img = image::open(&p).unwrap().to_rgb8();
-        assert_eq!((img.width(), img.height()), (720, 420));
+        assert_eq!((img.width(), img.height()), (720, 444), "the heatmap with its legend line");
         // Not a blank picture.
         let distinct: std::collections::HashSet<_> = img.pixels().map(|p| p.0).collect();
         assert!(distinct.len() > 20);

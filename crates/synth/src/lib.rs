@@ -10,7 +10,9 @@
 //!   shadows, per-camera photometry and sensor noise;
 //! - [`dataset`]: [`SynthConfig`], [`render_frame`] (in memory, with person-id
 //!   and depth buffers for tests) and [`render_dataset`] (atomic files);
-//! - [`cli`]: the `mvassoc synth` arguments.
+//! - [`cli`]: the `mvassoc synth` arguments;
+//! - [`human`]: MakeHuman's CC0 body and its data (issue 28, in progress:
+//!   the assets' fetch and the mesh reader; not rendered yet).
 //!
 //! Conventions of the written dataset:
 //!
@@ -33,6 +35,7 @@ pub mod calib;
 pub mod cli;
 pub mod dataset;
 pub mod detector;
+pub mod human;
 pub mod render;
 pub mod scene;
 pub mod texture;
