@@ -9,8 +9,19 @@
 //! - [`obj`]: the Wavefront OBJ reader for the base mesh (positions, UVs,
 //!   quads and triangles, groups);
 //! - [`target`]: the shape targets (`index dx dy dz`, gzipped) and their
-//!   weighted sum on the base mesh.
+//!   weighted sum on the base mesh; [`macros`]: MakeHuman's macro sliders
+//!   (gender, age, muscle, weight, height, proportions, race) as target weights;
+//! - [`rig`]: the rig placed on a shaped body, Blender's bone frames and
+//!   forward kinematics; [`skin`]: linear-blend skinning by the rig's weights;
+//! - [`fcurve`]: Blender F-curves (Bezier keys) as MPFB2 exports animations;
+//!   [`gait`]: the walk cycle on a person's skeleton, limbs solved to the
+//!   cycle's IK targets.
 
 pub mod assets;
+pub mod fcurve;
+pub mod gait;
+pub mod macros;
 pub mod obj;
+pub mod rig;
+pub mod skin;
 pub mod target;
