@@ -9,6 +9,10 @@ MOTChallenge files C1.txt ... that `mvassoc detect` writes. Each frame and view
 is matched greedily by IoU (best pairs first, one-to-one, IoU >= 0.5), as the
 detection scoring of docs/METHOD.md §5.2. Annotated boxes are those inside the
 image at least in part (WILDTRACK marks absent views with -1).
+
+When DATASET has `visibility.csv` (written by `mvassoc synth`: the visible
+fraction of every boxed person), it also gives issue 28's yardstick per view:
+the recall of the people at least 80 px tall and at least 70 % visible.
 """
 import json, os, sys
 from collections import defaultdict
@@ -37,7 +41,13 @@ def main():
         for p in json.load(open(os.path.join(ann_dir, name))):
             for v in p["views"]:
                 if v["xmax"] >= 0 and v["xmin"] >= 0 and v["xmax"] > v["xmin"]:
-                    truth[(frame, v["viewNum"])].append((v["xmin"], v["ymin"], v["xmax"], v["ymax"]))
+                    truth[(frame, v["viewNum"])].append((v["xmin"], v["ymin"], v["xmax"], v["ymax"], p["personID"]))
+    visible = {}  # (frame, view, personID) -> visible fraction
+    vis_path = os.path.join(ds, "visibility.csv")
+    if os.path.exists(vis_path):
+        for line in open(vis_path).read().splitlines()[1:]:
+            f, c, pid, frac = line.split(",")
+            visible[(int(f), int(c) - 1, int(pid))] = float(frac)
     views = sorted({v for _, v in truth} | set(range(7)))
     found = defaultdict(list)
     for v in views:
@@ -53,8 +63,10 @@ def main():
     per_view = {}
     by_height = {b: [0, 0] for b in BINS}
     total = [0, 0, 0]  # tp, truth, detections
+    yard = {}  # view -> [found, boxes] of the people >= 80 px and >= 70 % visible
     for v in views:
         tp = nt = nd = 0
+        yard[v + 1] = [0, 0]
         for f in frames:
             t, d = truth.get((f, v), []), found.get((f, v), [])
             pairs = sorted(((iou(a, b), i, j) for i, a in enumerate(t) for j, b in enumerate(d)), reverse=True)
@@ -67,6 +79,9 @@ def main():
             tp += len(hit); nt += len(t); nd += len(d)
             for i, a in enumerate(t):
                 h = a[3] - a[1]
+                if h >= 80 and visible.get((f, v, a[4]), 0.0) >= 0.7:
+                    yard[v + 1][0] += i in hit
+                    yard[v + 1][1] += 1
                 for b in BINS:
                     if b[0] <= h < b[1]:
                         by_height[b][1] += 1
@@ -84,8 +99,17 @@ def main():
     print("|---|---|---|")
     for b, (hit, n) in by_height.items():
         print(f"| {b[0]}-{b[1] if b[1] < 100000 else ''} | {n} | {pct(hit / n if n else None)} |")
+    if visible:
+        print()
+        print("| view | people >= 80 px, >= 70 % visible | found | recall % |")
+        print("|---|---|---|---|")
+        for v, (hit, n) in yard.items():
+            print(f"| C{v} | {n} | {hit} | {pct(hit / n if n else None)} |")
+        hit, n = sum(x[0] for x in yard.values()), sum(x[1] for x in yard.values())
+        print(f"| all | {n} | {hit} | {pct(hit / n if n else None)} |")
     if out:
-        json.dump({"per_view": per_view, "by_height": {f"{b[0]}-{b[1]}": {"boxes": n, "found": hit} for b, (hit, n) in by_height.items()}}, open(out, "w"), indent=1)
+        json.dump({"per_view": per_view, "by_height": {f"{b[0]}-{b[1]}": {"boxes": n, "found": hit} for b, (hit, n) in by_height.items()},
+                   "visible_80px_70pct": {f"C{v}": {"boxes": n, "found": hit} for v, (hit, n) in yard.items()} if visible else None}, open(out, "w"), indent=1)
     return 0
 
 

@@ -1,11 +1,12 @@
 //! Renders one frame of the default scene and writes a montage of the
 //! seven views (the README picture): `montage OUT.jpg [WIDTH] [SEED] [FRAME]`;
-//! with `MVASSOC_MONTAGE_BOXES` set, the person boxes are drawn too.
+//! with `MVASSOC_MONTAGE_BOXES` set, the person boxes are drawn too; with
+//! `MVASSOC_MONTAGE_BODIES=human`, the people are MakeHuman bodies.
 
 use mvassoc_geometry::ImageSize;
 use mvassoc_synth::{render_frame, SynthConfig};
 
-fn main() {
+fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().collect();
     let out = args.get(1).map(String::as_str).unwrap_or("synth-frame.jpg");
     let tile_w: u32 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(640);
@@ -15,13 +16,16 @@ fn main() {
     let mut cfg = SynthConfig::new("unused", k + 1);
     cfg.seed = seed;
     cfg.size = ImageSize::new(tile_w, tile_h);
-    let scene = cfg.scene();
+    if std::env::var("MVASSOC_MONTAGE_BODIES").is_ok_and(|v| v == "human") {
+        cfg.bodies = mvassoc_synth::dataset::Bodies::Human;
+    }
+    let scene = cfg.scene().map_err(|e| e.to_string())?;
     let cams = cfg.cameras_at_size();
     let t = std::time::Instant::now();
     let fr = render_frame(&cfg, &scene, &cams, k, false);
     eprintln!("rendered 7 views at {} in {:.2} s", cfg.size, t.elapsed().as_secs_f64());
     if out == "none" {
-        return;
+        return Ok(());
     }
     // 4 x 2 tiles: C1..C7 and an overview from a virtual camera high above.
     let mut m = image::RgbImage::new(tile_w * 4, tile_h * 2);
@@ -63,7 +67,7 @@ fn main() {
         }
     }
     if out == "none" {
-        return;
+        return Ok(());
     }
     if out.ends_with(".png") {
         m.save(out).expect("write montage");
@@ -72,4 +76,5 @@ fn main() {
         let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(std::io::BufWriter::new(f), 75);
         enc.encode_image(&m).expect("write montage");
     }
+    Ok(())
 }

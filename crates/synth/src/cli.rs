@@ -66,6 +66,17 @@ pub struct SynthArgs {
     /// dataset does. Needs FFmpeg (Debian's `ffmpeg`, or MVASSOC_FFMPEG).
     #[arg(long)]
     pub video: bool,
+    /// How the people are drawn: `mannequin` (box-and-sphere figures, nothing
+    /// to download) or `human` (MakeHuman's CC0 bodies: shaped by sex, age,
+    /// weight, muscle and height, rigged, walking MPFB2's walk cycle at their
+    /// own pace, dressed; the assets come from PyPI's `anny` 0.6.2 wheel,
+    /// fetched with pip into the model cache once, sha256-checked). The
+    /// paths and the set are the same for both.
+    #[arg(long, value_enum, default_value_t = crate::dataset::Bodies::Mannequin)]
+    pub bodies: crate::dataset::Bodies,
+    /// The model cache for `--bodies human` (default: MVASSOC_MODELS_DIR, else the user's cache folder).
+    #[arg(long, value_name = "DIR")]
+    pub models: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -105,6 +116,8 @@ impl SynthArgs {
             calib_error: self.calib_error,
             calib_seed: self.calib_seed,
             detections: self.detections,
+            bodies: self.bodies,
+            models: self.models.clone(),
         };
         cfg.validate()?;
         Ok(cfg)

@@ -2,17 +2,22 @@
 
 use crate::calib::{wildtrack_calibration, wildtrack_cameras, NATIVE_SIZE, NUM_CAMERAS};
 use crate::render::{actors_at, render_view, Actor, Photometry, ViewRender};
-use crate::scene::{build_scene, Scene, FRAME_ID_STEP};
+use crate::scene::{build_human_scene, build_scene, Scene, FRAME_ID_STEP};
 use mvassoc_datasets::io::{create_dir_all, write_atomic};
 use mvassoc_datasets::SIMULATED_SOURCES_DIR as SOURCES_DIR;
 use mvassoc_datasets::{write_annotations, write_extrinsics, write_intrinsics, DatasetDescription, DatasetKind, Person};
-use mvassoc_geometry::{perturb_rig, rotation_to_rvec, CalibrationError, Camera, ImageSize, PixelBox};
+use mvassoc_geometry::{perturb_rig, rotation_to_rvec, CalibrationError, Camera, ImageSize, PixelBox, WorldPoint};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
 /// Name of the metadata file written at the dataset root.
 pub const METADATA_FILE: &str = "mvassoc-synth.json";
+
+/// Per box of the annotations: `frame,camera,personID,visible_fraction`
+/// (camera 1-based; the fraction of the body's pixels that show, occluders
+/// and the image border considered).
+pub const VISIBILITY_FILE: &str = "visibility.csv";
 
 /// Fraction of a body's pixels that must be visible for it to get a box.
 pub const MIN_VISIBLE_FRACTION: f64 = 0.10;
@@ -42,6 +47,20 @@ pub struct SynthConfig {
     /// With it, `detections_full_body/C1.txt …` too: the same detector
     /// boxing each whole person ([`crate::detector::BoxExtent`]).
     pub detections: bool,
+    /// How the people are drawn.
+    pub bodies: Bodies,
+    /// The model cache the human assets come from (`None`: the default, see `mvassoc_fetch::models_dir`).
+    pub models: Option<PathBuf>,
+}
+
+/// How the people are drawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Bodies {
+    /// Box-and-sphere mannequins (analytic, no download).
+    #[default]
+    Mannequin,
+    /// MakeHuman bodies, rigged, walking and dressed (the assets are fetched by package name once).
+    Human,
 }
 
 /// The folders of the simulated detections, one per [`crate::detector::BoxExtent`]:
@@ -63,6 +82,8 @@ impl SynthConfig {
             calib_error: CalibrationError::EXACT,
             calib_seed: 0,
             detections: false,
+            bodies: Bodies::Mannequin,
+            models: None,
         }
     }
 
@@ -95,8 +116,13 @@ impl SynthConfig {
     }
 
     /// The scene these settings describe (the same for the same settings).
-    pub fn scene(&self) -> Scene {
-        build_scene(&wildtrack_cameras(), self.people, self.frames, self.seed)
+    /// With human bodies, their assets are read (and fetched when absent):
+    /// an error is one line.
+    pub fn scene(&self) -> Result<Scene, SynthError> {
+        match self.bodies {
+            Bodies::Mannequin => Ok(build_scene(&wildtrack_cameras(), self.people, self.frames, self.seed)),
+            Bodies::Human => build_human_scene(&wildtrack_cameras(), self.people, self.frames, self.seed, self.models.as_deref()).map_err(SynthError::Config),
+        }
     }
 }
 
@@ -122,6 +148,9 @@ pub struct FrameRender {
     /// `(camera index, render)` for each rendered camera.
     pub views: Vec<(usize, ViewRender)>,
     pub persons: Vec<Person>,
+    /// Per person, per camera: the fraction of the body's pixels that are
+    /// visible (occluders and the image border considered), where it has a box.
+    pub visible_fractions: Vec<[Option<f64>; NUM_CAMERAS]>,
 }
 
 /// The annotation box of an actor in a camera, before visibility: the
@@ -130,6 +159,9 @@ pub struct FrameRender {
 /// WILDTRACK's cylinder boxes assume), from the head top down to the foot.
 /// `None` when part of the body is behind the camera or the box misses the image.
 pub fn body_box(actor: &Actor, cam: &Camera) -> Option<PixelBox> {
+    if let Some(m) = &actor.mesh {
+        return mesh_box(m, cam);
+    }
     let foot = actor.foot();
     if cam.depth(&foot) < 10.0 {
         return None;
@@ -146,6 +178,24 @@ pub fn body_box(actor: &Actor, cam: &Camera) -> Option<PixelBox> {
         ymin = ymin.min(q.y);
     }
     let b = PixelBox { xmin: f.x - half, ymin, xmax: f.x + half, ymax: f.y };
+    let (w, h) = (cam.size.width as f64, cam.size.height as f64);
+    let hits = b.xmax >= 0.0 && b.ymax >= 0.0 && b.xmin <= w - 1.0 && b.ymin <= h - 1.0;
+    hits.then_some(b)
+}
+
+/// The annotation box of a mesh person: the projection of the whole body's
+/// extremes (every drawn vertex, visible or not). `None` when part of the
+/// body is behind the camera or the box misses the image.
+pub fn mesh_box(m: &crate::raster::MeshActor, cam: &Camera) -> Option<PixelBox> {
+    let mut b = PixelBox { xmin: f64::MAX, ymin: f64::MAX, xmax: f64::MIN, ymax: f64::MIN };
+    for p in m.drawn_vertices() {
+        let p = WorldPoint::from(*p);
+        if cam.depth(&p) < 10.0 {
+            return None;
+        }
+        let q = cam.project(&p)?;
+        b = PixelBox { xmin: b.xmin.min(q.x), ymin: b.ymin.min(q.y), xmax: b.xmax.max(q.x), ymax: b.ymax.max(q.y) };
+    }
     let (w, h) = (cam.size.width as f64, cam.size.height as f64);
     let hits = b.xmax >= 0.0 && b.ymax >= 0.0 && b.xmin <= w - 1.0 && b.ymin <= h - 1.0;
     hits.then_some(b)
@@ -173,11 +223,11 @@ pub fn render_frame(cfg: &SynthConfig, scene: &Scene, cameras: &[Camera], k: usi
         .map(|&c| (c, render_view(&scene.set, &actors, &cameras[c], &Photometry::for_camera(cfg.seed, c), fid, buffers)))
         .collect();
     let desc = DatasetDescription::of(DatasetKind::Wildtrack);
-    let persons = actors
+    let (persons, visible_fractions) = actors
         .iter()
         .enumerate()
         .map(|(i, a)| {
-            let boxes = (0..NUM_CAMERAS)
+            let seen: Vec<Option<(PixelBox, f64)>> = (0..NUM_CAMERAS)
                 .map(|c| {
                     let v = &views.iter().find(|(vc, _)| *vc == c)?.1;
                     let b = body_box(a, &cameras[c])?;
@@ -187,14 +237,18 @@ pub fn render_frame(cfg: &SynthConfig, scene: &Scene, cameras: &[Camera], k: usi
                     }
                     // The body's whole projected area, estimated from the part inside the image.
                     let whole = unocc / in_image_fraction(&b, &cameras[c]).max(1e-6);
-                    (v.visible_pixels[i] as f64 >= MIN_VISIBLE_FRACTION * whole).then_some(b)
+                    let frac = (v.visible_pixels[i] as f64 / whole).min(1.0);
+                    (frac >= MIN_VISIBLE_FRACTION).then_some((b, frac))
                 })
                 .collect();
-            let position_id = desc.world_to_position(a.cx, a.cy).expect("walkers stay on the grid");
-            Person { person_id: i as i64, position_id, boxes }
+            let foot = a.foot();
+            let position_id = desc.world_to_position(foot.x, foot.y).expect("walkers stay on the grid");
+            let boxes = seen.iter().map(|s| s.map(|s| s.0)).collect();
+            let fractions = std::array::from_fn(|c| seen[c].map(|s| s.1));
+            (Person { person_id: i as i64, position_id, boxes }, fractions)
         })
-        .collect();
-    FrameRender { frame_id: fid, views, persons }
+        .unzip();
+    FrameRender { frame_id: fid, views, persons, visible_fractions }
 }
 
 /// PNG bytes of an image (fast deflate, fixed filter: deterministic).
@@ -255,6 +309,7 @@ fn prepare_out(out: &Path) -> Result<(), SynthError> {
     for (dir, _) in DETECTION_DIRS {
         let _ = std::fs::remove_dir_all(out.join(dir));
     }
+    let _ = std::fs::remove_file(out.join(VISIBILITY_FILE));
     let mut dirs = vec![(out.join("annotations_positions"), "json")];
     dirs.extend((1..=NUM_CAMERAS).map(|c| (out.join(format!("Image_subsets/C{c}")), "png")));
     for (dir, ext) in dirs {
@@ -317,6 +372,7 @@ fn write_metadata(cfg: &SynthConfig) -> Result<(), SynthError> {
         "calib_error": { "rotation_deg": cfg.calib_error.rotation_deg, "centre_cm": cfg.calib_error.centre_cm },
         "calib_seed": cfg.calib_seed,
         "detections": cfg.detections,
+        "bodies": match cfg.bodies { Bodies::Mannequin => "mannequin", Bodies::Human => "human" },
     });
     let text = serde_json::to_string_pretty(&meta).expect("metadata serialises") + "\n";
     write_atomic(&cfg.out.join(METADATA_FILE), text.as_bytes())?;
@@ -340,11 +396,12 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
     for &c in &cfg.cameras {
         create_dir_all(&cfg.out.join(format!("Image_subsets/C{}", c + 1)))?;
     }
-    let scene = cfg.scene();
+    let scene = cfg.scene()?;
     let models = DETECTION_DIRS.map(|(_, extent)| crate::detector::DetectorModel { extent, ..Default::default() });
     // Per detection folder and camera: the MOTChallenge lines, and the same
     // lines with the simulated person's id (`sources/`).
     let mut mot: [Vec<[String; 2]>; 2] = [vec![Default::default(); NUM_CAMERAS], vec![Default::default(); NUM_CAMERAS]];
+    let mut visibility = String::from("frame,camera,personID,visible_fraction\n");
     progress(0, cfg.frames);
     for k in 0..cfg.frames {
         let fr = render_frame(cfg, &scene, &cameras, k, cfg.detections);
@@ -383,8 +440,17 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
             Ok(())
         })?;
         write_annotations(&ann_dir.join(format!("{:08}.json", fr.frame_id)), &fr.persons)?;
+        for (i, fractions) in fr.visible_fractions.iter().enumerate() {
+            for (c, f) in fractions.iter().enumerate() {
+                if let Some(f) = f {
+                    visibility.push_str(&format!("{},{},{i},{f:.4}\n", fr.frame_id, c + 1));
+                }
+            }
+        }
         progress(k + 1, cfg.frames);
     }
+    // Written at the end, whole: how much of each boxed person shows.
+    write_atomic(&cfg.out.join(VISIBILITY_FILE), visibility.as_bytes())?;
     if cfg.detections {
         // Written at the end, each file whole: an interrupted run leaves none.
         for ((dir, _), files) in DETECTION_DIRS.iter().zip(&mot) {

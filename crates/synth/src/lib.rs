@@ -11,8 +11,9 @@
 //! - [`dataset`]: [`SynthConfig`], [`render_frame`] (in memory, with person-id
 //!   and depth buffers for tests) and [`render_dataset`] (atomic files);
 //! - [`cli`]: the `mvassoc synth` arguments;
-//! - [`human`]: MakeHuman's CC0 body and its data (issue 28, in progress:
-//!   the assets' fetch and the mesh reader; not rendered yet).
+//! - [`human`]: MakeHuman's CC0 bodies (shape, rig, skinning, walk cycle,
+//!   clothes; `--bodies human`); [`raster`]: their triangles rasterised with
+//!   four samples per pixel, and their shadows.
 //!
 //! Conventions of the written dataset:
 //!
@@ -36,6 +37,7 @@ pub mod cli;
 pub mod dataset;
 pub mod detector;
 pub mod human;
+pub mod raster;
 pub mod render;
 pub mod scene;
 pub mod texture;

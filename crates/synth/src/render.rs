@@ -7,8 +7,15 @@
 //! Shading: Lambertian light from one sun direction plus ambient light, cast
 //! shadows of people on the ground, then per-camera gain, white balance,
 //! vignetting and seeded sensor noise.
+//!
+//! People drawn as meshes ([`crate::raster`], the MakeHuman bodies) are not
+//! ray-cast: their triangles are rasterised band by band with four samples
+//! per pixel, each sample kept where it is nearer than the set on the
+//! pixel's ray, and blended with the set's colour before the photometry.
 
+use crate::raster::{BandSamples, MeshActor, ViewMeshes, NO_SAMPLE, SAMPLE_OFFSETS, SS};
 use crate::scene::{Look, Pattern, Pose, Scene, Set};
+use std::sync::Arc;
 use crate::texture::{floorf, hash3, mix, noise2, noise3, scale, unit};
 use image::RgbImage;
 use mvassoc_geometry::{Camera, WorldPoint};
@@ -99,6 +106,9 @@ pub struct Actor<'a> {
     shadow_end: (f64, f64),
     shadow_r: f64,
     shadow_box: Rect<f64>,
+    /// When set, the person is this mesh: drawn, boxed and shadowed by it
+    /// (the look's primitives are unused).
+    pub mesh: Option<Arc<MeshActor>>,
 }
 
 impl<'a> Actor<'a> {
@@ -133,12 +143,25 @@ impl<'a> Actor<'a> {
             shadow_end,
             shadow_r,
             shadow_box,
+            mesh: None,
         }
+    }
+
+    /// A person drawn as `mesh` (posed for this frame at the pose's place).
+    pub fn with_mesh(look: &'a Look, pose: &Pose, sun: &[f64; 3], mesh: Arc<MeshActor>) -> Self {
+        let mut a = Self::new(look, pose, sun);
+        let (x0, y0, x1, y1) = mesh.shadow.extent();
+        a.shadow_box = Rect { x0, y0, x1, y1 };
+        a.mesh = Some(mesh);
+        a
     }
 
     /// The foot point: the body axis on the ground.
     pub fn foot(&self) -> WorldPoint {
-        WorldPoint::new(self.cx, self.cy, 0.0)
+        match &self.mesh {
+            Some(m) => m.foot,
+            None => WorldPoint::new(self.cx, self.cy, 0.0),
+        }
     }
 
     /// Points on the body's outline (for boxes): circles at the ends of every
@@ -188,6 +211,14 @@ impl<'a> Actor<'a> {
 
     /// Points that bound the whole body (for culling rectangles).
     fn bound_points(&self) -> Vec<WorldPoint> {
+        if let Some(m) = &self.mesh {
+            let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
+            for p in m.drawn_vertices() {
+                lo = lo.inf(p);
+                hi = hi.sup(p);
+            }
+            return (0..8).map(|i| WorldPoint::new(if i & 1 == 0 { lo.x } else { hi.x }, if i & 2 == 0 { lo.y } else { hi.y }, if i & 4 == 0 { lo.z } else { hi.z })).collect();
+        }
         let r = self.bound_r + 2.0;
         let mut v = Vec::with_capacity(32);
         for k in 0..16 {
@@ -294,6 +325,9 @@ impl<'a> Actor<'a> {
     fn shadows(&self, x: f64, y: f64) -> bool {
         if self.shadow_box.excludes(x, y) {
             return false;
+        }
+        if let Some(m) = &self.mesh {
+            return m.shadow.covers(x, y);
         }
         let (ex, ey) = (self.shadow_end.0 - self.cx, self.shadow_end.1 - self.cy);
         let (px, py) = (x - self.cx, y - self.cy);
@@ -515,6 +549,9 @@ struct ViewSetup<'a> {
     m2: Vector3<f64>,
     focal: f64,
     sun: Vector3<f64>,
+    /// The mesh actors (by actor index) and their triangles in this view.
+    meshes: Vec<Option<&'a MeshActor>>,
+    view_meshes: Option<ViewMeshes>,
 }
 
 /// The pixels `pts` project into, grown by 2 and clipped to the image (`None`: off-image).
@@ -541,7 +578,22 @@ fn rect_of(cam: &Camera, pts: &[WorldPoint]) -> Option<Rect<i32>> {
 
 /// The actors of one frame of a scene.
 pub fn actors_at<'a>(scene: &'a Scene, frame: usize) -> Vec<Actor<'a>> {
-    scene.looks.iter().zip(&scene.poses[frame]).map(|(l, p)| Actor::new(l, p, &scene.set.sun)).collect()
+    let sun = &scene.set.sun;
+    match &scene.humans {
+        None => scene.looks.iter().zip(&scene.poses[frame]).map(|(l, p)| Actor::new(l, p, sun)).collect(),
+        Some(cast) => scene
+            .looks
+            .par_iter()
+            .zip(&scene.poses[frame])
+            .zip(&cast.bodies)
+            .map(|((l, p), body)| {
+                // One cycle per stride walked: the stance foot stays where it landed.
+                let phase = crate::scene::travelled(p) / 100.0 / body.gait.stride();
+                let mesh = MeshActor::new(&cast.lib, body.clone(), p.x, p.y, p.heading, phase, sun);
+                Actor::with_mesh(l, p, sun, Arc::new(mesh))
+            })
+            .collect(),
+    }
 }
 
 /// Renders one view of one frame. `frame_id` seeds the sensor noise;
@@ -557,10 +609,14 @@ pub fn render_view(
     let (w, h) = (cam.size.width as usize, cam.size.height as usize);
     let k_inv = cam.k.try_inverse().expect("K is invertible");
     let m = cam.r.transpose() * k_inv;
+    let meshes: Vec<Option<&MeshActor>> = actors.iter().map(|a| a.mesh.as_deref()).collect();
+    const BAND: usize = 8;
+    let view_meshes = meshes.iter().any(|m| m.is_some()).then(|| ViewMeshes::new(&meshes, cam, BAND));
     let setup = ViewSetup {
         set,
         actors,
-        person_rects: actors.iter().map(|a| rect_of(cam, &a.bound_points())).collect(),
+        // Meshes are rasterised, not ray-cast: no culling rectangle for the ray caster.
+        person_rects: actors.iter().map(|a| if a.mesh.is_some() { None } else { rect_of(cam, &a.bound_points()) }).collect(),
         block_rects: set
             .blocks
             .iter()
@@ -590,23 +646,31 @@ pub fn render_view(
         m2: m.column(2).into_owned(),
         focal: 0.5 * (cam.k[(0, 0)] + cam.k[(1, 1)]),
         sun: Vector3::new(set.sun[0], set.sun[1], set.sun[2]),
+        meshes,
+        view_meshes,
     };
     let n = actors.len();
     let mut rgb = vec![0u8; w * h * 3];
     let mut ids = if buffers { vec![-1i32; w * h] } else { Vec::new() };
     let mut depth = if buffers { vec![f32::INFINITY; w * h] } else { Vec::new() };
-    const BAND: usize = 8;
     let counts: Vec<u32> = {
         let rgb_chunks = rgb.par_chunks_mut(w * 3 * BAND);
         type Band<'b> = (usize, (&'b mut [u8], Option<&'b mut [i32]>, Option<&'b mut [f32]>));
         let work = |(band, (rgb_band, mut id_band, mut depth_band)): Band| {
             let mut counts = vec![0u32; 2 * n];
             let rows = rgb_band.len() / (w * 3);
+            let samples = setup.view_meshes.as_ref().map(|vm| vm.rasterise(&setup.meshes, band, w));
+            if let Some(s) = &samples {
+                for &(i, c) in &s.unoccluded {
+                    counts[n + i] += c;
+                }
+            }
             for r in 0..rows {
                 let y = band * BAND + r;
                 let id_row = id_band.as_deref_mut().map(|s| &mut s[r * w..(r + 1) * w]);
                 let depth_row = depth_band.as_deref_mut().map(|s| &mut s[r * w..(r + 1) * w]);
-                render_row(&setup, photo, frame_id, cam, y, &mut rgb_band[r * w * 3..(r + 1) * w * 3], id_row, depth_row, &mut counts);
+                let mesh_row = samples.as_ref().map(|s| (s, r));
+                render_row(&setup, photo, frame_id, cam, y, &mut rgb_band[r * w * 3..(r + 1) * w * 3], id_row, depth_row, &mut counts, mesh_row);
             }
             counts
         };
@@ -647,6 +711,7 @@ fn render_row(
     mut ids: Option<&mut [i32]>,
     mut depth: Option<&mut [f32]>,
     counts: &mut [u32],
+    mesh_row: Option<(&BandSamples, usize)>,
 ) {
     let n = s.actors.len();
     let (w, h) = (cam.size.width as usize, cam.size.height as usize);
@@ -792,6 +857,37 @@ fn render_row(
         };
         let (dxp, dyp) = (x as f32 - cxp, y as f32 - cyp);
         let vig = 1.0 - photo.vignetting * (dxp * dxp + dyp * dyp) * inv_r2;
+        // The meshes' samples in front of the set on this pixel's ray, blended with it.
+        let mut mesh_hit: Option<(usize, f32)> = None;
+        let blended = mesh_row.and_then(|(bs, r)| {
+            let shaded = shade_mesh_samples(s, bs, r, x, y, best_t, &d)?;
+            let mut col = [0.0f32; 3];
+            let mut per_person: [(usize, u32, f32); SS * SS] = [(usize::MAX, 0, f32::INFINITY); SS * SS];
+            for (k, sample) in shaded.iter().enumerate() {
+                match sample {
+                    Some((actor, c, z)) => {
+                        for ch in 0..3 {
+                            col[ch] += c[ch];
+                        }
+                        let slot = per_person.iter().position(|p| p.0 == *actor || p.0 == usize::MAX).unwrap_or(k);
+                        per_person[slot] = (*actor, per_person[slot].1 + 1, per_person[slot].2.min(*z));
+                    }
+                    None => {
+                        for ch in 0..3 {
+                            col[ch] += albedo[ch] * light;
+                        }
+                    }
+                }
+            }
+            // The pixel belongs to the person most of its samples show, when at least half do.
+            let best = per_person.iter().filter(|p| p.0 != usize::MAX).max_by_key(|p| p.1).copied();
+            if let Some((actor, count, z)) = best {
+                if count as usize * 2 >= SS * SS {
+                    mesh_hit = Some((actor, z));
+                }
+            }
+            Some(col.map(|c| c / (SS * SS) as f32))
+        });
         let k = light * photo.gain * vig * 255.0;
         // Sensor noise: four triangular variates (luminance + 3 channels)
         // from two hashes of the pixel, frame and camera.
@@ -802,17 +898,98 @@ fn render_row(
         let lum_noise = 0.6 * tri(byte(h1, 0), byte(h1, 1));
         let nz = [tri(byte(h1, 2), byte(h1, 3)) * 0.7, tri(byte(h2, 0), byte(h2, 1)) * 0.7, tri(byte(h2, 2), byte(h2, 3)) * 0.7];
         for ch in 0..3 {
-            let v = albedo[ch] * photo.white_balance[ch] * k + nz[ch] + lum_noise;
+            let v = match blended {
+                // Already lit: the same photometry after the blend.
+                Some(c) => c[ch] * photo.white_balance[ch] * (photo.gain * vig * 255.0),
+                None => albedo[ch] * photo.white_balance[ch] * k,
+            } + nz[ch]
+                + lum_noise;
             out[x * 3 + ch] = (v.clamp(0.0, 255.0) + 0.5) as u8;
         }
-        if let Hit::Person(i, _, _) = hit {
+        let person = match (mesh_hit, &hit) {
+            (Some((i, _)), _) => Some(i),
+            (None, Hit::Person(i, _, _)) => Some(*i),
+            _ => None,
+        };
+        if let Some(i) = person {
             counts[i] += 1;
             if let Some(ids) = ids.as_deref_mut() {
                 ids[x] = i as i32;
             }
         }
         if let Some(dep) = depth.as_deref_mut() {
-            dep[x] = if best_t.is_finite() { best_t as f32 } else { f32::INFINITY };
+            dep[x] = match mesh_hit {
+                Some((_, z)) => z,
+                None if best_t.is_finite() => best_t as f32,
+                None => f32::INFINITY,
+            };
         }
     }
+}
+
+/// Shades the mesh samples of pixel `(x, y)` (row `r` of the band) that lie
+/// in front of the set (`best_t` along the pixel's ray `d`): per sample,
+/// `(actor, lit colour, depth)` or `None` where the set shows. `None` when
+/// no sample shows a person. Each triangle is shaded once, at the mean of
+/// its samples.
+/// One pixel's samples of people: `(actor, lit colour, depth)` where a person shows.
+type PixelSamples = [Option<(usize, [f32; 3], f32)>; SS * SS];
+
+fn shade_mesh_samples(s: &ViewSetup, bs: &BandSamples, r: usize, x: usize, y: usize, best_t: f64, d: &Vector3<f64>) -> Option<PixelSamples> {
+    let vm = s.view_meshes.as_ref()?;
+    let sw = SS * bs.width;
+    let mut ids = [NO_SAMPLE; SS * SS];
+    let mut zs = [f32::INFINITY; SS * SS];
+    let mut any = false;
+    for sj in 0..SS {
+        for si in 0..SS {
+            let k = (r * SS + sj) * sw + x * SS + si;
+            let (id, z) = (bs.id[k], bs.depth[k]);
+            if id != NO_SAMPLE && (z as f64) < best_t {
+                ids[sj * SS + si] = id;
+                zs[sj * SS + si] = z;
+                any = true;
+            }
+        }
+    }
+    if !any {
+        return None;
+    }
+    let mut out = [None; SS * SS];
+    for k in 0..SS * SS {
+        if ids[k] == NO_SAMPLE || out[k].is_some() {
+            continue;
+        }
+        let id = ids[k];
+        // Every sample of this triangle: shade once at their mean position.
+        let same: Vec<usize> = (k..SS * SS).filter(|&q| ids[q] == id).collect();
+        let (mut px, mut py) = (0.0, 0.0);
+        for &q in &same {
+            px += x as f64 + SAMPLE_OFFSETS[q % SS];
+            py += y as f64 + SAMPLE_OFFSETS[q / SS];
+        }
+        let (px, py) = (px / same.len() as f64, py / same.len() as f64);
+        let (actor, ti) = ((id >> 23) as usize, (id & 0x7f_ffff) as usize);
+        let m = s.meshes[actor].expect("a mesh actor");
+        let (tri, material) = m.body.triangles[ti];
+        let w = vm.weights(&s.meshes, actor, ti, px, py);
+        let mut rest = Vector3::zeros();
+        let mut n = Vector3::<f32>::zeros();
+        for c in 0..3 {
+            rest += m.body.rest[tri[c] as usize] * w[c];
+            n += m.normals[tri[c] as usize] * w[c] as f32;
+        }
+        let mut n = n.try_normalize(1e-9).unwrap_or_else(Vector3::z).cast::<f64>();
+        // Two-sided: open helper surfaces (hair, skirt) face the viewer either way.
+        if n.dot(d) > 0.0 {
+            n = -n;
+        }
+        let albedo = m.body.albedo(material, &rest);
+        let light = 0.42 + 0.72 * n.dot(&s.sun).max(0.0) as f32;
+        let c = albedo.map(|a| a * light);
+        for &q in &same {
+            out[q] = Some((actor, c, zs[q]));
+        }
+    }
+    Some(out)
 }

@@ -128,6 +128,9 @@ pub struct Scene {
     pub looks: Vec<Look>,
     /// `poses[frame][person]`.
     pub poses: Vec<Vec<Pose>>,
+    /// When set, the people are these MakeHuman bodies (walking the same
+    /// paths), not the looks' mannequins.
+    pub humans: Option<std::sync::Arc<crate::human::cast::Cast>>,
 }
 
 fn jitter(rng: &mut ChaCha8Rng, c: [f32; 3], amount: f32) -> [f32; 3] {
@@ -338,7 +341,7 @@ pub fn simulate(people: usize, frames: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<P
         }
         out.push(
             w.iter()
-                .map(|p| Pose { x: p.x, y: p.y, heading: p.heading, phase: p.travelled / 140.0 * std::f64::consts::TAU })
+                .map(|p| Pose { x: p.x, y: p.y, heading: p.heading, phase: p.travelled / MANNEQUIN_STEP * std::f64::consts::TAU })
                 .collect(),
         );
     }
@@ -433,8 +436,41 @@ pub fn build_scene(cameras: &[Camera], people: usize, frames: usize, seed: u64) 
     let set = build_set(cameras, &mut rng);
     let looks = (0..people).map(|_| random_look(&mut rng)).collect();
     let poses = simulate(people, frames, &mut rng);
-    Scene { set, looks, poses }
+    Scene { set, looks, poses, humans: None }
 }
+
+/// The scene of [`build_scene`] with MakeHuman people on the same paths:
+/// their bodies and outfits drawn from a stream of their own (so the set and
+/// the paths are those of the mannequin scene of the same seed), the assets
+/// from the model cache `models` (fetched when absent).
+pub fn build_human_scene(cameras: &[Camera], people: usize, frames: usize, seed: u64, models: Option<&std::path::Path>) -> Result<Scene, String> {
+    let mut scene = build_scene(cameras, people, frames, seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6875_6d61_6e73);
+    let mut looks: Vec<crate::human::cast::HumanLook> = (0..people).map(|_| crate::human::cast::HumanLook::random(&mut rng, false)).collect();
+    // Faster walkers take longer steps (cadence near one cycle, two steps,
+    // per second), within what the legs reach.
+    if frames >= 2 {
+        let span = (frames - 1) as f64 * FRAME_DT;
+        for (i, l) in looks.iter_mut().enumerate() {
+            let speed = (travelled(&scene.poses[frames - 1][i]) - travelled(&scene.poses[0][i])) / span / 100.0;
+            l.stride_scale = (speed / NATIVE_STRIDE).clamp(1.15, 1.45);
+        }
+    }
+    let lib = crate::human::cast::Library::load(models)?;
+    scene.humans = Some(std::sync::Arc::new(crate::human::cast::Cast::build(lib, &looks)?));
+    Ok(scene)
+}
+
+/// The walk cycle's own stride on MakeHuman's default body (m per cycle).
+const NATIVE_STRIDE: f64 = 0.78;
+
+/// The walked distance (cm) a pose's gait phase stands for.
+pub fn travelled(pose: &Pose) -> f64 {
+    pose.phase / std::f64::consts::TAU * MANNEQUIN_STEP
+}
+
+/// Distance (cm) of one mannequin gait cycle (the pose's phase is `travelled / this` turns).
+pub const MANNEQUIN_STEP: f64 = 140.0;
 
 #[cfg(test)]
 mod tests {

@@ -33,7 +33,7 @@ fn the_reader_reads_the_output_and_boxes_hold_the_people_and_stand_on_their_feet
         assert!((read.k - written.k).norm() < 1e-3 && (read.r - written.r).norm() < 1e-6 && (read.t - written.t).norm() < 1e-3);
     }
 
-    let scene = cfg.scene();
+    let scene = cfg.scene().expect("a mannequin scene");
     let mut boxes_checked = 0;
     let mut worst_containment: f64 = 1.0;
     let mut worst_foot: f64 = 0.0;
@@ -174,7 +174,7 @@ fn the_same_seed_gives_byte_identical_output_and_another_seed_differs() {
     other.seed = 8;
     render_dataset(&other, |_, _| {}).unwrap();
     let (fa, fb, fc) = (files(a.path()), files(b.path()), files(c.path()));
-    assert_eq!(fa.len(), 2 * 14 + 1 + 2 + 4, "7+7 calibrations (as given and exact), metadata, 2 annotations, 2x2 images");
+    assert_eq!(fa.len(), 2 * 14 + 1 + 1 + 2 + 4, "7+7 calibrations (as given and exact), metadata, visibility, 2 annotations, 2x2 images");
     assert!(fa.iter().all(|(n, _)| !n.contains(".tmp")), "no temporary file is left");
     assert_eq!(fa, fb, "same arguments, same bytes");
     for ((na, da), (nc, dc)) in fa.iter().zip(&fc) {
@@ -263,7 +263,7 @@ fn an_interrupted_run_leaves_no_half_written_image() {
 #[test]
 fn output_does_not_depend_on_the_number_of_threads() {
     let cfg = config(Path::new("unused"), 2, 12, ImageSize::new(200, 112), &[0, 5]);
-    let scene = cfg.scene();
+    let scene = cfg.scene().expect("a mannequin scene");
     let cams = cfg.cameras_at_size();
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let a = one.install(|| render_frame(&cfg, &scene, &cams, 1, true));

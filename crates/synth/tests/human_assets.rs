@@ -87,6 +87,26 @@ mod rigged {
         assert!((leg - mvassoc_synth::human::gait::DEFAULT_LEG).abs() < 0.001, "{leg}");
         let cycle = Animation::read(&b.dir.join("mpfb2/walkcycles/crappy_experimental_female.json")).unwrap();
         assert!((arm - cycle.meta_f64("arm_length").unwrap()).abs() < 0.001, "the cycle was keyed on this body: arm {arm}");
+        // The skin's faces wind counter-clockwise seen from outside (the renderer's normals and
+        // back-face culling rely on it): almost every face normal points away from the nearest bone.
+        let rest: Vec<Vector3<f64>> = b.positions.iter().map(|p| to_armature(*p)).collect();
+        let body = b.mesh.group("body").unwrap();
+        let (mut out, mut n) = (0, 0);
+        for f in b.mesh.faces.iter().filter(|f| f.group == body) {
+            let [p0, p1, p2] = [0, 1, 2].map(|k| rest[f.vertices[k] as usize]);
+            let normal = (p1 - p0).cross(&(p2 - p0));
+            let c = (p0 + p1 + p2) / 3.0;
+            // The nearest point on any bone segment.
+            let near = b.skeleton.bones.iter().map(|bone| {
+                let d = bone.tail - bone.head;
+                let t = ((c - bone.head).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+                bone.head + d * t
+            }).min_by(|x, y| (c - x).norm().total_cmp(&(c - y).norm())).unwrap();
+            n += 1;
+            out += (normal.dot(&(c - near)) > 0.0) as usize;
+        }
+        // (The nearest-bone test is crude in the face and the hands: 86 % on the default body; inward winding would give 14 %.)
+        assert!(out as f64 > 0.8 * n as f64, "{out} of {n} faces wind outward");
     }
 
     #[test]

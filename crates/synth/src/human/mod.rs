@@ -15,9 +15,11 @@
 //!   forward kinematics; [`skin`]: linear-blend skinning by the rig's weights;
 //! - [`fcurve`]: Blender F-curves (Bezier keys) as MPFB2 exports animations;
 //!   [`gait`]: the walk cycle on a person's skeleton, limbs solved to the
-//!   cycle's IK targets.
+//!   cycle's IK targets; [`cast`]: the people sampled (body, gait, outfit)
+//!   and dressed for the renderer.
 
 pub mod assets;
+pub mod cast;
 pub mod fcurve;
 pub mod gait;
 pub mod macros;
