@@ -66,6 +66,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                     calib_seed: 0,
                     detections: true,
                     video: false,
+                    bodies: mvassoc_synth::dataset::Bodies::Mannequin,
+                    models: None,
                     quiet: false,
                 };
                 mvassoc_synth::cli::run(&synth)?;

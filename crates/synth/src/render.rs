@@ -588,7 +588,9 @@ pub fn actors_at<'a>(scene: &'a Scene, frame: usize) -> Vec<Actor<'a>> {
             .zip(&cast.bodies)
             .map(|((l, p), body)| {
                 // One cycle per stride walked: the stance foot stays where it landed.
-                let phase = crate::scene::travelled(p) / 100.0 / body.gait.stride();
+                // Someone standing keeps one phase of the cycle (feet under the hips).
+                let stride = body.gait.stride();
+                let phase = if stride > 0.0 { crate::scene::travelled(p) / 100.0 / stride } else { 0.3 };
                 let mesh = MeshActor::new(&cast.lib, body.clone(), p.x, p.y, p.heading, phase, sun);
                 Actor::with_mesh(l, p, sun, Arc::new(mesh))
             })
@@ -975,9 +977,12 @@ fn shade_mesh_samples(s: &ViewSetup, bs: &BandSamples, r: usize, x: usize, y: us
         let w = vm.weights(&s.meshes, actor, ti, px, py);
         let mut rest = Vector3::zeros();
         let mut n = Vector3::<f32>::zeros();
+        let mut hem = 0.0f32;
         for c in 0..3 {
-            rest += m.body.rest[tri[c] as usize] * w[c];
-            n += m.normals[tri[c] as usize] * w[c] as f32;
+            let v = tri[c] as usize;
+            rest += m.body.rest[v] * w[c];
+            n += m.normals[v] * w[c] as f32;
+            hem += m.body.hem.get(v).copied().unwrap_or(0.0) * w[c] as f32;
         }
         let mut n = n.try_normalize(1e-9).unwrap_or_else(Vector3::z).cast::<f64>();
         // Two-sided: open helper surfaces (hair, skirt) face the viewer either way.
@@ -985,6 +990,8 @@ fn shade_mesh_samples(s: &ViewSetup, bs: &BandSamples, r: usize, x: usize, y: us
             n = -n;
         }
         let albedo = m.body.albedo(material, &rest);
+        // Seams: a garment's edge is darker.
+        let albedo = if material == crate::human::cast::Material::Skin { albedo } else { albedo.map(|a| a * (1.0 - 0.45 * hem.clamp(0.0, 1.0))) };
         let light = 0.42 + 0.72 * n.dot(&s.sun).max(0.0) as f32;
         let c = albedo.map(|a| a * light);
         for &q in &same {

@@ -307,6 +307,13 @@ struct Walker {
 /// steering around each other and the grid's edge; a last hard constraint
 /// keeps every two axes at least [`MIN_SEPARATION`] apart.
 pub fn simulate(people: usize, frames: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<Pose>> {
+    simulate_with(people, frames, rng, &vec![false; people])
+}
+
+/// [`simulate`] where the people marked `standing` stay where they start
+/// (the others steer around them). With nobody standing it draws the same
+/// random numbers, so it gives the same walks.
+pub fn simulate_with(people: usize, frames: usize, rng: &mut ChaCha8Rng, standing: &[bool]) -> Vec<Vec<Pose>> {
     let (ax0, ax1) = (GRID_X.0 + WALK_MARGIN, GRID_X.1 - WALK_MARGIN);
     let (ay0, ay1) = (GRID_Y.0 + WALK_MARGIN, GRID_Y.1 - WALK_MARGIN);
     let mut w: Vec<Walker> = Vec::with_capacity(people);
@@ -336,7 +343,7 @@ pub fn simulate(people: usize, frames: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<P
     for f in 0..frames {
         if f > 0 {
             for _ in 0..SUB {
-                step(&mut w, dt, rng, (ax0, ax1, ay0, ay1));
+                step(&mut w, dt, rng, (ax0, ax1, ay0, ay1), standing);
             }
         }
         out.push(
@@ -358,11 +365,14 @@ fn wrap(a: f64) -> f64 {
     }
 }
 
-fn step(w: &mut [Walker], dt: f64, rng: &mut ChaCha8Rng, area: (f64, f64, f64, f64)) {
+fn step(w: &mut [Walker], dt: f64, rng: &mut ChaCha8Rng, area: (f64, f64, f64, f64), standing: &[bool]) {
     let (ax0, ax1, ay0, ay1) = area;
     let n = w.len();
     let snapshot: Vec<Walker> = w.to_vec();
     for i in 0..n {
+        if standing[i] {
+            continue;
+        }
         let me = snapshot[i];
         // Random smooth turning.
         let noise: f64 = rng.random_range(-1.0..1.0);
@@ -413,13 +423,18 @@ fn step(w: &mut [Walker], dt: f64, rng: &mut ChaCha8Rng, area: (f64, f64, f64, f
             for j in i + 1..n {
                 let (dx, dy) = (w[i].x - w[j].x, w[i].y - w[j].y);
                 let d = dx.hypot(dy);
-                if d < MIN_SEPARATION {
+                if d < MIN_SEPARATION && !(standing[i] && standing[j]) {
                     let (ux, uy) = if d > 1e-9 { (dx / d, dy / d) } else { (1.0, 0.0) };
-                    let c = (MIN_SEPARATION - d) / 2.0 + 0.01;
-                    w[i].x = (w[i].x + ux * c).clamp(ax0, ax1);
-                    w[i].y = (w[i].y + uy * c).clamp(ay0, ay1);
-                    w[j].x = (w[j].x - ux * c).clamp(ax0, ax1);
-                    w[j].y = (w[j].y - uy * c).clamp(ay0, ay1);
+                    // A standing person is not pushed: the walker steps aside by the whole overlap.
+                    let (ci, cj) = match (standing[i], standing[j]) {
+                        (true, _) => (0.0, MIN_SEPARATION - d + 0.02),
+                        (_, true) => (MIN_SEPARATION - d + 0.02, 0.0),
+                        _ => ((MIN_SEPARATION - d) / 2.0 + 0.01, (MIN_SEPARATION - d) / 2.0 + 0.01),
+                    };
+                    w[i].x = (w[i].x + ux * ci).clamp(ax0, ax1);
+                    w[i].y = (w[i].y + uy * ci).clamp(ay0, ay1);
+                    w[j].x = (w[j].x - ux * cj).clamp(ax0, ax1);
+                    w[j].y = (w[j].y - uy * cj).clamp(ay0, ay1);
                     moved = true;
                 }
             }
@@ -439,19 +454,28 @@ pub fn build_scene(cameras: &[Camera], people: usize, frames: usize, seed: u64) 
     Scene { set, looks, poses, humans: None }
 }
 
-/// The scene of [`build_scene`] with MakeHuman people on the same paths:
-/// their bodies and outfits drawn from a stream of their own (so the set and
-/// the paths are those of the mannequin scene of the same seed), the assets
-/// from the model cache `models` (fetched when absent).
+/// The scene of [`build_scene`] with MakeHuman people: their bodies and
+/// outfits, and who stands still, drawn from a stream of their own (the set
+/// and the starting places are those of the mannequin scene of the same
+/// seed; the walks differ where they go around people standing), the
+/// assets from the model cache `models` (fetched when absent).
 pub fn build_human_scene(cameras: &[Camera], people: usize, frames: usize, seed: u64, models: Option<&std::path::Path>) -> Result<Scene, String> {
-    let mut scene = build_scene(cameras, people, frames, seed);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6875_6d61_6e73);
-    let mut looks: Vec<crate::human::cast::HumanLook> = (0..people).map(|_| crate::human::cast::HumanLook::random(&mut rng, false)).collect();
+    // About one in eight stands still (waiting, talking); the others walk around them.
+    let standing: Vec<bool> = (0..people).map(|_| rng.random_bool(0.125)).collect();
+    let mut looks: Vec<crate::human::cast::HumanLook> = standing.iter().map(|&s| crate::human::cast::HumanLook::random(&mut rng, s)).collect();
+    let mut scene = {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5157_4e54_6d76_6173);
+        let set = build_set(cameras, &mut rng);
+        let mannequins = (0..people).map(|_| random_look(&mut rng)).collect();
+        let poses = simulate_with(people, frames, &mut rng, &standing);
+        Scene { set, looks: mannequins, poses, humans: None }
+    };
     // Faster walkers take longer steps (cadence near one cycle, two steps,
     // per second), within what the legs reach.
     if frames >= 2 {
         let span = (frames - 1) as f64 * FRAME_DT;
-        for (i, l) in looks.iter_mut().enumerate() {
+        for (i, l) in looks.iter_mut().enumerate().filter(|(i, _)| !standing[*i]) {
             let speed = (travelled(&scene.poses[frames - 1][i]) - travelled(&scene.poses[0][i])) / span / 100.0;
             l.stride_scale = (speed / NATIVE_STRIDE).clamp(1.15, 1.45);
         }
@@ -517,6 +541,26 @@ mod tests {
         assert!(alike >= 3, "{alike} pairs of similar shirts");
         let distinct = scene.looks.iter().filter(|a| scene.looks.iter().filter(|b| close(a.shirt, b.shirt)).count() == 1).count();
         assert!(distinct >= 5, "only {distinct} people wear a shirt nobody else wears");
+    }
+
+    #[test]
+    fn people_standing_stay_put_and_walkers_go_around_them() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let standing: Vec<bool> = (0..20).map(|i| i % 5 == 0).collect();
+        let poses = simulate_with(20, 30, &mut rng, &standing);
+        for (f, frame) in poses.iter().enumerate() {
+            for (i, p) in frame.iter().enumerate() {
+                if standing[i] {
+                    assert_eq!((p.x, p.y), (poses[0][i].x, poses[0][i].y), "person {i} moved at frame {f}");
+                }
+                for q in &frame[i + 1..] {
+                    assert!((p.x - q.x).hypot(p.y - q.y) >= MIN_SEPARATION - 0.5, "frame {f}: people overlap");
+                }
+            }
+        }
+        // Nobody standing: the same walks as simulate's.
+        let (mut a, mut b) = (ChaCha8Rng::seed_from_u64(9), ChaCha8Rng::seed_from_u64(9));
+        assert_eq!(simulate(12, 10, &mut a), simulate_with(12, 10, &mut b, &[false; 12]));
     }
 
     #[test]

@@ -147,6 +147,8 @@ pub struct Outfit {
     pub hair_colour: [f32; 3],
     /// Seed of the fine texture.
     pub tex_seed: u32,
+    /// A backpack of this colour, if any.
+    pub backpack: Option<[f32; 3]>,
 }
 
 /// One person: body sliders, gait and outfit.
@@ -264,6 +266,12 @@ impl HumanLook {
         let i = rng.random_range(0..4);
         let shoes = jitter(rng, [[0.04, 0.04, 0.04], [0.7, 0.7, 0.7], [0.3, 0.15, 0.07], [0.15, 0.15, 0.3]][i], 0.1);
         let skin = jitter(rng, skin, 0.04);
+        let backpack = if rng.random_bool(0.15) {
+            let i = rng.random_range(0..4);
+            Some(jitter(rng, [[0.05, 0.05, 0.05], [0.10, 0.15, 0.35], [0.45, 0.10, 0.08], [0.25, 0.30, 0.15]][i], 0.1))
+        } else {
+            None
+        };
         let outfit = Outfit {
             top,
             top_colour,
@@ -276,6 +284,7 @@ impl HumanLook {
             hair,
             hair_colour,
             tex_seed: rng.random(),
+            backpack,
         };
         let stride_scale = if standing { 0.0 } else { rng.random_range(1.2..1.45) };
         Self { macros, stride_scale, outfit }
@@ -292,6 +301,7 @@ pub enum Material {
     Bottom,
     Shoes,
     Eye,
+    Bag,
 }
 
 /// One person ready to pose: skeleton, gait, rest positions and materials.
@@ -300,8 +310,11 @@ pub struct Body {
     pub look: HumanLook,
     pub skeleton: Skeleton,
     pub gait: Gait,
-    /// Rest positions (armature space, m) of every vertex.
+    /// Rest positions (armature space, m) of every vertex: the mesh's, then
+    /// those of carried things (a backpack), each moving rigidly with one bone ([`Body::carried`]).
     pub rest: Vec<Vector3<f64>>,
+    /// The bone each vertex after the mesh's moves with.
+    pub carried: Vec<u16>,
     /// The triangles to draw, each with its material.
     pub triangles: Vec<([u32; 3], Material)>,
     /// The first `closed` triangles bound closed surfaces (the skin, the
@@ -310,6 +323,9 @@ pub struct Body {
     pub closed: usize,
     /// Per vertex, its material on the skin (the body group).
     pub skin_material: Vec<Material>,
+    /// Per vertex, 1 on a garment's edge (a hem, the waistband, a collar, a
+    /// shoe's rim: where the skin's material changes), 0 elsewhere; drawn darker.
+    pub hem: Vec<f32>,
     /// Height of the ground below the armature's origin (m, negative).
     pub ground: f64,
     /// Torso axis and radius at rest (for patterns around the body).
@@ -325,7 +341,7 @@ impl Body {
         let positions = look.macros.shape(&lib.mesh.positions, &lib.targets_dir())?;
         let skeleton = lib.rig.place(&lib.mesh, &positions)?;
         let gait = Gait::new(&skeleton, &lib.cycle, look.stride_scale)?;
-        let rest: Vec<Vector3<f64>> = positions.iter().map(|p| to_armature(*p)).collect();
+        let mut rest: Vec<Vector3<f64>> = positions.iter().map(|p| to_armature(*p)).collect();
         let bone = |n: &str| skeleton.bones[skeleton.find(n).expect("the rig's bone")].clone();
         let waist = bone("spine04").head.z;
         let shoulders = bone("clavicle.L").tail.z;
@@ -389,6 +405,36 @@ impl Body {
                 }
             })
             .collect();
+        // Clothes stand off the skin (by their thickness, along the rest normal), and their
+        // edges are marked: a step and a darker seam where skin meets cloth or cloth meets cloth.
+        let mut normals = vec![Vector3::<f64>::zeros(); rest.len()];
+        let mut hem = vec![0.0f32; rest.len()];
+        for t in &lib.skin_triangles {
+            let [a, b, c] = t.map(|v| rest[v as usize]);
+            let n = (b - a).cross(&(c - a));
+            for &v in t {
+                normals[v as usize] += n;
+            }
+            let m = t.map(|v| skin_material[v as usize]);
+            if m[0] != m[1] || m[1] != m[2] {
+                for &v in t {
+                    if skin_material[v as usize] != Material::Skin {
+                        hem[v as usize] = 1.0;
+                    }
+                }
+            }
+        }
+        for (v, p) in rest.iter_mut().enumerate() {
+            let thickness = match skin_material[v] {
+                Material::Top => 0.012,
+                Material::Bottom => 0.008,
+                Material::Shoes => 0.01,
+                _ => 0.0,
+            };
+            if let Some(n) = normals[v].try_normalize(1e-12) {
+                *p += n * thickness;
+            }
+        }
         let mut triangles: Vec<([u32; 3], Material)> = lib
             .skin_triangles
             .iter()
@@ -401,6 +447,31 @@ impl Body {
             .collect();
         triangles.extend(lib.eye_triangles.iter().map(|t| (*t, Material::Eye)));
         let closed = triangles.len();
+        let mut carried = Vec::new();
+        if o.backpack.is_some() {
+            // A box on the back, from below the shoulder blades to above the waist,
+            // its front on the back's surface, moving with the chest.
+            let spine = skeleton.find("spine02").expect("the rig's spine02");
+            let (z0, z1) = (waist + 0.04, shoulders - 0.06);
+            let back = (0..lib.mesh.positions.len())
+                .filter(|&v| skin_material[v] == Material::Top && rest[v].z > z0 && rest[v].z < z1 && rest[v].x.abs() < 0.08)
+                .map(|v| rest[v].y)
+                .fold(f64::NEG_INFINITY, f64::max);
+            if back.is_finite() {
+                let (x, y0, y1) = (0.15, back - 0.02, back + 0.13);
+                let base = rest.len() as u32;
+                for k in 0..8 {
+                    rest.push(Vector3::new(if k & 1 == 0 { -x } else { x }, if k & 2 == 0 { y0 } else { y1 }, if k & 4 == 0 { z0 } else { z1 }));
+                    carried.push(spine as u16);
+                }
+                // The six faces, two triangles each.
+                for q in [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]] {
+                    let q = q.map(|i| base + i);
+                    triangles.push(([q[0], q[1], q[2]], Material::Bag));
+                    triangles.push(([q[0], q[2], q[3]], Material::Bag));
+                }
+            }
+        }
         if o.hair == Hair::Long {
             triangles.extend(lib.hair_triangles.iter().map(|t| (*t, Material::Hair)));
         }
@@ -426,14 +497,17 @@ impl Body {
         }
         let spine = bone("spine02");
         let axis = (spine.head.y, 0.5 * (bone("upperleg01.L").head.x - bone("upperleg01.R").head.x).abs() + 0.05);
-        Ok(Self { look: look.clone(), skeleton, gait, rest, triangles, closed, skin_material, ground, axis, waist, shoulders })
+        Ok(Self { look: look.clone(), skeleton, gait, rest, carried, triangles, closed, skin_material, hem, ground, axis, waist, shoulders })
     }
 
     /// Every vertex posed at `phase` of the walk cycle, in the body frame
     /// (metres, the ground at z = 0, facing -Y).
     pub fn posed(&self, lib: &Library, phase: f64) -> Vec<Vector3<f64>> {
         let pose = self.gait.pose(&self.skeleton, &lib.cycle, phase);
-        let mut v = lib.weights.apply(&self.rest, &self.skeleton.deformations(&pose));
+        let deform = self.skeleton.deformations(&pose);
+        let n = lib.weights.per_vertex.len();
+        let mut v = lib.weights.apply(&self.rest[..n], &deform);
+        v.extend(self.rest[n..].iter().zip(&self.carried).map(|(p, &b)| deform[b as usize].transform_point(&nalgebra::Point3::from(*p)).coords));
         for p in &mut v {
             p.z -= self.ground;
         }
@@ -456,6 +530,7 @@ impl Body {
         let base = match material {
             Material::Skin => o.skin,
             Material::Eye => [0.05, 0.04, 0.04],
+            Material::Bag => o.backpack.unwrap_or([0.1; 3]),
             Material::Hair => crate::texture::scale(o.hair_colour, 0.8 + 0.4 * crate::texture::noise3(p.x as f32 * 120.0, p.y as f32 * 120.0, p.z as f32 * 30.0, o.tex_seed ^ 9)),
             Material::Shoes => o.shoes,
             Material::Bottom => {
@@ -594,6 +669,7 @@ mod tests {
         assert!(count(&|l| l.outfit.bottom == Bottom::Skirt) > 3 && count(&|l| l.outfit.hair == Hair::Long) > 10);
         assert!(count(&|l| matches!(l.outfit.fabric, Fabric::Text(_))) > 5 && count(&|l| matches!(l.outfit.fabric, Fabric::Plaid(_))) > 5);
         assert_eq!(count(&|l| l.stride_scale == 0.0), 20, "standing people");
+        assert!((15..50).contains(&count(&|l| l.outfit.backpack.is_some())), "a few backpacks");
     }
 
     #[test]
