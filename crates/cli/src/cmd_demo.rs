@@ -32,6 +32,11 @@ pub struct DemoArgs {
     /// People in the synthetic scene.
     #[arg(long, default_value_t = 25)]
     pub people: usize,
+    /// How the synthetic scene's people are drawn (as `synth --bodies`):
+    /// `mannequin`, or `human` (MakeHuman's bodies; their assets are fetched
+    /// once into the model cache).
+    #[arg(long, value_enum, default_value_t = mvassoc_synth::dataset::Bodies::Mannequin)]
+    pub bodies: mvassoc_synth::dataset::Bodies,
     /// Working resolution.
     #[arg(long, default_value = "1280x720", value_name = "WxH")]
     pub size: mvassoc_geometry::ImageSize,
@@ -66,8 +71,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                     calib_seed: 0,
                     detections: true,
                     video: false,
-                    bodies: mvassoc_synth::dataset::Bodies::Mannequin,
-                    models: None,
+                    bodies: args.bodies,
+                    models: args.matcher.models_dir.clone(),
                     quiet: false,
                 };
                 mvassoc_synth::cli::run(&synth)?;
@@ -414,7 +419,15 @@ fn index_page(i: &IndexInputs, report: &Path) -> Result<mvassoc_report::index::I
         if synthetic { "the synthetic WILDTRACK-format scene" } else { "WILDTRACK layout" },
         i.ds.num_cameras(),
         frames_text(i.frames),
-        if synthetic { format!(", {} people", i.args.people) } else { String::new() },
+        if synthetic {
+            let bodies = match i.args.bodies {
+                mvassoc_synth::dataset::Bodies::Mannequin => "mannequins",
+                mvassoc_synth::dataset::Bodies::Human => "MakeHuman bodies",
+            };
+            format!(", {} people ({bodies})", i.args.people)
+        } else {
+            String::new()
+        },
         i.args.matcher_label(),
         i.args.size,
         Method::ALL.iter().map(|m| m.to_string()).collect::<Vec<_>>().join(", "),
