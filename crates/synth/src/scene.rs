@@ -133,7 +133,8 @@ pub struct Scene {
     pub humans: Option<std::sync::Arc<crate::human::cast::Cast>>,
 }
 
-fn jitter(rng: &mut ChaCha8Rng, c: [f32; 3], amount: f32) -> [f32; 3] {
+/// A colour varied by `amount` (brightness and tint), as one crowd's copies of a colour differ.
+pub(crate) fn jitter(rng: &mut ChaCha8Rng, c: [f32; 3], amount: f32) -> [f32; 3] {
     let k = 1.0 + rng.random_range(-amount..amount);
     c.map(|v| (v * k * (1.0 + rng.random_range(-amount * 0.5..amount * 0.5))).clamp(0.0, 1.0))
 }
@@ -163,17 +164,19 @@ const TROUSERS: [[f32; 3]; 6] = [
 const SKINS: [[f32; 3]; 4] = [[0.80, 0.60, 0.48], [0.65, 0.45, 0.32], [0.45, 0.30, 0.20], [0.25, 0.16, 0.10]];
 const HAIRS: [[f32; 3]; 4] = [[0.05, 0.04, 0.03], [0.22, 0.13, 0.06], [0.55, 0.42, 0.22], [0.45, 0.45, 0.45]];
 
+/// An index below `n` skewed towards the first entries: a crowd has favourite colours.
+pub(crate) fn pick_skewed(rng: &mut ChaCha8Rng, n: usize) -> usize {
+    let u: f64 = rng.random();
+    ((u * u) * n as f64) as usize % n
+}
+
 /// A random look; colours come from small palettes (the first colours more
 /// often), so several people wear similar clothes, as in a real crowd.
 pub fn random_look(rng: &mut ChaCha8Rng) -> Look {
     let height: f64 = rng.random_range(155.0..195.0);
     let s = height / 175.0;
     let head_r = 10.5 * s.sqrt();
-    let pick = |rng: &mut ChaCha8Rng, n: usize| -> usize {
-        // Skewed towards the first entries: a crowd has favourite colours.
-        let u: f64 = rng.random();
-        ((u * u) * n as f64) as usize % n
-    };
+    let pick = pick_skewed;
     let i1 = pick(rng, SHIRTS.len());
     let shirt = jitter(rng, SHIRTS[i1], 0.08);
     let i2 = rng.random_range(0..SHIRTS.len());

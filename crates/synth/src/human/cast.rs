@@ -18,6 +18,7 @@ use super::macros::Macros;
 use super::obj::Mesh;
 use super::rig::{to_armature, RigSpec, Skeleton};
 use super::skin::Weights;
+use crate::scene::jitter;
 
 /// The walk cycle file below the assets folder.
 pub const WALK_CYCLE: &str = "mpfb2/walkcycles/crappy_experimental_female.json";
@@ -196,10 +197,6 @@ const SKINS: [([f32; 3], [f64; 3]); 5] = [
 ];
 const HAIRS: [[f32; 3]; 5] = [[0.04, 0.03, 0.02], [0.20, 0.12, 0.06], [0.50, 0.38, 0.20], [0.55, 0.55, 0.55], [0.30, 0.08, 0.03]];
 
-fn jitter(rng: &mut ChaCha8Rng, c: [f32; 3], amount: f32) -> [f32; 3] {
-    let k = 1.0 + rng.random_range(-amount..amount);
-    c.map(|v| (v * k * (1.0 + rng.random_range(-amount * 0.5..amount * 0.5))).clamp(0.0, 1.0))
-}
 
 impl HumanLook {
     /// A random adult: sex, age 18-75, weight, muscle and height within
@@ -219,10 +216,7 @@ impl HumanLook {
             race,
         };
         let female = gender < 0.5;
-        let pick = |rng: &mut ChaCha8Rng, n: usize| -> usize {
-            let u: f64 = rng.random();
-            ((u * u) * n as f64) as usize % n
-        };
+        let pick = crate::scene::pick_skewed;
         let i = pick(rng, TOPS.len());
         let top_colour = jitter(rng, TOPS[i], 0.08);
         let i = rng.random_range(0..TOPS.len());
