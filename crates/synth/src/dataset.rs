@@ -386,6 +386,8 @@ fn write_metadata(cfg: &SynthConfig) -> Result<(), SynthError> {
 /// `out` must be new, empty, or an earlier output of this function.
 pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize)) -> Result<(), SynthError> {
     cfg.validate()?;
+    // The scene first: bodies whose assets cannot be read leave the folder untouched.
+    let scene = cfg.scene()?;
     check_writable(&cfg.out)?;
     prepare_out(&cfg.out)?;
     let cameras = cfg.cameras_at_size();
@@ -396,7 +398,6 @@ pub fn render_dataset(cfg: &SynthConfig, mut progress: impl FnMut(usize, usize))
     for &c in &cfg.cameras {
         create_dir_all(&cfg.out.join(format!("Image_subsets/C{}", c + 1)))?;
     }
-    let scene = cfg.scene()?;
     let models = DETECTION_DIRS.map(|(_, extent)| crate::detector::DetectorModel { extent, ..Default::default() });
     // Per detection folder and camera: the MOTChallenge lines, and the same
     // lines with the simulated person's id (`sources/`).

@@ -197,7 +197,13 @@ fn bad_arguments_give_a_one_line_error() {
     std::fs::write(&file, "x").unwrap();
     let out_s = out.to_str().unwrap();
     let under_file = file.join("sub");
+    // A model cache whose human assets lack the rig.
+    let models = t.path().join("models");
+    let assets = models.join(mvassoc_synth::human::assets::ASSETS_FOLDER);
+    std::fs::create_dir_all(assets.join("mpfb2/3dobjs")).unwrap();
+    std::fs::write(mvassoc_synth::human::assets::base_mesh(&assets), "v 0 0 0\nv 1 0 0\nv 0 1 0\ng body\nf 1 2 3\n").unwrap();
     let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--out", out_s, "--bodies", "human", "--models", models.to_str().unwrap()], "rig.default.json"),
         (vec!["--out", out_s, "--frames", "0"], "--frames must be at least 1"),
         (vec!["--out", out_s, "--cameras", "1,9"], "camera 9 does not exist"),
         (vec!["--out", out_s, "--cameras", "0"], "camera 0 does not exist"),

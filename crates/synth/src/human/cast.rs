@@ -336,7 +336,11 @@ impl Body {
         let skeleton = lib.rig.place(&lib.mesh, &positions)?;
         let gait = Gait::new(&skeleton, &lib.cycle, look.stride_scale)?;
         let mut rest: Vec<Vector3<f64>> = positions.iter().map(|p| to_armature(*p)).collect();
-        let bone = |n: &str| skeleton.bones[skeleton.find(n).expect("the rig's bone")].clone();
+        // Every bone the dressing reads, checked once (the gait checks the limbs' own).
+        for n in ["spine02", "spine04", "clavicle.L", "head", "lowerleg01.L", "foot.L", "upperarm01.L", "upperarm01.R", "lowerarm01.L", "lowerarm01.R", "wrist.L", "wrist.R", "upperleg01.L", "upperleg01.R"] {
+            skeleton.find(n).ok_or_else(|| format!("{}: the rig has no bone {n}", lib.dir.join("mpfb2/rigs/standard/rig.default.json").display()))?;
+        }
+        let bone = |n: &str| skeleton.bones[skeleton.find(n).expect("checked above")].clone();
         let waist = bone("spine04").head.z;
         let shoulders = bone("clavicle.L").tail.z;
         let ankle = bone("foot.L").head.z;
@@ -445,7 +449,7 @@ impl Body {
         if o.backpack.is_some() {
             // A box on the back, from below the shoulder blades to above the waist,
             // its front on the back's surface, moving with the chest.
-            let spine = skeleton.find("spine02").expect("the rig's spine02");
+            let spine = skeleton.find("spine02").expect("checked above");
             let (z0, z1) = (waist + 0.04, shoulders - 0.06);
             let back = (0..lib.mesh.positions.len())
                 .filter(|&v| skin_material[v] == Material::Top && rest[v].z > z0 && rest[v].z < z1 && rest[v].x.abs() < 0.08)
@@ -511,7 +515,7 @@ impl Body {
     /// Where the feet are (body frame, on the ground) at `phase`: between the ankles.
     pub fn foot_point(&self, lib: &Library, phase: f64) -> Vector3<f64> {
         let pose = self.gait.pose(&self.skeleton, &lib.cycle, phase);
-        let a = |n: &str| pose[self.skeleton.find(n).expect("the rig's foot")].fixed_view::<3, 1>(0, 3).into_owned();
+        let a = |n: &str| pose[self.skeleton.find(n).expect("Gait::new checked the feet")].fixed_view::<3, 1>(0, 3).into_owned();
         let m = (a("foot.L") + a("foot.R")) * 0.5;
         Vector3::new(m.x, m.y, 0.0)
     }
@@ -664,6 +668,16 @@ mod tests {
         assert!(count(&|l| matches!(l.outfit.fabric, Fabric::Text(_))) > 5 && count(&|l| matches!(l.outfit.fabric, Fabric::Plaid(_))) > 5);
         assert_eq!(count(&|l| l.stride_scale == 0.0), 20, "standing people");
         assert!((15..50).contains(&count(&|l| l.outfit.backpack.is_some())), "a few backpacks");
+    }
+
+    #[test]
+    fn assets_missing_a_file_are_a_one_line_error_naming_it() {
+        let models = tempfile::tempdir().unwrap();
+        let dir = models.path().join(super::assets::ASSETS_FOLDER);
+        std::fs::create_dir_all(dir.join("mpfb2/3dobjs")).unwrap();
+        std::fs::write(super::assets::base_mesh(&dir), "v 0 0 0\nv 1 0 0\nv 0 1 0\ng body\nf 1 2 3\n").unwrap();
+        let e = Library::load(Some(models.path())).unwrap_err();
+        assert!(e.contains("rig.default.json") && !e.contains('\n'), "{e}");
     }
 
     #[test]
