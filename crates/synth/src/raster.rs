@@ -163,6 +163,14 @@ fn scan(p: [[f64; 2]; 3], w: usize, h: usize, offset: f64, mut f: impl FnMut(usi
     }
 }
 
+/// Screen-space barycentric weights of `(x, y)` in triangle `p` (sub-areas over the area).
+fn barycentric(p: [[f64; 2]; 3], x: f64, y: f64) -> [f64; 3] {
+    let area = (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[1][1] - p[0][1]) * (p[2][0] - p[0][0]);
+    let w0 = ((p[1][0] - x) * (p[2][1] - y) - (p[1][1] - y) * (p[2][0] - x)) / area;
+    let w1 = ((p[2][0] - x) * (p[0][1] - y) - (p[2][1] - y) * (p[0][0] - x)) / area;
+    [w0, w1, 1.0 - w0 - w1]
+}
+
 /// The people's triangles projected into one view.
 pub struct ViewMeshes {
     /// Per mesh actor (by actor index): projected vertices `(x, y, z)` (pixels, camera depth in cm).
@@ -258,15 +266,11 @@ impl ViewMeshes {
                 // Sample grid coordinates: sample (i, j) is at pixel x = (i + 0.5) / SS - 0.5.
                 let g = p.map(|q| [(q[0] + 0.5) * SS as f64 - 0.5, (q[1] - y_base + 0.5) * SS as f64 - 0.5]);
                 let inv_z = p.map(|q| 1.0 / q[2]);
-                let area = (g[1][0] - g[0][0]) * (g[2][1] - g[0][1]) - (g[1][1] - g[0][1]) * (g[2][0] - g[0][0]);
                 let id_here = (a << 23) | ti;
                 scan(g, sw, rows, 0.0, |i, j| {
-                    // Barycentric weights by sub-areas, then depth perspective-correct.
-                    let (x, y) = (i as f64, j as f64);
-                    let w0 = ((g[1][0] - x) * (g[2][1] - y) - (g[1][1] - y) * (g[2][0] - x)) / area;
-                    let w1 = ((g[2][0] - x) * (g[0][1] - y) - (g[2][1] - y) * (g[0][0] - x)) / area;
-                    let w2 = 1.0 - w0 - w1;
-                    let z = (1.0 / (w0 * inv_z[0] + w1 * inv_z[1] + w2 * inv_z[2])) as f32;
+                    // Depth perspective-correct: 1/z is linear in the image.
+                    let w = barycentric(g, i as f64, j as f64);
+                    let z = (1.0 / (w[0] * inv_z[0] + w[1] * inv_z[1] + w[2] * inv_z[2])) as f32;
                     let s = j * sw + i;
                     if z < depth[s] {
                         depth[s] = z;
@@ -298,10 +302,7 @@ impl ViewMeshes {
         let m = meshes[a].expect("a mesh actor");
         let proj = self.projected[a].as_ref().expect("projected");
         let p = m.body.triangles[ti].0.map(|v| proj[v as usize]);
-        let area = (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[1][1] - p[0][1]) * (p[2][0] - p[0][0]);
-        let w0 = ((p[1][0] - x) * (p[2][1] - y) - (p[1][1] - y) * (p[2][0] - x)) / area;
-        let w1 = ((p[2][0] - x) * (p[0][1] - y) - (p[2][1] - y) * (p[0][0] - x)) / area;
-        let w = [w0, w1, 1.0 - w0 - w1];
+        let w = barycentric(p.map(|q| [q[0], q[1]]), x, y);
         let q = [w[0] / p[0][2], w[1] / p[1][2], w[2] / p[2][2]];
         let s = q[0] + q[1] + q[2];
         [q[0] / s, q[1] / s, q[2] / s]
