@@ -22,9 +22,12 @@
 //! - a box is the projected body's horizontal extent mirrored about the
 //!   projected foot point, from the top of the head down to the foot point:
 //!   its bottom-centre is the foot (within rounding), like WILDTRACK's
-//!   cylinder-based boxes, and it includes occluded parts; a view gets all -1
+//!   cylinder-based boxes, and it includes occluded parts; with `--bodies
+//!   human` it is the projection of the whole mesh's extremes, and the foot
+//!   point is between the ankles; a view gets all -1
 //!   when the body is (partly) behind the camera, the box misses the image,
-//!   or fewer than 10% of the body's pixels are visible;
+//!   or fewer than 10% of the body's pixels are visible (`visibility.csv`
+//!   gives each box's visible fraction);
 //! - calibrations are WILDTRACK's own, intrinsics scaled to `--size`;
 //!   `mvassoc-synth.json` at the root records the size and the rendered
 //!   cameras, and `Dataset::open` honours it. With `--cameras`, the other
