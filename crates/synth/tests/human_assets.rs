@@ -111,6 +111,25 @@ mod rigged {
 
     #[test]
     #[ignore = "needs the anny wheel (fetched with pip); CI runs it"]
+    fn someone_standing_stands_on_both_feet() {
+        let b = body(Macros { gender: 0.9, ..Macros::default() });
+        let cycle = Animation::read(&b.dir.join("mpfb2/walkcycles/crappy_experimental_female.json")).unwrap();
+        let weights = Weights::read(&b.dir.join("mpfb2/rigs/standard/weights.default.json"), &b.skeleton, b.positions.len()).unwrap();
+        let gait = Gait::new(&b.skeleton, &cycle, 0.0).unwrap();
+        assert_eq!(gait.stride(), 0.0);
+        let rest: Vec<Vector3<f64>> = b.positions.iter().map(|p| to_armature(*p)).collect();
+        let dominant = weights.dominant();
+        let foot = |v: usize, s: &str| dominant[v].is_some_and(|d| b.skeleton.bones[d as usize].name == format!("foot.{s}"));
+        for phase in [0.0, 0.3, 0.7] {
+            let moved = weights.apply(&rest, &b.skeleton.deformations(&gait.pose(&b.skeleton, &cycle, phase)));
+            let low = |s: &str| (0..rest.len()).filter(|&v| foot(v, s)).map(|v| moved[v].z).fold(f64::INFINITY, f64::min);
+            let (l, r) = (low("L"), low("R"));
+            assert!((l - r).abs() < 0.01, "phase {phase}: feet at {l:.3} and {r:.3}");
+        }
+    }
+
+    #[test]
+    #[ignore = "needs the anny wheel (fetched with pip); CI runs it"]
     fn the_walk_cycle_plants_the_stance_foot_and_both_feet_reach_the_same_ground() {
         for (macros, stride_scale) in [(Macros::default(), 1.0), (Macros { gender: 0.0, age: Macros::age_slider(60.0), weight: 0.8, ..Macros::default() }, 1.3)] {
             let b = body(macros);

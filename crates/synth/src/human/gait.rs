@@ -46,6 +46,8 @@ struct Limb {
     pole_rest: Matrix4<f64>,
     target: String,
     pole: String,
+    /// A leg (standing people keep their feet flat where they stand).
+    leg: bool,
     /// Scale of this limb's location keys (the person's limb over the default body's).
     scale: f64,
     l1: f64,
@@ -128,6 +130,7 @@ impl Gait {
                     pole_rest,
                     target: format!("{s}_{target}"),
                     pole: format!("{s}_{pole}"),
+                    leg: end == "foot",
                     scale,
                     l1: (tail(ue) - head(u)).norm(),
                     l2: (tail(le) - head(l)).norm(),
@@ -192,8 +195,14 @@ impl Gait {
                 let offset = location(name, limb.scale).unwrap_or_default();
                 step(translation(rest) + rotation(rest) * offset)
             };
-            let target = target_at(&limb.target, &limb.target_rest);
-            let pole = target_at(&limb.pole, &limb.pole_rest);
+            // Someone standing (no steps) stands on both feet: each where it is at rest,
+            // flat, the knee bending forward; the arms and the body keep the cycle's sway.
+            let standing = self.stride_scale == 0.0 && limb.leg;
+            let (target, pole) = if standing {
+                (translation(&limb.target_rest), translation(&limb.pole_rest) + forward * 0.2)
+            } else {
+                (target_at(&limb.target, &limb.target_rest), target_at(&limb.pole, &limb.pole_rest))
+            };
             let hip = translation(&pose[limb.upper]);
             let d = target - hip;
             let dist = d.norm().clamp((limb.l1 - limb.l2).abs() + 1e-6, limb.l1 + limb.l2 - 1e-6);
@@ -225,7 +234,7 @@ impl Gait {
             let want = turn(&pose[limb.lower], knee, r2);
             set(&mut pose, &mut basis, limb.lower, want);
             // The end copies its target's rotation (MPFB2's COPY_ROTATION), at the chain's end.
-            let rot = cycle.sample(&limb.target, "rotation_euler", frame).map(euler_xyz).unwrap_or_else(Matrix3::identity);
+            let rot = if standing { Matrix3::identity() } else { cycle.sample(&limb.target, "rotation_euler", frame).map(euler_xyz).unwrap_or_else(Matrix3::identity) };
             let end_pos = translation(&pose[limb.end]);
             let want = affine(rotation(&limb.target_rest) * rot, end_pos);
             set(&mut pose, &mut basis, limb.end, want);
