@@ -969,7 +969,10 @@ fn camera_reads_an_rtsp_stream() {
             mvassoc_video::counter::read(&image::load_from_memory(&bytes).unwrap().to_rgb8())
         })
         .collect();
-    assert!(shown.windows(2).all(|w| w[1] == w[0] + 2), "{shown:?}");
+    // (On a loaded machine the first tick after joining the stream has taken the
+    // very next frame, [16, 17, 19, 21, ...]: the first frame is placed by the wall
+    // clock when it arrives; from then on every tick is two stream frames on.)
+    assert!((1..=2).contains(&(shown[1] - shown[0])) && shown.windows(2).skip(1).all(|w| w[1] == w[0] + 2), "{shown:?}");
     assert!(all.windows(2).all(|w| w[1].frame == w[0].frame + 1), "frame numbers one apart");
 }
 
