@@ -164,6 +164,19 @@ const TROUSERS: [[f32; 3]; 6] = [
 const SKINS: [[f32; 3]; 4] = [[0.80, 0.60, 0.48], [0.65, 0.45, 0.32], [0.45, 0.30, 0.20], [0.25, 0.16, 0.10]];
 const HAIRS: [[f32; 3]; 4] = [[0.05, 0.04, 0.03], [0.22, 0.13, 0.06], [0.55, 0.42, 0.22], [0.45, 0.45, 0.45]];
 
+/// A second colour of a garment, from `palette`, that stands out from the
+/// first: when the one drawn is within `min_diff` of it (summed over the
+/// channels), the first darkened by `dark` (when light) or lightened instead.
+pub(crate) fn contrasting(rng: &mut ChaCha8Rng, palette: &[[f32; 3]], first: [f32; 3], min_diff: f32, dark: f32) -> [f32; 3] {
+    let i = rng.random_range(0..palette.len());
+    let c = jitter(rng, palette[i], 0.08);
+    if c.iter().zip(&first).map(|(a, b)| (a - b).abs()).sum::<f32>() < min_diff {
+        first.map(|v| if v > 0.4 { v * dark } else { (v + 0.55).min(1.0) })
+    } else {
+        c
+    }
+}
+
 /// An index below `n` skewed towards the first entries: a crowd has favourite colours.
 pub(crate) fn pick_skewed(rng: &mut ChaCha8Rng, n: usize) -> usize {
     let u: f64 = rng.random();
@@ -179,11 +192,7 @@ pub fn random_look(rng: &mut ChaCha8Rng) -> Look {
     let pick = pick_skewed;
     let i1 = pick(rng, SHIRTS.len());
     let shirt = jitter(rng, SHIRTS[i1], 0.08);
-    let i2 = rng.random_range(0..SHIRTS.len());
-    let mut shirt2 = jitter(rng, SHIRTS[i2], 0.08);
-    if (shirt2[0] - shirt[0]).abs() + (shirt2[1] - shirt[1]).abs() + (shirt2[2] - shirt[2]).abs() < 0.3 {
-        shirt2 = shirt.map(|v| if v > 0.4 { v * 0.35 } else { (v + 0.55).min(1.0) });
-    }
+    let shirt2 = contrasting(rng, &SHIRTS, shirt, 0.3, 0.35);
     let pattern = match rng.random_range(0..9) {
         0..=2 => Pattern::Plain,
         3 => Pattern::Stripes(rng.random_range(6.0..14.0)),

@@ -219,11 +219,7 @@ impl HumanLook {
         let pick = crate::scene::pick_skewed;
         let i = pick(rng, TOPS.len());
         let top_colour = jitter(rng, TOPS[i], 0.08);
-        let i = rng.random_range(0..TOPS.len());
-        let mut top_colour2 = jitter(rng, TOPS[i], 0.08);
-        if top_colour2.iter().zip(&top_colour).map(|(a, b)| (a - b).abs()).sum::<f32>() < 0.35 {
-            top_colour2 = top_colour.map(|v| if v > 0.4 { v * 0.3 } else { (v + 0.55).min(1.0) });
-        }
+        let top_colour2 = crate::scene::contrasting(rng, &TOPS, top_colour, 0.35, 0.3);
         let fabric = match rng.random_range(0..12) {
             0..=3 => Fabric::Plain,
             4 => Fabric::Stripes(rng.random_range(0.04..0.10)),
