@@ -43,7 +43,8 @@ impl MeshActor {
         let (fwd, lat) = ((heading.cos(), heading.sin()), (-heading.sin(), heading.cos()));
         // Body frame (m): +X left, -Y forward, Z up; world (cm).
         let to_world = |p: &Vector3<f64>| Vector3::new(x + 100.0 * (lat.0 * p.x - fwd.0 * p.y), y + 100.0 * (lat.1 * p.x - fwd.1 * p.y), 100.0 * p.z);
-        let world: Vec<Vector3<f64>> = body.posed(lib, phase).iter().map(to_world).collect();
+        let (posed, foot) = body.posed(lib, phase);
+        let world: Vec<Vector3<f64>> = posed.iter().map(to_world).collect();
         let mut normals = vec![Vector3::<f64>::zeros(); world.len()];
         for (t, _) in &body.triangles {
             let [a, b, c] = t.map(|v| world[v as usize]);
@@ -54,7 +55,7 @@ impl MeshActor {
             }
         }
         let normals = normals.iter().map(|n| n.try_normalize(1e-12).unwrap_or_else(Vector3::z).cast::<f32>()).collect();
-        let f = to_world(&body.foot_point(lib, phase));
+        let f = to_world(&foot);
         let shadow = ShadowMap::new(&world, &body.triangles, sun);
         Self { body, world, normals, foot: WorldPoint::new(f.x, f.y, 0.0), shadow }
     }

@@ -964,13 +964,14 @@ fn shade_mesh_samples(s: &ViewSetup, bs: &BandSamples, r: usize, x: usize, y: us
         }
         let id = ids[k];
         // Every sample of this triangle: shade once at their mean position.
-        let same: Vec<usize> = (k..SS * SS).filter(|&q| ids[q] == id).collect();
-        let (mut px, mut py) = (0.0, 0.0);
-        for &q in &same {
+        let same = |q: &usize| *q >= k && ids[*q] == id;
+        let (mut px, mut py, mut count) = (0.0, 0.0, 0usize);
+        for q in (0..SS * SS).filter(same) {
             px += x as f64 + SAMPLE_OFFSETS[q % SS];
             py += y as f64 + SAMPLE_OFFSETS[q / SS];
+            count += 1;
         }
-        let (px, py) = (px / same.len() as f64, py / same.len() as f64);
+        let (px, py) = (px / count as f64, py / count as f64);
         let (actor, ti) = ((id >> 23) as usize, (id & 0x7f_ffff) as usize);
         let m = s.meshes[actor].expect("a mesh actor");
         let (tri, material) = m.body.triangles[ti];
@@ -994,7 +995,7 @@ fn shade_mesh_samples(s: &ViewSetup, bs: &BandSamples, r: usize, x: usize, y: us
         let albedo = if material == crate::human::cast::Material::Skin { albedo } else { albedo.map(|a| a * (1.0 - 0.45 * hem.clamp(0.0, 1.0))) };
         let light = 0.42 + 0.72 * n.dot(&s.sun).max(0.0) as f32;
         let c = albedo.map(|a| a * light);
-        for &q in &same {
+        for q in (0..SS * SS).filter(same) {
             out[q] = Some((actor, c, zs[q]));
         }
     }

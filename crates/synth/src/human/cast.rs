@@ -345,10 +345,10 @@ impl Body {
         let dominant = lib.weights.dominant();
         let name_of = |v: usize| dominant[v].map(|b| skeleton.bones[b as usize].name.as_str()).unwrap_or("");
         // Arm position along shoulder-elbow-wrist, 0 at the shoulder, 1 at the elbow, 2 at the wrist.
+        let joints = |side: &str| [bone(&format!("upperarm01.{side}")).head, bone(&format!("lowerarm01.{side}")).head, bone(&format!("wrist.{side}")).head];
+        let arms = [joints("L"), joints("R")];
         let along_arm = |p: Vector3<f64>, side: &str| -> f64 {
-            let s = bone(&format!("upperarm01.{side}")).head;
-            let e = bone(&format!("lowerarm01.{side}")).head;
-            let w = bone(&format!("wrist.{side}")).head;
+            let [s, e, w] = arms[usize::from(side == "R")];
             let t1 = (p - s).dot(&(e - s)) / (e - s).norm_squared();
             if t1 < 1.0 {
                 t1
@@ -495,8 +495,9 @@ impl Body {
     }
 
     /// Every vertex posed at `phase` of the walk cycle, in the body frame
-    /// (metres, the ground at z = 0, facing -Y).
-    pub fn posed(&self, lib: &Library, phase: f64) -> Vec<Vector3<f64>> {
+    /// (metres, the ground at z = 0, facing -Y), and the foot point: between
+    /// the ankles, on the ground. One pose serves both.
+    pub fn posed(&self, lib: &Library, phase: f64) -> (Vec<Vector3<f64>>, Vector3<f64>) {
         let pose = self.gait.pose(&self.skeleton, &lib.cycle, phase);
         let deform = self.skeleton.deformations(&pose);
         let n = lib.weights.per_vertex.len();
@@ -505,15 +506,9 @@ impl Body {
         for p in &mut v {
             p.z -= self.ground;
         }
-        v
-    }
-
-    /// Where the feet are (body frame, on the ground) at `phase`: between the ankles.
-    pub fn foot_point(&self, lib: &Library, phase: f64) -> Vector3<f64> {
-        let pose = self.gait.pose(&self.skeleton, &lib.cycle, phase);
-        let a = |n: &str| pose[self.skeleton.find(n).expect("Gait::new checked the feet")].fixed_view::<3, 1>(0, 3).into_owned();
-        let m = (a("foot.L") + a("foot.R")) * 0.5;
-        Vector3::new(m.x, m.y, 0.0)
+        let ankle = |n: &str| pose[self.skeleton.find(n).expect("Gait::new checked the feet")].fixed_view::<3, 1>(0, 3).into_owned();
+        let m = (ankle("foot.L") + ankle("foot.R")) * 0.5;
+        (v, Vector3::new(m.x, m.y, 0.0))
     }
 
     /// The albedo of a surface point of `material` at rest position `p`.
