@@ -4,7 +4,8 @@
 # 0.25 deg / 5 cm, annotation boxes and the simulated full-body detector;
 # `associate --method $METHOD` (geometric unless set; fused matches with XFeat
 # at the rendered 640x360, cached in a temporary folder) batch and `--online`;
-# prints pooled F1 and IDF1 per run as TSV.
+# prints pooled F1 and IDF1 per run as TSV. People: $BODIES (default human, as
+# `synth`; BENCHMARKS.md's tables before 2026-12-22 were BODIES=mannequin).
 #   [METHOD=fused] tools/online_vs_batch.sh [BIN] [SEEDS...]   (defaults: target/release/mvassoc, 21 22 23)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,7 +20,7 @@ for seed in $seeds; do
   for err in exact 0.25,5; do
     ds=$dir/s$seed-$err
     if [ "$err" = exact ]; then e=(); else e=(--calib-error "$err" --calib-seed "$seed"); fi
-    "$bin" synth --out "$ds" --frames 20 --people 25 --seed "$seed" --size 640x360 --detections --quiet "${e[@]}" >/dev/null
+    "$bin" synth --bodies "${BODIES:-human}" --out "$ds" --frames 20 --people 25 --seed "$seed" --size 640x360 --detections --quiet "${e[@]}" >/dev/null
     for boxes in annotations detections_full_body; do
       if [ "$boxes" = annotations ]; then b=(); else b=(--boxes "$ds/$boxes"); fi
       for mode in batch online; do

@@ -7,7 +7,9 @@
 #
 #   tools/tracking_bench.sh [MVASSOC_BIN] [extra associate args, e.g. --online]
 #
-# Seeds: $SEEDS (default "3 4 5 6 7 8 11 12 13").
+# Seeds: $SEEDS (default "3 4 5 6 7 8 11 12 13"). People: $BODIES (default
+# human, as `synth`; the tables of BENCHMARKS.md before 2026-12-22 14:00 UTC
+# were made with BODIES=mannequin).
 set -euo pipefail
 BIN=${1:-target/release/mvassoc}
 shift || true
@@ -16,10 +18,10 @@ TAG=${MVASSOC_TRACK_TAG:-run}
 mkdir -p "$DIR"
 printf 'seed\tboxes\tIDF1 %%\tdetector F1 %% (bound)\tID switches\tassociation F1 %%\n'
 for s in ${SEEDS:-3 4 5 6 7 8 11 12 13}; do
-  ds="$DIR/s$s"
-  [ -d "$ds/annotations_positions" ] || "$BIN" synth --out "$ds" --frames 20 --people 25 --seed "$s" --size 1280x720 --detections --quiet
+  ds="$DIR/${BODIES:-human}-s$s"
+  [ -d "$ds/annotations_positions" ] || "$BIN" synth --bodies "${BODIES:-human}" --out "$ds" --frames 20 --people 25 --seed "$s" --size 1280x720 --detections --quiet
   for kind in annotations detections_full_body detections; do
-    out="$DIR/out/$TAG/s$s-$kind"
+    out="$DIR/out/$TAG/${BODIES:-human}-s$s-$kind"
     mkdir -p "$out"
     boxes=()
     [ "$kind" = annotations ] || boxes=(--boxes "$ds/$kind")

@@ -33,9 +33,9 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 25)]
     pub people: usize,
     /// How the synthetic scene's people are drawn (as `synth --bodies`):
-    /// `mannequin`, or `human` (MakeHuman's bodies; their assets are fetched
-    /// once into the model cache).
-    #[arg(long, value_enum, default_value_t = mvassoc_synth::dataset::Bodies::Mannequin)]
+    /// `human` (MakeHuman's bodies; their assets are fetched once into the
+    /// model cache), or `mannequin` (nothing to download).
+    #[arg(long, value_enum, default_value_t = mvassoc_synth::dataset::Bodies::Human)]
     pub bodies: mvassoc_synth::dataset::Bodies,
     /// Working resolution.
     #[arg(long, default_value = "1280x720", value_name = "WxH")]

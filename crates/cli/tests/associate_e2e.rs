@@ -21,7 +21,7 @@ fn s(p: &Path) -> &str {
 /// A 4-frame, 14-person dataset at 640x360.
 fn dataset(tmp: &Path) -> PathBuf {
     let ds = tmp.join("ds");
-    let (ok, _, err) = mvassoc(&["synth", "--out", s(&ds), "--frames", "4", "--people", "14", "--size", "640x360", "--quiet"]);
+    let (ok, _, err) = mvassoc(&["synth", "--bodies", "mannequin", "--out", s(&ds), "--frames", "4", "--people", "14", "--size", "640x360", "--quiet"]);
     assert!(ok, "synth: {err}");
     ds
 }

@@ -27,7 +27,7 @@ fn two_evals_on_one_cache_compute_each_entry_once() {
     let tmp = tempfile::tempdir().unwrap();
     let ds = tmp.path().join("ds");
     let out = Command::new(env!("CARGO_BIN_EXE_mvassoc"))
-        .args(["synth", "--out", s(&ds), "--frames", "6", "--people", "12", "--size", "640x360", "--quiet"])
+        .args(["synth", "--bodies", "mannequin", "--out", s(&ds), "--frames", "6", "--people", "12", "--size", "640x360", "--quiet"])
         .output()
         .unwrap();
     assert!(out.status.success(), "synth: {}", String::from_utf8_lossy(&out.stderr));

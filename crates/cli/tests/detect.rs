@@ -45,7 +45,7 @@ fn bad_input_is_a_one_line_error() {
 fn detect_writes_mot_files_that_eval_reads_and_json_for_an_image() {
     let tmp = tempfile::tempdir().unwrap();
     let ds = tmp.path().join("scene");
-    let o = mvassoc(&["synth", "--out", ds.to_str().unwrap(), "--frames", "2", "--people", "12", "--quiet"]);
+    let o = mvassoc(&["synth", "--bodies", "mannequin", "--out", ds.to_str().unwrap(), "--frames", "2", "--people", "12", "--quiet"]);
     assert!(o.status.success());
     let dets = tmp.path().join("dets");
     let o = mvassoc(&["detect", "--dataset", ds.to_str().unwrap(), "--tiles", "none", "--min-conf", "0.2", "--out", dets.to_str().unwrap()]);
@@ -80,7 +80,7 @@ fn detect_writes_mot_files_that_eval_reads_and_json_for_an_image() {
 fn associate_detect_runs_the_detector_inline_and_caches_its_boxes() {
     let tmp = tempfile::tempdir().unwrap();
     let ds = tmp.path().join("scene");
-    let o = mvassoc(&["synth", "--out", ds.to_str().unwrap(), "--frames", "2", "--people", "12", "--size", "640x360", "--quiet"]);
+    let o = mvassoc(&["synth", "--bodies", "mannequin", "--out", ds.to_str().unwrap(), "--frames", "2", "--people", "12", "--size", "640x360", "--quiet"]);
     assert!(o.status.success());
     let cache = tmp.path().join("cache");
     let run = |out: &str| {
@@ -113,7 +113,7 @@ fn on_a_frame_of_the_embedded_scene_the_port_gives_the_references_rows() {
     use sha2::{Digest, Sha256};
     let tmp = tempfile::tempdir().unwrap();
     let ds = tmp.path().join("ds");
-    let o = mvassoc(&["synth", "--out", ds.to_str().unwrap(), "--frames", "1", "--people", "25", "--seed", "7", "--cameras", "1", "--quiet"]);
+    let o = mvassoc(&["synth", "--bodies", "mannequin", "--out", ds.to_str().unwrap(), "--frames", "1", "--people", "25", "--seed", "7", "--cameras", "1", "--quiet"]);
     assert!(o.status.success(), "{}", last_line(&o));
     let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/detector/centernet_synth_seed7_c1.json");
     let f: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&fixture).unwrap()).unwrap();

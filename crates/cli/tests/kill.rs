@@ -80,7 +80,7 @@ fn synth_killed_mid_render_then_rerun_equals_an_uninterrupted_render() {
     let tmp = tempfile::tempdir().unwrap();
     let (reference, ds) = (tmp.path().join("reference"), tmp.path().join("ds"));
     let args = |out: &Path| -> Vec<String> {
-        ["synth", "--out", s(out), "--frames", "12", "--people", "6", "--size", "320x180", "--quiet"]
+        ["synth", "--bodies", "mannequin", "--out", s(out), "--frames", "12", "--people", "6", "--size", "320x180", "--quiet"]
             .map(String::from)
             .to_vec()
     };
@@ -146,7 +146,7 @@ fn eval_killed_mid_matching_then_rerun_reuses_finished_entries() {
     let weights = weights();
     let tmp = tempfile::tempdir().unwrap();
     let ds = tmp.path().join("ds");
-    let (ok, _, err) = mvassoc(&["synth", "--out", s(&ds), "--frames", "6", "--people", "12", "--size", "640x360", "--quiet"]);
+    let (ok, _, err) = mvassoc(&["synth", "--bodies", "mannequin", "--out", s(&ds), "--frames", "6", "--people", "12", "--size", "640x360", "--quiet"]);
     assert!(ok, "synth: {err}");
     const TOTAL: usize = 6 * 2;
     let eval = |cache: &Path, out: &Path| -> Vec<String> {
@@ -207,7 +207,7 @@ fn associate_killed_mid_matching_then_rerun_equals_an_uninterrupted_run() {
     let weights = weights();
     let tmp = tempfile::tempdir().unwrap();
     let ds = tmp.path().join("ds");
-    let (ok, _, err) = mvassoc(&["synth", "--out", s(&ds), "--frames", "5", "--people", "12", "--size", "640x360", "--quiet"]);
+    let (ok, _, err) = mvassoc(&["synth", "--bodies", "mannequin", "--out", s(&ds), "--frames", "5", "--people", "12", "--size", "640x360", "--quiet"]);
     assert!(ok, "synth: {err}");
     // Cameras 1, 4, 7: three overlapping pairs, 15 cache entries.
     const TOTAL: usize = 5 * 3;

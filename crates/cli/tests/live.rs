@@ -357,7 +357,7 @@ fn serve_takes_the_calibration_alone() {
 /// A small rendered scene (3 frames, 8 people) for the matching workers.
 fn scene(dir: &Path) -> PathBuf {
     let ds = dir.join("scene");
-    ok(&["synth", "--out", ds.to_str().unwrap(), "--frames", "3", "--people", "8", "--quiet"]);
+    ok(&["synth", "--bodies", "mannequin", "--out", ds.to_str().unwrap(), "--frames", "3", "--people", "8", "--quiet"]);
     ds
 }
 
@@ -366,7 +366,7 @@ fn scene(dir: &Path) -> PathBuf {
 /// and batch `fused` shows the correspondences were used the same way.
 fn fused_scene(dir: &Path) -> (PathBuf, Identities) {
     let ds = dir.join("scene");
-    ok(&["synth", "--out", ds.to_str().unwrap(), "--frames", "6", "--people", "16", "--calib-error", "1,20", "--quiet"]);
+    ok(&["synth", "--bodies", "mannequin", "--out", ds.to_str().unwrap(), "--frames", "6", "--people", "16", "--calib-error", "1,20", "--quiet"]);
     let batch = fused_online(&ds, &dir.join("batch"));
     let out = dir.join("geometric");
     ok(&["associate", "--dataset", ds.to_str().unwrap(), "--method", "geometric", "--online", "--mosaic", "none", "--out", out.to_str().unwrap()]);
@@ -680,7 +680,7 @@ fn serve_detect_finds_the_boxes_in_the_images_as_associate_detect_does() {
     let tmp = tempfile::tempdir().unwrap();
     // At 768x432 the detector runs the whole image once per view (§11).
     let ds = tmp.path().join("scene");
-    ok(&["synth", "--out", ds.to_str().unwrap(), "--frames", "4", "--people", "14", "--size", "768x432", "--quiet"]);
+    ok(&["synth", "--bodies", "mannequin", "--out", ds.to_str().unwrap(), "--frames", "4", "--people", "14", "--size", "768x432", "--quiet"]);
     let out = tmp.path().join("batch");
     let cache = tmp.path().join("cache");
     ok(&["associate", "--dataset", ds.to_str().unwrap(), "--method", "geometric", "--online", "--detect", "centernet", "--cache-dir", cache.to_str().unwrap(), "--mosaic", "none", "--out", out.to_str().unwrap()]);
@@ -877,7 +877,7 @@ fn seven_cameras_from_video_files_answer_as_associate_detect_on_the_same_frames(
     let tmp = tempfile::tempdir().unwrap();
     // The embedded scene as a rig's recordings: seven H.264 files.
     let ds = tmp.path().join("scene");
-    ok(&["synth", "--out", ds.to_str().unwrap(), "--frames", "4", "--people", "14", "--size", "768x432", "--video", "--quiet"]);
+    ok(&["synth", "--bodies", "mannequin", "--out", ds.to_str().unwrap(), "--frames", "4", "--people", "14", "--size", "768x432", "--video", "--quiet"]);
     // The batch side: the same recordings ingested, detected, associated.
     let ing = tmp.path().join("ingested");
     let mut args: Vec<String> = ["ingest", "--calibration", ds.to_str().unwrap(), "--fps", "2", "--frame-step", "5", "--out", ing.to_str().unwrap()].map(String::from).to_vec();

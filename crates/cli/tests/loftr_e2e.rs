@@ -20,7 +20,7 @@ fn fixture(name: &str) -> PathBuf {
 fn eval_with_loftr_weights_and_config() {
     let tmp = tempfile::tempdir().unwrap();
     let ds = tmp.path().join("ds");
-    let (ok, _, err) = mvassoc(&["synth", "--out", ds.to_str().unwrap(), "--frames", "2", "--people", "10", "--size", "640x360", "--quiet"]);
+    let (ok, _, err) = mvassoc(&["synth", "--bodies", "mannequin", "--out", ds.to_str().unwrap(), "--frames", "2", "--people", "10", "--size", "640x360", "--quiet"]);
     assert!(ok, "synth: {err}");
     let (w, c) = (fixture("loftr_random.pt"), fixture("config.json"));
     let cache = tmp.path().join("cache");

@@ -28,7 +28,7 @@ fn eval_and_sweep_on_a_small_synthetic_dataset() {
     let weights = weights();
     let tmp = tempfile::tempdir().unwrap();
     let ds = tmp.path().join("ds");
-    let (ok, _, err) = mvassoc(&["synth", "--out", s(&ds), "--frames", "3", "--people", "12", "--size", "640x360", "--quiet"]);
+    let (ok, _, err) = mvassoc(&["synth", "--bodies", "mannequin", "--out", s(&ds), "--frames", "3", "--people", "12", "--size", "640x360", "--quiet"]);
     assert!(ok, "synth: {err}");
     let cache = tmp.path().join("cache");
     let out = tmp.path().join("eval");

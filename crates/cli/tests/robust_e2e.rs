@@ -20,7 +20,7 @@ fn s(p: &Path) -> &str {
 fn dataset(tmp: &Path) -> PathBuf {
     let ds = tmp.join("ds");
     let (ok, _, err) = mvassoc(&[
-        "synth", "--out", s(&ds), "--frames", "3", "--people", "12", "--size", "640x360", "--calib-error", "1,20", "--calib-seed", "2",
+        "synth", "--bodies", "mannequin", "--out", s(&ds), "--frames", "3", "--people", "12", "--size", "640x360", "--calib-error", "1,20", "--calib-seed", "2",
         "--quiet",
     ]);
     assert!(ok, "synth: {err}");

@@ -15,7 +15,7 @@ fn a_five_frame_clip_keeps_the_calibration_where_its_frames_cannot_pay_for_a_cha
     let ds = tmp.path().join("clip");
     let d = ds.to_str().unwrap();
     let o = Command::new(BIN)
-        .args(["synth", "--out", d, "--frames", "5", "--people", "22", "--seed", "32", "--calib-error", "0.25,5", "--calib-seed", "32", "--size", "1280x720", "--quiet"])
+        .args(["synth", "--bodies", "mannequin", "--out", d, "--frames", "5", "--people", "22", "--seed", "32", "--calib-error", "0.25,5", "--calib-seed", "32", "--size", "1280x720", "--quiet"])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

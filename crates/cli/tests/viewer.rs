@@ -135,7 +135,7 @@ fn bad_runs_are_one_line_errors_naming_the_file() {
 /// A 4-frame dataset, associated with the geometric method, and its viewer.
 fn viewed_run(tmp: &Path) -> (PathBuf, PathBuf) {
     let ds = tmp.join("ds");
-    let (ok, _, err) = mvassoc(&["synth", "--out", s(&ds), "--frames", "4", "--people", "14", "--size", "960x540", "--quiet"]);
+    let (ok, _, err) = mvassoc(&["synth", "--bodies", "mannequin", "--out", s(&ds), "--frames", "4", "--people", "14", "--size", "960x540", "--quiet"]);
     assert!(ok, "synth: {err}");
     let run = tmp.join("run");
     let (ok, _, err) = mvassoc(&["associate", "--dataset", s(&ds), "--method", "geometric", "--out", s(&run), "--mosaic", "none"]);
@@ -462,7 +462,7 @@ fn the_demo_report_in_chromium_opens_with_a_summary_loads_every_figure_and_links
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("demo");
     let cache = tmp.path().join("cache");
-    let (ok, _, err) = mvassoc(&["demo", "--dir", s(&dir), "--frames", "1", "--people", "8", "--size", "640x360", "--no-live", "--cache-dir", s(&cache)]);
+    let (ok, _, err) = mvassoc(&["demo", "--bodies", "mannequin", "--dir", s(&dir), "--frames", "1", "--people", "8", "--size", "640x360", "--no-live", "--cache-dir", s(&cache)]);
     assert!(ok, "demo: {err}");
     let report = dir.join("report");
     let rt = tokio::runtime::Runtime::new().unwrap();
@@ -518,7 +518,7 @@ fn the_demo_report_in_chromium_opens_with_a_summary_loads_every_figure_and_links
 fn with_detector_boxes_each_box_is_the_annotated_person_it_overlaps() {
     let tmp = tempfile::tempdir().unwrap();
     let ds_dir = tmp.path().join("ds");
-    let (ok, _, err) = mvassoc(&["synth", "--out", s(&ds_dir), "--frames", "3", "--people", "12", "--size", "640x360", "--detections", "--quiet"]);
+    let (ok, _, err) = mvassoc(&["synth", "--bodies", "mannequin", "--out", s(&ds_dir), "--frames", "3", "--people", "12", "--size", "640x360", "--detections", "--quiet"]);
     assert!(ok, "synth: {err}");
     let boxes = ds_dir.join("detections_full_body");
     let run = tmp.path().join("run");

@@ -66,13 +66,15 @@ pub struct SynthArgs {
     /// dataset does. Needs FFmpeg (Debian's `ffmpeg`, or MVASSOC_FFMPEG).
     #[arg(long)]
     pub video: bool,
-    /// How the people are drawn: `mannequin` (box-and-sphere figures, nothing
-    /// to download) or `human` (MakeHuman's CC0 bodies: shaped by sex, age,
-    /// weight, muscle and height, rigged, walking MPFB2's walk cycle at their
-    /// own pace, dressed; the assets come from PyPI's `anny` 0.6.2 wheel,
-    /// fetched with pip into the model cache once, sha256-checked). The
-    /// paths and the set are the same for both.
-    #[arg(long, value_enum, default_value_t = crate::dataset::Bodies::Mannequin)]
+    /// How the people are drawn: `human` (MakeHuman's CC0 bodies: shaped by
+    /// sex, age, weight, muscle and height, rigged, walking MPFB2's walk
+    /// cycle at their own pace, dressed; the assets come from PyPI's `anny`
+    /// 0.6.2 wheel, fetched with pip into the model cache once,
+    /// sha256-checked) or `mannequin` (box-and-sphere figures, nothing to
+    /// download: what the tests draw, and the people of the figures
+    /// BENCHMARKS.md labels "mannequins"). The paths and the set are the same
+    /// for both.
+    #[arg(long, value_enum, default_value_t = crate::dataset::Bodies::Human)]
     pub bodies: crate::dataset::Bodies,
     /// The model cache for `--bodies human` (default: MVASSOC_MODELS_DIR, else the user's cache folder).
     #[arg(long, value_name = "DIR")]

@@ -47,7 +47,10 @@ pub struct SynthConfig {
     /// With it, `detections_full_body/C1.txt …` too: the same detector
     /// boxing each whole person ([`crate::detector::BoxExtent`]).
     pub detections: bool,
-    /// How the people are drawn.
+    /// How the people are drawn. [`SynthConfig::new`] draws mannequins, so
+    /// that a configuration built in code fetches nothing unless it asks;
+    /// `mvassoc synth` and `mvassoc demo` draw MakeHuman's people unless told
+    /// `--bodies mannequin`.
     pub bodies: Bodies,
     /// The model cache the human assets come from (`None`: the default, see `mvassoc_fetch::models_dir`).
     pub models: Option<PathBuf>,

@@ -185,8 +185,14 @@ fn the_same_seed_gives_byte_identical_output_and_another_seed_differs() {
     }
 }
 
-fn synth_bin() -> std::process::Command {
-    std::process::Command::new(env!("CARGO_BIN_EXE_mvassoc-synth"))
+/// The synth binary, drawing mannequins unless `human` (the default bodies,
+/// whose assets would be fetched).
+fn synth_bin(human: bool) -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_mvassoc-synth"));
+    if !human {
+        c.args(["--bodies", "mannequin"]);
+    }
+    c
 }
 
 #[test]
@@ -203,7 +209,8 @@ fn bad_arguments_give_a_one_line_error() {
     std::fs::create_dir_all(assets.join("mpfb2/3dobjs")).unwrap();
     std::fs::write(mvassoc_synth::human::assets::base_mesh(&assets), "v 0 0 0\nv 1 0 0\nv 0 1 0\ng body\nf 1 2 3\n").unwrap();
     let cases: Vec<(Vec<&str>, &str)> = vec![
-        (vec!["--out", out_s, "--bodies", "human", "--models", models.to_str().unwrap()], "rig.default.json"),
+        // The default bodies are MakeHuman's.
+        (vec!["--out", out_s, "--models", models.to_str().unwrap()], "rig.default.json"),
         (vec!["--out", out_s, "--frames", "0"], "--frames must be at least 1"),
         (vec!["--out", out_s, "--cameras", "1,9"], "camera 9 does not exist"),
         (vec!["--out", out_s, "--cameras", "0"], "camera 0 does not exist"),
@@ -216,7 +223,7 @@ fn bad_arguments_give_a_one_line_error() {
         (vec!["--out", t.path().to_str().unwrap(), "--frames", "1"], "not empty and was not written by mvassoc synth"),
     ];
     for (args, want) in cases {
-        let o = synth_bin().args(&args).arg("--quiet").output().unwrap();
+        let o = synth_bin(args.contains(&"--models")).args(&args).arg("--quiet").output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{args:?} succeeded");
         assert!(err.contains(want), "{args:?}: {err}");
@@ -232,7 +239,7 @@ fn bad_arguments_give_a_one_line_error() {
 fn an_interrupted_run_leaves_no_half_written_image() {
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("ds");
-    let mut child = synth_bin()
+    let mut child = synth_bin(false)
         .args(["--out", out.to_str().unwrap(), "--frames", "500", "--people", "10", "--size", "320x180", "--quiet"])
         .spawn()
         .unwrap();

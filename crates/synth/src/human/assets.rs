@@ -44,7 +44,8 @@ pub fn ensure(models: Option<&Path>) -> Result<PathBuf, String> {
         return Ok(dir);
     }
     let tmp = tempfile::tempdir().map_err(|e| format!("cannot create a temporary folder: {e}"))?;
-    let wheel = mvassoc_fetch::pip_download_wheel(ANNY_PACKAGE, tmp.path())?;
+    // The people are the default: say how to do without the download.
+    let wheel = mvassoc_fetch::pip_download_wheel(ANNY_PACKAGE, tmp.path()).map_err(|e| format!("{e} (the MakeHuman people's assets; --bodies mannequin needs none)"))?;
     install(&wheel, &dir)?;
     Ok(dir)
 }
