@@ -67,8 +67,8 @@ pub struct AssociateArgs {
     /// Track without the appearance cue. By default, when the dataset has
     /// its frames, the tracker also compares the colours of each person's
     /// torso and legs in the views a track and a person were both seen in
-    /// (read once and cached beside the correspondences; batch only, not
-    /// --online: docs/METHOD.md §9.2).
+    /// (read once and cached beside the correspondences; batch and --online,
+    /// where each frame's colours are its own: docs/METHOD.md §9.2).
     #[arg(long)]
     pub no_appearance: bool,
     /// Hand the matching to `mvassoc worker` processes through this NATS
@@ -156,7 +156,7 @@ pub fn run(args: &AssociateArgs) -> Result<()> {
         run.remote = Some(std::sync::Arc::new(mvassoc_stream::worker::NatsMatching::new(conn, &rig)));
     }
     let mut prepared = run.prepare_pairs(&ds, pairs, method.needs_matches(), None)?;
-    if !args.online && !args.no_appearance {
+    if !args.no_appearance {
         read_colours(&ds, &mut prepared, &run)?;
     }
     let opts = AssociateOptions {

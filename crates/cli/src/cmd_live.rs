@@ -124,6 +124,13 @@ pub struct ServeArgs {
     /// absent).
     #[arg(long, value_enum, value_name = "DETECTOR")]
     pub detect: Option<crate::cmd_detect::DetectorArg>,
+    /// Track by position alone. By default, when a frame message names its
+    /// image (`replay --images`, `camera --images`), the tracker also
+    /// compares each person's torso and leg colours there, as `associate`
+    /// does with a dataset's frames (docs/METHOD.md §9.2); the answers then
+    /// equal `associate --online` on the same frames.
+    #[arg(long)]
+    pub no_appearance: bool,
     /// How long a frame waits for its missing cameras after the first one
     /// arrived, milliseconds (broker time).
     #[arg(long, default_value_t = 500, value_name = "MS")]
@@ -238,6 +245,7 @@ pub fn serve(a: &ServeArgs) -> Result<()> {
         checkpoint_every: a.checkpoint_every,
         reset: a.reset,
         stop_after: a.stop_after,
+        appearance: !a.no_appearance,
     })
 }
 
@@ -420,6 +428,8 @@ pub fn demo_live_step(ds: &Dataset, run: &crate::args::RunArgs) -> Result<String
         stop_after: Some(n),
         fused: None,
         detector: None,
+        // The reference beside it is `associate --online` without colours.
+        appearance: false,
     })?;
     let secs = t.elapsed().as_secs_f64();
     let live = mvassoc_stream::read::identities(&connection, &rig)?;

@@ -363,6 +363,8 @@ pub fn demo_video_step(ds: &mvassoc_datasets::Dataset, run: &crate::args::RunArg
         stop_after: Some(n),
         fused: None,
         detector: None,
+        // The reference beside it is `associate --online` without colours.
+        appearance: false,
     })?;
     let live = mvassoc_stream::read::identities(&connection, &rig)?;
     let differs = crate::cmd_live::first_difference(&live, &batch.identities);

@@ -134,7 +134,7 @@ pub struct AssociationMetrics {
     pub idf1: f64,
     /// ID switches summed over the cameras.
     pub id_switches: u64,
-    /// Whether the tracker had the boxes' colours (`--no-appearance`, `--online`, no frames: not).
+    /// Whether the tracker had the boxes' colours (`--no-appearance` or no frames: not).
     #[serde(default)]
     pub appearance: bool,
     /// ID switches per 100 annotated boxes (a person in a view in a frame),
@@ -245,7 +245,7 @@ pub fn associate(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opt
         identity: Vec::new(),
         idf1: 0.0,
         id_switches: 0,
-        appearance: prepared.colours.is_some() && opts.online.is_none(),
+        appearance: prepared.colours.is_some(),
         id_switches_per_100: 0.0,
         ids_per_person: 0.0,
         single_view_ids: 0,
@@ -368,7 +368,10 @@ pub(crate) fn observations(
         .map(|(m, &pos)| Observation {
             pos,
             views: m.len(),
-            colours: colours.map_or_else(Vec::new, |(c, cams)| m.iter().filter_map(|&(k, i)| c[cams[k].0][i].map(|x| (k, x))).collect()),
+            // A camera whose colours are not known (none given) has an empty list.
+            colours: colours.map_or_else(Vec::new, |(c, cams)| {
+                m.iter().filter_map(|&(k, i)| c.get(cams[k].0).and_then(|v| v.get(i)).copied().flatten().map(|x| (k, x))).collect()
+            }),
         })
         .collect()
 }
@@ -403,7 +406,7 @@ fn solve_online(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], opts
                 .map(|p| Some(crate::online::PairEvidence { boxes_a: p.frames[t].boxes_a.clone(), boxes_b: p.frames[t].boxes_b.clone(), matches: p.matches[t].clone() }))
                 .collect()
         });
-        let f = engine.step_with(ann.frame.0, &boxes, evidence)?;
+        let f = engine.step_seen(ann.frame.0, &boxes, evidence, prepared.colours.as_ref().map(|c| &c[t]))?;
         // The fused positions against the annotated ones, over groups of one person.
         for person in &f.identity.people {
             let mut who = person.boxes.keys().map(|k| {

@@ -253,6 +253,8 @@ pub struct OnlineAssociator {
     /// With `fused`: its options and each pair's window and samples
     /// (checkpointed apart from [`OnlineState`]: [`Self::fused_state`]).
     fused: Option<(FusedOptions, Vec<FusedPair>)>,
+    /// The rig's cameras as indices (0, 1, ...): colours are per camera of the rig.
+    rig_cameras: Vec<CameraIndex>,
 }
 
 fn to_box(b: &[f64; 4]) -> PixelBox {
@@ -272,7 +274,8 @@ impl OnlineAssociator {
             states.push(PairState { a: a.0, b: b.0, h_ab: h.row_major(), refined: false, uncertainty_scale: 1.0 });
         }
         let state = OnlineState { seen: 0, pairs: states, history: Vec::new(), spacing: 1, tracker: GroundTracker::new(opts.tracker), pending: None };
-        Ok(Self { cameras, initial, opts, state, refitting: None, fused: None })
+        let rig_cameras = (0..cameras.len()).map(CameraIndex).collect();
+        Ok(Self { cameras, initial, opts, state, refitting: None, fused: None, rig_cameras })
     }
 
     /// The same associator running `fused`: each step then takes every
@@ -337,7 +340,28 @@ impl OnlineAssociator {
     /// [`Self::step`] with, for `fused`, each pair's evidence (in the
     /// associator's pair order; `None` where a camera of the pair is absent).
     pub fn step_with(&mut self, frame: u32, boxes: &[Option<Vec<PixelBox>>], evidence: Option<Vec<Option<PairEvidence>>>) -> Result<OnlineFrame> {
+        self.step_seen(frame, boxes, evidence, None)
+    }
+
+    /// [`Self::step_with`] with each box's colours (per camera of the rig,
+    /// per box; [`crate::appearance::colours`] of the frame's images), which
+    /// the tracker compares as the batch association does (docs/METHOD.md
+    /// §9.2); `None`, or a camera without colours: the tracker goes by
+    /// position there.
+    pub fn step_seen(
+        &mut self,
+        frame: u32,
+        boxes: &[Option<Vec<PixelBox>>],
+        evidence: Option<Vec<Option<PairEvidence>>>,
+        colours: Option<&crate::appearance::FrameColours>,
+    ) -> Result<OnlineFrame> {
         anyhow::ensure!(boxes.len() == self.cameras.len(), "frame {frame}: {} cameras given, the rig has {}", boxes.len(), self.cameras.len());
+        if let Some(c) = colours {
+            anyhow::ensure!(
+                c.len() == boxes.len() && c.iter().zip(boxes).all(|(c, b)| c.is_empty() || c.len() == b.as_ref().map_or(0, Vec::len)),
+                "frame {frame}: the colours do not follow the boxes (one list per camera, one entry per box)"
+            );
+        }
         self.remember(boxes);
         if self.state.pending.as_ref().is_some_and(|p| p.0 == self.state.seen) {
             self.apply_refit();
@@ -405,7 +429,7 @@ impl OnlineAssociator {
         let view_box = |k: usize, i: usize| -> &PixelBox { &boxes[k].as_ref().expect("a node's camera is present")[i] };
         let positions: Vec<Option<[f64; 2]>> =
             members.iter().map(|m| fused_ground(m.iter().map(|&(k, i)| (&self.cameras[k], view_box(k, i))), &model)).collect();
-        let track_ids = self.state.tracker.step_observed(&crate::associate::observations(&members, &positions, None));
+        let track_ids = self.state.tracker.step_observed(&crate::associate::observations(&members, &positions, colours.map(|c| (c, self.rig_cameras.as_slice()))));
         let mut ids: Vec<Vec<u64>> = boxes.iter().map(|b| vec![0; b.as_ref().map_or(0, Vec::len)]).collect();
         let mut people = Vec::with_capacity(groups);
         for (l, m) in members.iter().enumerate() {
@@ -614,6 +638,58 @@ mod tests {
         let f = whole.step(frames[0].frame.0, &boxes(&ds, &frames[0])).unwrap();
         let n: usize = f.identity.people.iter().map(|p| p.boxes.len()).sum();
         assert_eq!(n, (0..7).map(|c| frames[0].boxes_in(CameraIndex(c)).len()).sum::<usize>());
+    }
+
+    /// Each box's colours from its annotated person (distinct per person).
+    fn colours_of(ds: &Dataset, ann: &FrameAnnotations, scramble: bool) -> crate::appearance::FrameColours {
+        (0..ds.num_cameras())
+            .map(|c| {
+                ann.boxes_in(CameraIndex(c))
+                    .into_iter()
+                    .map(|(k, _)| {
+                        let id = ann.persons[k].person_id as f32 + if scramble { 7.0 } else { 0.0 };
+                        Some([(id * 37.0) % 255.0, (id * 91.0) % 255.0, (id * 53.0) % 255.0, (id * 13.0) % 255.0, 128.0, (id * 71.0) % 255.0])
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn colours_are_used_online_without_looking_ahead_and_survive_a_checkpoint() {
+        let (ds, frames) = mini();
+        let run = |scramble_at: Option<usize>, checkpoint_at: Option<usize>| {
+            let mut e = engine(&ds, RefitSchedule::default());
+            let mut out = Vec::new();
+            for (t, ann) in frames[..12].iter().enumerate() {
+                if checkpoint_at == Some(t) {
+                    let text = serde_json::to_string(e.state()).unwrap();
+                    e = engine(&ds, RefitSchedule::default());
+                    e.restore(serde_json::from_str(&text).unwrap()).unwrap();
+                }
+                let c = colours_of(&ds, ann, scramble_at == Some(t));
+                out.push(e.step_seen(ann.frame.0, &boxes(&ds, ann), None, Some(&c)).unwrap().identity);
+            }
+            out
+        };
+        let plain = run(None, None);
+        let scrambled = run(Some(10), None);
+        assert_eq!(plain[..10], scrambled[..10], "frame 10's colours changed an earlier frame's ids");
+        assert_eq!(plain, run(None, Some(5)), "the tracks' colours are part of the checkpoint");
+        // Colours that tell nobody apart change nothing against none at all.
+        let mut with = engine(&ds, RefitSchedule::default());
+        let mut without = engine(&ds, RefitSchedule::default());
+        for ann in &frames[..12] {
+            let same: crate::appearance::FrameColours =
+                (0..ds.num_cameras()).map(|c| vec![Some([90.0; 6]); ann.boxes_in(CameraIndex(c)).len()]).collect();
+            let b = boxes(&ds, ann);
+            assert_eq!(with.step_seen(ann.frame.0, &b, None, Some(&same)).unwrap().identity, without.step(ann.frame.0, &b).unwrap().identity);
+        }
+        // Colours that do not follow the boxes are refused.
+        let mut e = engine(&ds, RefitSchedule::default());
+        let short: crate::appearance::FrameColours = vec![vec![None]; ds.num_cameras()];
+        let err = e.step_seen(frames[0].frame.0, &boxes(&ds, &frames[0]), None, Some(&short)).unwrap_err().to_string();
+        assert!(err.contains("colours do not follow the boxes"), "{err}");
     }
 
     #[test]

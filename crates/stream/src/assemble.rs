@@ -43,9 +43,20 @@ pub struct Assembled {
     /// match pixels need it).
     #[serde(default)]
     pub images: Vec<Option<ImageRef>>,
+    /// Per camera (0-based): its boxes' colours, when they were read from its image.
+    #[serde(default)]
+    pub colours: Vec<Option<Vec<Option<[f32; 6]>>>>,
 }
 
 impl Assembled {
+    /// The boxes' colours per camera as the association takes them (a
+    /// camera without colours has none); `None` when no camera has any.
+    pub fn frame_colours(&self) -> Option<Vec<Vec<Option<[f32; 6]>>>> {
+        self.colours.iter().any(Option::is_some).then(|| {
+            (0..self.cameras.len()).map(|c| self.colours.get(c).cloned().flatten().unwrap_or_default()).collect()
+        })
+    }
+
     /// 1-based cameras present.
     pub fn present(&self) -> Vec<usize> {
         (0..self.cameras.len()).filter(|&c| self.cameras[c].is_some()).map(|c| c + 1).collect()
@@ -70,6 +81,8 @@ struct Open {
     cameras: Vec<Option<Sent>>,
     #[serde(default)]
     images: Vec<Option<ImageRef>>,
+    #[serde(default)]
+    colours: Vec<Option<Vec<Option<[f32; 6]>>>>,
 }
 
 /// The assembler's whole state (it is checkpointed with the associator's).
@@ -111,13 +124,15 @@ impl Assembler {
             return Err(format!("late: camera {} frame {} arrived after frame {last} was answered", f.camera, f.frame));
         }
         let n = self.cameras;
-        let open = self.open.entry(f.frame).or_insert_with(|| Open { first_ms: ms, cameras: vec![None; n], images: vec![None; n] });
+        let open = self.open.entry(f.frame).or_insert_with(|| Open { first_ms: ms, cameras: vec![None; n], images: vec![None; n], colours: vec![None; n] });
         if open.cameras[c].is_some() {
             return Err(format!("duplicate: camera {} already sent frame {}", f.camera, f.frame));
         }
         open.cameras[c] = Some((f.boxes.iter().map(|b| [b.xmin, b.ymin, b.xmax, b.ymax]).collect(), f.conf));
         open.images.resize(n, None);
         open.images[c] = f.image;
+        open.colours.resize(n, None);
+        open.colours[c] = f.colours;
         Ok(self.close(ms))
     }
 
@@ -149,7 +164,9 @@ impl Assembler {
             self.last_answered = Some(frame);
             let mut images = open.images;
             images.resize(self.cameras, None);
-            out.push(Assembled { frame, cameras: open.cameras, timed_out: !complete, images });
+            let mut colours = open.colours;
+            colours.resize(self.cameras, None);
+            out.push(Assembled { frame, cameras: open.cameras, timed_out: !complete, images, colours });
         }
         out
     }
@@ -161,7 +178,7 @@ mod tests {
 
     fn cf(camera: usize, frame: u32) -> CameraFrame {
         let image = Some(ImageRef { object: format!("C{camera}/{frame:08}.png"), sha256: "0".repeat(64) });
-        CameraFrame { camera, frame, boxes: vec![PixelBox { xmin: 1.0, ymin: 2.0, xmax: 3.0, ymax: 4.0 }], conf: vec![0.5], image }
+        CameraFrame { camera, frame, boxes: vec![PixelBox { xmin: 1.0, ymin: 2.0, xmax: 3.0, ymax: 4.0 }], conf: vec![0.5], image, colours: None }
     }
 
     #[test]
@@ -174,6 +191,22 @@ mod tests {
         assert_eq!((done[0].frame, done[0].present(), done[0].timed_out), (7, vec![1, 2, 3], false));
         assert_eq!(done[0].boxes()[0].as_ref().unwrap()[0], PixelBox { xmin: 1.0, ymin: 2.0, xmax: 3.0, ymax: 4.0 });
         assert_eq!(done[0].images.iter().map(|i| i.as_ref().unwrap().object.clone()).collect::<Vec<_>>(), ["C1/00000007.png", "C2/00000007.png", "C3/00000007.png"]);
+    }
+
+    #[test]
+    fn the_colours_serve_read_go_with_their_camera_through_a_checkpoint() {
+        let mut a = Assembler::new(3, 500);
+        let red = Some(vec![Some([200.0, 10.0, 10.0, 30.0, 30.0, 30.0])]);
+        assert!(a.offer(CameraFrame { colours: red.clone(), ..cf(2, 4) }, 0).unwrap().is_empty());
+        assert!(a.offer(cf(1, 4), 1).unwrap().is_empty());
+        // The open frame is checkpointed with its colours.
+        let mut a: Assembler = serde_json::from_str(&serde_json::to_string(&a).unwrap()).unwrap();
+        let done = a.offer(cf(3, 4), 2).unwrap();
+        let c = done[0].frame_colours().expect("camera 2 has colours");
+        assert_eq!(c, vec![Vec::new(), red.unwrap(), Vec::new()], "camera 2's colours, none for the others");
+        // No camera with colours: none for the frame.
+        let mut b = Assembler::new(1, 500);
+        assert_eq!(b.offer(cf(1, 1), 0).unwrap()[0].frame_colours(), None);
     }
 
     #[test]

@@ -106,6 +106,10 @@ pub struct CameraFrame {
     pub conf: Vec<f64>,
     /// The frame's image in the rig's object store, when the camera sent it.
     pub image: Option<ImageRef>,
+    /// Each box's colours in that image (torso and legs,
+    /// `mvassoc_pipeline::appearance::colours`), when `serve` read it; not
+    /// part of the message.
+    pub colours: Option<Vec<Option<[f32; 6]>>>,
 }
 
 /// Reads and checks a frame message that arrived on `subject`. `sizes`: the
@@ -171,7 +175,7 @@ pub fn parse_frame(rig: &Rig, sizes: &[ImageSize], subject: &str, payload: &[u8]
             return Err(format!("image '{}': sha256 is not 64 hex digits", img.object));
         }
     }
-    Ok(CameraFrame { camera: m.camera, frame: m.frame, boxes, conf, image: m.image })
+    Ok(CameraFrame { camera: m.camera, frame: m.frame, boxes, conf, image: m.image, colours: None })
 }
 
 #[cfg(test)]

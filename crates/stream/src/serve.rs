@@ -60,6 +60,10 @@ pub struct ServeConfig {
     /// `--detect`: the boxes come from this detector run on each camera's
     /// image (from the rig's object store), not from the message.
     pub detector: Option<Box<dyn FrameDetector>>,
+    /// Give the tracker each box's colours, read from the frame's image when
+    /// the message names one (docs/METHOD.md §9.2); a frame without a
+    /// readable image is tracked by position alone, as before.
+    pub appearance: bool,
 }
 
 /// A person detector that `serve --detect` runs on each frame message's
@@ -157,6 +161,9 @@ fn fingerprint(cfg: &ServeConfig) -> String {
     h.update(format!("{:?}|{:?}|{}", cfg.pairs, cfg.online, cfg.max_wait_ms).as_bytes());
     if let Some(d) = &cfg.detector {
         h.update(format!("|detect|{}", d.fingerprint()).as_bytes());
+    }
+    if cfg.appearance {
+        h.update(b"|appearance");
     }
     if let Some(f) = &cfg.fused {
         h.update(format!("|fused|{:?}|{}|{}", f.options, f.matcher, f.size).as_bytes());
@@ -423,7 +430,7 @@ impl Service {
         let arrived = Instant::now();
         let mut parsed = parse_frame(&self.cfg.rig, &self.sizes, subject, payload);
         if let Ok(f) = &mut parsed {
-            if let Err(reason) = self.detect(f).await? {
+            if let Err(reason) = self.look(f).await? {
                 parsed = Err(reason);
             }
         }
@@ -452,14 +459,42 @@ impl Service {
         Ok(())
     }
 
-    /// `--detect`: replaces the frame's boxes by the detector's in its image.
-    /// The inner error is the dead letter's reason (no image, not in the
-    /// store, not its sha256, not decodable, not the calibration's size); the
-    /// outer one a broker that stays away.
-    async fn detect(&mut self, f: &mut crate::schema::CameraFrame) -> Result<Result<(), String>> {
-        if self.cfg.detector.is_none() {
+    /// What `serve` takes from a frame's image: `--detect` replaces the
+    /// frame's boxes by the detector's there, and with `appearance` the
+    /// boxes' colours are read there. The inner error is the dead letter's
+    /// reason, for `--detect` only (no image, not in the store, not its
+    /// sha256, not decodable, not the calibration's size: the boxes cannot
+    /// be had); for the colours alone such a frame is tracked by position.
+    /// The outer error is a broker that stays away.
+    async fn look(&mut self, f: &mut crate::schema::CameraFrame) -> Result<Result<(), String>> {
+        let detect = self.cfg.detector.is_some();
+        if !detect && !(self.cfg.appearance && f.image.is_some()) {
             return Ok(Ok(()));
         }
+        let img = match self.image(f).await? {
+            Ok(img) => img,
+            Err(reason) if detect => return Ok(Err(reason)),
+            Err(_) => return Ok(Ok(())),
+        };
+        if let Some(det) = &self.cfg.detector {
+            // The detector takes the CPU for a while: the runtime's other tasks
+            // (the client's pings) move to another thread meanwhile.
+            let found = match tokio::task::block_in_place(|| det.detect(&img)) {
+                Ok(v) => v,
+                Err(e) => return Ok(Err(format!("image {}: detector: {e}", f.image.as_ref().map_or("", |r| r.object.as_str())))),
+            };
+            f.boxes = found.iter().map(|d| d.0).collect();
+            f.conf = found.iter().map(|d| d.1).collect();
+        }
+        if self.cfg.appearance {
+            f.colours = Some(f.boxes.iter().map(|b| mvassoc_pipeline::appearance::colours(&img, b)).collect());
+        }
+        Ok(Ok(()))
+    }
+
+    /// The image a frame message names, from the rig's object store, checked
+    /// against the message's sha256 and the calibration's size.
+    async fn image(&mut self, f: &crate::schema::CameraFrame) -> Result<Result<image::RgbImage, String>> {
         let Some(r) = &f.image else {
             return Ok(Err("no image: serve --detect finds the boxes in the frame's image, which the message must name (replay --images)".into()));
         };
@@ -480,7 +515,7 @@ impl Service {
                 None => return Ok(Err(format!("image {}: the rig has no object store {bucket} (the camera stores its images there first)", r.object))),
             }
         }
-        let (Some(det), Some(store)) = (&self.cfg.detector, &self.images) else { unreachable!("the detector and the store are there") };
+        let store = self.images.as_ref().expect("opened above");
         let what = format!("serve {}: reading image {}", self.cfg.rig, r.object);
         let Some(bytes) = crate::worker::retrying(&what, || crate::worker::read_object(store, &r.object)).await? else {
             return Ok(Err(format!("image {} is not in {}", r.object, self.cfg.rig.images_bucket())));
@@ -496,15 +531,7 @@ impl Service {
         if (img.width(), img.height()) != (size.width, size.height) {
             return Ok(Err(format!("image {} is {}x{}, camera {}'s calibration {}x{}", r.object, img.width(), img.height(), f.camera, size.width, size.height)));
         }
-        // The detector takes the CPU for a while: the runtime's other tasks
-        // (the client's pings) move to another thread meanwhile.
-        let found = match tokio::task::block_in_place(|| det.detect(&img)) {
-            Ok(v) => v,
-            Err(e) => return Ok(Err(format!("image {}: detector: {e}", r.object))),
-        };
-        f.boxes = found.iter().map(|d| d.0).collect();
-        f.conf = found.iter().map(|d| d.1).collect();
-        Ok(Ok(()))
+        Ok(Ok(img))
     }
 
     /// Messages fetched at once: many for `geometric`; for `fused` about one
@@ -672,7 +699,7 @@ impl Service {
     /// Associates a frame (`fused`: with its evidence) and publishes its
     /// identities (retrying until stored); checkpoints every `checkpoint_every` frames.
     async fn answer(&mut self, f: Assembled, evidence: Option<Vec<Option<PairEvidence>>>) -> Result<()> {
-        let out = self.engine.step_with(f.frame, &f.boxes(), evidence)?;
+        let out = self.engine.step_seen(f.frame, &f.boxes(), evidence, f.frame_colours().as_ref())?;
         let since = self.arrival.remove(&f.frame).filter(|_| !f.timed_out).unwrap_or_else(Instant::now);
         // Frames answered before this one can no longer get messages.
         self.arrival.retain(|&k, _| k > f.frame);
