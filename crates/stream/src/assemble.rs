@@ -196,14 +196,14 @@ mod tests {
     #[test]
     fn the_colours_serve_read_go_with_their_camera_through_a_checkpoint() {
         let mut a = Assembler::new(3, 500);
-        let red = Some(vec![Some([200.0, 10.0, 10.0, 30.0, 30.0, 30.0])]);
-        assert!(a.offer(CameraFrame { colours: red.clone(), ..cf(2, 4) }, 0).unwrap().is_empty());
+        let red = vec![Some([200.0, 10.0, 10.0, 30.0, 30.0, 30.0])];
+        assert!(a.offer(CameraFrame { colours: Some(red.clone()), ..cf(2, 4) }, 0).unwrap().is_empty());
         assert!(a.offer(cf(1, 4), 1).unwrap().is_empty());
         // The open frame is checkpointed with its colours.
         let mut a: Assembler = serde_json::from_str(&serde_json::to_string(&a).unwrap()).unwrap();
         let done = a.offer(cf(3, 4), 2).unwrap();
         let c = done[0].frame_colours().expect("camera 2 has colours");
-        assert_eq!(c, vec![Vec::new(), red.unwrap(), Vec::new()], "camera 2's colours, none for the others");
+        assert_eq!(c, vec![Vec::new(), red, Vec::new()], "camera 2's colours, none for the others");
         // No camera with colours: none for the frame.
         let mut b = Assembler::new(1, 500);
         assert_eq!(b.offer(cf(1, 1), 0).unwrap()[0].frame_colours(), None);

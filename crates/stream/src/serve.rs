@@ -468,7 +468,7 @@ impl Service {
     /// The outer error is a broker that stays away.
     async fn look(&mut self, f: &mut crate::schema::CameraFrame) -> Result<Result<(), String>> {
         let detect = self.cfg.detector.is_some();
-        if !detect && !(self.cfg.appearance && f.image.is_some()) {
+        if !(detect || self.cfg.appearance && f.image.is_some()) {
             return Ok(Ok(()));
         }
         let img = match self.image(f).await? {
