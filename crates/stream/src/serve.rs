@@ -190,9 +190,12 @@ struct Service {
     /// Frames assembled and not yet answered (`fused`; empty for `geometric`).
     queue: VecDeque<Queued>,
     fused: Option<FusedRun>,
-    /// `--detect`: the rig's image store, opened at the first image (the
-    /// cameras create it; the service only reads).
+    /// `--detect` and the colours: the rig's image store, opened at the
+    /// first image (the cameras create it; the service only reads).
     images: Option<object_store::ObjectStore>,
+    /// Whether the log already said that a frame's image could not be read
+    /// for its colours (said once: every frame after it may say the same).
+    warned_no_colours: bool,
 }
 
 /// Runs the service until it is stopped (SIGINT/SIGTERM: a checkpoint, then
@@ -277,6 +280,7 @@ async fn run(mut cfg: ServeConfig) -> Result<()> {
         queue: VecDeque::new(),
         fused,
         images: None,
+        warned_no_colours: false,
     };
     // Frames that were waiting for their matching: their jobs again.
     for f in queue {
@@ -474,7 +478,12 @@ impl Service {
         let img = match self.image(f).await? {
             Ok(img) => img,
             Err(reason) if detect => return Ok(Err(reason)),
-            Err(_) => return Ok(Ok(())),
+            Err(reason) => {
+                if !std::mem::replace(&mut self.warned_no_colours, true) {
+                    eprintln!("serve {}: {reason}; such frames are tracked by position alone (said once)", self.cfg.rig);
+                }
+                return Ok(Ok(()));
+            }
         };
         if let Some(det) = &self.cfg.detector {
             // The detector takes the CPU for a while: the runtime's other tasks
