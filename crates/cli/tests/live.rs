@@ -546,6 +546,38 @@ fn replay_with_images_puts_each_frame_image_in_the_rig_object_store() {
 }
 
 #[test]
+#[ignore = "needs nats-server (.ci/run installs it)"]
+fn serve_with_images_tracks_by_the_boxes_colours_as_associate_online_does() {
+    // 5 frames, 25 people, the simulated full-body detector's boxes: a scene
+    // where the colours change the online ids (checked below), so that the
+    // equality shows serve read them from the images it was sent (with
+    // `serve --no-appearance` it fails).
+    let _one = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join("scene");
+    let d = ds.to_str().unwrap();
+    ok(&["synth", "--bodies", "mannequin", "--out", d, "--frames", "5", "--people", "25", "--seed", "1", "--size", "640x360", "--detections", "--quiet"]);
+    let boxes = ds.join("detections_full_body");
+    let b = boxes.to_str().unwrap();
+    let online = |extra: &[&str]| {
+        let out = tmp.path().join(format!("online{}", extra.len()));
+        let mut args = vec!["associate", "--dataset", d, "--boxes", b, "--method", "geometric", "--online", "--mosaic", "none", "--out", out.to_str().unwrap()];
+        args.extend(extra);
+        ok(&args);
+        Identities::read(&out.join("identities.json")).unwrap()
+    };
+    let (with, without) = (online(&[]), online(&["--no-appearance"]));
+    assert_ne!(with.frames, without.frames, "the colours change nothing on this scene: the test would not tell");
+    let nats = Nats::start("");
+    let url = nats.url();
+    ok(&["replay", "--nats", &url, "--rig", "col", "--dataset", d, "--boxes", b, "--images"]);
+    let serve = Command::new(BIN).args(["serve", "--nats", &url, "--rig", "col", "--dataset", d]).stdout(Stdio::null()).spawn().unwrap();
+    let live = wait_for(&nats, "col", 5, LIMIT);
+    stop(serve);
+    assert_equal(&live, &with);
+}
+
+#[test]
 #[ignore = "needs nats-server and XFeat's weights (.ci/run has both)"]
 fn workers_and_the_batch_command_survive_a_broker_restart() {
     use std::io::BufRead;
