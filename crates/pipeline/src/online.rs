@@ -253,8 +253,6 @@ pub struct OnlineAssociator {
     /// With `fused`: its options and each pair's window and samples
     /// (checkpointed apart from [`OnlineState`]: [`Self::fused_state`]).
     fused: Option<(FusedOptions, Vec<FusedPair>)>,
-    /// The rig's cameras as indices (0, 1, ...): colours are per camera of the rig.
-    rig_cameras: Vec<CameraIndex>,
 }
 
 fn to_box(b: &[f64; 4]) -> PixelBox {
@@ -274,8 +272,7 @@ impl OnlineAssociator {
             states.push(PairState { a: a.0, b: b.0, h_ab: h.row_major(), refined: false, uncertainty_scale: 1.0 });
         }
         let state = OnlineState { seen: 0, pairs: states, history: Vec::new(), spacing: 1, tracker: GroundTracker::new(opts.tracker), pending: None };
-        let rig_cameras = (0..cameras.len()).map(CameraIndex).collect();
-        Ok(Self { cameras, initial, opts, state, refitting: None, fused: None, rig_cameras })
+        Ok(Self { cameras, initial, opts, state, refitting: None, fused: None })
     }
 
     /// The same associator running `fused`: each step then takes every
@@ -429,7 +426,9 @@ impl OnlineAssociator {
         let view_box = |k: usize, i: usize| -> &PixelBox { &boxes[k].as_ref().expect("a node's camera is present")[i] };
         let positions: Vec<Option<[f64; 2]>> =
             members.iter().map(|m| fused_ground(m.iter().map(|&(k, i)| (&self.cameras[k], view_box(k, i))), &model)).collect();
-        let track_ids = self.state.tracker.step_observed(&crate::associate::observations(&members, &positions, colours.map(|c| (c, self.rig_cameras.as_slice()))));
+        // Colours are per camera of the rig: camera k is the rig's k-th.
+        let rig: Vec<CameraIndex> = (0..self.cameras.len()).map(CameraIndex).collect();
+        let track_ids = self.state.tracker.step_observed(&crate::associate::observations(&members, &positions, colours.map(|c| (c, rig.as_slice()))));
         let mut ids: Vec<Vec<u64>> = boxes.iter().map(|b| vec![0; b.as_ref().map_or(0, Vec::len)]).collect();
         let mut people = Vec::with_capacity(groups);
         for (l, m) in members.iter().enumerate() {

@@ -18,6 +18,7 @@
 //! until it sends again, so a dead camera costs the wait only a few times.
 
 use crate::schema::{CameraFrame, ImageRef};
+use mvassoc_pipeline::appearance::{Colours, FrameColours};
 use mvassoc_geometry::PixelBox;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -45,13 +46,13 @@ pub struct Assembled {
     pub images: Vec<Option<ImageRef>>,
     /// Per camera (0-based): its boxes' colours, when they were read from its image.
     #[serde(default)]
-    pub colours: Vec<Option<Vec<Option<[f32; 6]>>>>,
+    pub colours: Vec<Option<Vec<Option<Colours>>>>,
 }
 
 impl Assembled {
     /// The boxes' colours per camera as the association takes them (a
     /// camera without colours has none); `None` when no camera has any.
-    pub fn frame_colours(&self) -> Option<Vec<Vec<Option<[f32; 6]>>>> {
+    pub fn frame_colours(&self) -> Option<FrameColours> {
         self.colours.iter().any(Option::is_some).then(|| {
             (0..self.cameras.len()).map(|c| self.colours.get(c).cloned().flatten().unwrap_or_default()).collect()
         })
@@ -82,7 +83,7 @@ struct Open {
     #[serde(default)]
     images: Vec<Option<ImageRef>>,
     #[serde(default)]
-    colours: Vec<Option<Vec<Option<[f32; 6]>>>>,
+    colours: Vec<Option<Vec<Option<Colours>>>>,
 }
 
 /// The assembler's whole state (it is checkpointed with the associator's).

@@ -109,7 +109,7 @@ pub struct CameraFrame {
     /// Each box's colours in that image (torso and legs,
     /// `mvassoc_pipeline::appearance::colours`), when `serve` read it; not
     /// part of the message.
-    pub colours: Option<Vec<Option<[f32; 6]>>>,
+    pub colours: Option<Vec<Option<mvassoc_pipeline::appearance::Colours>>>,
 }
 
 /// Reads and checks a frame message that arrived on `subject`. `sizes`: the
