@@ -18,6 +18,7 @@
 //! positions, which is what makes the multi-view association worth having.
 
 use crate::{assign_with_unmatched, AffinityMatrix};
+use crate::appearance::Colours;
 use serde::{Deserialize, Serialize};
 
 /// How tracks are continued.
@@ -96,7 +97,7 @@ struct Track {
     /// Per view (0-based camera position), the person's colours there,
     /// smoothed over the steps it was continued in that view.
     #[serde(default)]
-    colours: std::collections::BTreeMap<usize, [f32; 6]>,
+    colours: std::collections::BTreeMap<usize, Colours>,
 }
 
 /// Gives ids to each frame's persons so that the same person keeps one.
@@ -151,11 +152,8 @@ impl GroundTracker {
             tr.last = t;
             tr.hits += 1;
             tr.views = obs[j].views;
-            for &(v, c) in &obs[j].colours {
-                let e = tr.colours.entry(v).or_insert(c);
-                for k in 0..6 {
-                    e[k] = 0.5 * (e[k] + c[k]);
-                }
+            for (v, c) in &obs[j].colours {
+                tr.colours.entry(*v).or_insert(*c).blend(c, APPEARANCE_UPDATE);
             }
             ids[j] = tr.id;
             taken[j] = true;
@@ -214,28 +212,35 @@ impl GroundTracker {
 
 /// The least an appearance that does not match leaves of a gain.
 ///
-/// A track and a person are compared by the colours of their boxes in the
-/// views both were seen in (torso and legs, `mvassoc_pipeline::appearance`):
-/// the gain is scaled by `floor + (1 − floor) exp(−(d / scale)²)` of the
-/// mean distance `d` (RGB, 0-255 per channel, 6 values). On the synthetic
-/// scenes the same person's boxes in one camera are a median 48 apart, two
-/// people's 97 (seed 6, full-body detections). Floor 0.25 swapped occluded
-/// annotation boxes (their colours are the occluder's: IDF1 100 → 97.6 % on
-/// seed 4); 0.6 kept annotation boxes at 100 % on seeds 3-8 (the two values
-/// tried, BENCHMARKS "Appearance").
+/// A track and a person are compared by their boxes' colours in the views
+/// both were seen in ([`Colours`]): the gain is scaled by `floor + (1 − floor)
+/// σ((m − d) / w)` of the mean distance `d`, the posterior that they are the
+/// same person when the two are a priori equally likely: on full-body
+/// detector boxes of two scenes (seeds 3 and 4), a box's distance to its own
+/// person's track in that view is 0.25 at the median, to a neighbour's 0.45;
+/// the log-likelihood ratio of the two falls about linearly in `d`, through 0
+/// at [`APPEARANCE_MIDPOINT`], by 1 every [`APPEARANCE_WIDTH`]
+/// (BENCHMARKS "A stronger appearance"). The floor is there because a box
+/// partly hidden shows its occluder's colours.
 pub const APPEARANCE_FLOOR: f64 = 0.6;
 
-/// The colour distance at which the appearance factor has fallen by 1/e of its range.
-pub const APPEARANCE_SCALE: f64 = 80.0;
+/// The distance at which a track and a person are as likely the same as not.
+pub const APPEARANCE_MIDPOINT: f64 = 0.315;
+
+/// The distance over which their odds change by a factor e.
+pub const APPEARANCE_WIDTH: f64 = 0.06;
+
+/// How much of a person's colours a track takes on at each step it is continued in a view.
+pub const APPEARANCE_UPDATE: f32 = 0.5;
 
 /// How alike a track and a person look in the views both were seen in
 /// ([`APPEARANCE_FLOOR`]); 1 without a common view.
-fn appearance_factor(track: &std::collections::BTreeMap<usize, [f32; 6]>, person: &[(usize, [f32; 6])]) -> f64 {
+fn appearance_factor(track: &std::collections::BTreeMap<usize, Colours>, person: &[(usize, Colours)]) -> f64 {
     let mut sum = 0.0;
     let mut n = 0;
     for (v, c) in person {
         if let Some(t) = track.get(v) {
-            sum += t.iter().zip(c).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>().sqrt();
+            sum += t.distance(c);
             n += 1;
         }
     }
@@ -243,7 +248,7 @@ fn appearance_factor(track: &std::collections::BTreeMap<usize, [f32; 6]>, person
         return 1.0;
     }
     let d = sum / n as f64;
-    APPEARANCE_FLOOR + (1.0 - APPEARANCE_FLOOR) * (-(d / APPEARANCE_SCALE).powi(2)).exp()
+    APPEARANCE_FLOOR + (1.0 - APPEARANCE_FLOOR) / (1.0 + ((d - APPEARANCE_MIDPOINT) / APPEARANCE_WIDTH).exp())
 }
 
 /// One person of a frame for the tracker.
@@ -254,7 +259,7 @@ pub struct Observation {
     /// The views the person was associated across (its boxes).
     pub views: usize,
     /// Its colours in each view where they could be read (0-based camera position).
-    pub colours: Vec<(usize, [f32; 6])>,
+    pub colours: Vec<(usize, Colours)>,
 }
 
 #[cfg(test)]
@@ -383,15 +388,15 @@ mod tests {
         // step 3 the ground positions, far views' and noisy, put each nearer
         // the other's lane. By position alone the tracks swap people; A's
         // torso and legs are red in view 0, B's blue.
-        let red: [f32; 6] = [200.0, 20.0, 20.0, 180.0, 30.0, 30.0];
-        let blue: [f32; 6] = [20.0, 30.0, 200.0, 30.0, 30.0, 180.0];
+        let red = Colours::flat([200, 20, 20]);
+        let blue = Colours::flat([20, 30, 200]);
         let run = |looks: bool| -> Vec<Vec<u64>> {
             let mut tr = GroundTracker::new(TrackerOptions::for_units(1.0));
             let mut out = Vec::new();
             for t in 0..6 {
                 let x = 80.0 * t as f64;
                 let (a, b) = if t == 3 { ([x + 40.0, 55.0], [x - 40.0, 5.0]) } else { ([x, 0.0], [x, 60.0]) };
-                let c = |v: [f32; 6]| if looks { vec![(0, v)] } else { Vec::new() };
+                let c = |v: Colours| if looks { vec![(0, v)] } else { Vec::new() };
                 out.push(tr.step_observed(&[Observation { pos: Some(a), views: 2, colours: c(red) }, Observation { pos: Some(b), views: 2, colours: c(blue) }]));
             }
             out
@@ -400,7 +405,7 @@ mod tests {
         assert_eq!(run(false)[3], vec![2, 1], "without colours the positions swap them (the case this guards)");
         // No common view: no factor; equal colours: full gain.
         assert_eq!(appearance_factor(&Default::default(), &[(0, red)]), 1.0);
-        assert_eq!(appearance_factor(&[(0, red)].into_iter().collect(), &[(0, red)]), 1.0);
+        assert!(appearance_factor(&[(0, red)].into_iter().collect(), &[(0, red)]) > 0.99);
         let far = appearance_factor(&[(0, red)].into_iter().collect(), &[(0, blue), (3, red)]);
         assert!((far - APPEARANCE_FLOOR).abs() < 0.01, "{far}");
     }

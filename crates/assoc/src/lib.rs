@@ -5,6 +5,7 @@
 //! evaluation protocol of docs/METHOD.md §2.1 (per-frame TP/FP/FN, micro P/R/F1).
 
 mod affinity;
+pub mod appearance;
 mod assignment;
 pub mod bayes;
 pub mod counts;

@@ -1,55 +1,47 @@
 //! A person's appearance from its boxes' own pixels (docs/METHOD.md §9.2):
-//! the median colour of the torso and of the legs, the parts a box of a
-//! walking person holds most surely (the head is small, the feet move, the
-//! box's sides are background). Median, not mean: a neighbour's arm or the
-//! background at a jittered edge moves a mean, not a median.
+//! colour histograms of the head, the torso and the legs
+//! ([`mvassoc_assoc::appearance::Colours`]), read in the box's middle columns
+//! (its sides are background). Histograms, not mean colours: a neighbour's arm
+//! or the background at a jittered edge moves a mean, and a mean cannot tell a
+//! patterned top from a plain one.
 
 use image::RgbImage;
+pub use mvassoc_assoc::appearance::Colours;
+use mvassoc_assoc::appearance::{bin, STRIPES};
 use mvassoc_datasets::{CameraIndex, Dataset, FrameAnnotations};
 use mvassoc_geometry::PixelBox;
 use sha2::{Digest, Sha256};
 use std::path::Path;
 
-/// Torso then legs, RGB medians in 0-255.
-pub type Colours = [f32; 6];
-
 /// One frame's colours: per camera (0-based), per box (`None`: not readable).
 pub type FrameColours = Vec<Vec<Option<Colours>>>;
 
-/// The rows of a box's height (fractions from its top) of the torso and of
-/// the legs, and the middle columns (fractions of its width) both are read in.
-const TORSO: (f64, f64) = (0.2, 0.5);
-const LEGS: (f64, f64) = (0.55, 0.9);
+/// The rows of a box's height (fractions from its top) of the head, the
+/// torso and the legs, and the middle columns (fractions of its width) they
+/// are read in.
+const ROWS: [(f64, f64); STRIPES] = [(0.0, 0.2), (0.2, 0.5), (0.55, 0.9)];
 const COLUMNS: (f64, f64) = (0.3, 0.7);
 
-/// The colours of the person in box `b` of `img` (`None` when either part
-/// has fewer than 4 pixels inside the image).
+/// The colours of the person in box `b` of `img` (`None` when a stripe has
+/// fewer than 4 pixels inside the image).
 pub fn colours(img: &RgbImage, b: &PixelBox) -> Option<Colours> {
     let (w, h) = (b.xmax - b.xmin, b.ymax - b.ymin);
     let x0 = (b.xmin + COLUMNS.0 * w).max(0.0) as u32;
     let x1 = ((b.xmin + COLUMNS.1 * w).min(img.width() as f64)).max(0.0) as u32;
-    let mut out = [0f32; 6];
-    for (k, part) in [TORSO, LEGS].into_iter().enumerate() {
+    let mut bins: [Vec<usize>; STRIPES] = Default::default();
+    for (part, out) in ROWS.iter().zip(bins.iter_mut()) {
         let y0 = (b.ymin + part.0 * h).max(0.0) as u32;
         let y1 = ((b.ymin + part.1 * h).min(img.height() as f64)).max(0.0) as u32;
         if x1 <= x0 || y1 <= y0 || (x1 - x0) * (y1 - y0) < 4 {
             return None;
         }
-        let mut ch: [Vec<u8>; 3] = Default::default();
         for y in y0..y1 {
             for x in x0..x1 {
-                let p = img.get_pixel(x, y).0;
-                for c in 0..3 {
-                    ch[c].push(p[c]);
-                }
+                out.push(bin(img.get_pixel(x, y).0));
             }
         }
-        for (c, v) in ch.iter_mut().enumerate() {
-            let m = v.len() / 2;
-            out[3 * k + c] = *v.select_nth_unstable(m).1 as f32;
-        }
     }
-    Some(out)
+    Colours::from_bins([&bins[0], &bins[1], &bins[2]])
 }
 
 /// Each box's colours over a run: per frame of `annotations`, per camera of
@@ -105,29 +97,39 @@ pub fn run_colours(ds: &Dataset, annotations: &[FrameAnnotations], cache: Option
 }
 
 /// The version of [`colours`]: part of every cache key.
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn the_torso_and_legs_medians_ignore_the_background_and_a_stray_edge() {
-        // A 40 x 100 person at (20, 10): torso rows 30-60 red, leg rows
-        // 65-100 blue, the box's side columns and the rest background grey; a
-        // few white pixels (a neighbour's arm) inside the torso.
+    fn the_stripes_histograms_read_the_middle_columns_only() {
+        // A 40 x 100 person at (20, 10): head rows 10-30 brown, torso rows
+        // 30-60 red with a white stripe, leg rows 65-100 blue, the box's side
+        // columns and the rest background grey.
+        let brown = [120, 70, 30];
+        let (red, white, blue) = ([220, 10, 10], [255, 255, 255], [10, 10, 200]);
         let mut img = RgbImage::from_pixel(100, 120, image::Rgb([90, 90, 90]));
         for y in 10..110 {
             for x in 32..48 {
-                let c = if (30..60).contains(&y) { [220, 10, 10] } else if (65..100).contains(&y) { [10, 10, 200] } else { [90, 90, 90] };
+                let c = match y {
+                    10..30 => brown,
+                    45..48 => white,
+                    30..60 => red,
+                    65..100 => blue,
+                    _ => [90, 90, 90],
+                };
                 img.put_pixel(x, y, image::Rgb(c));
             }
         }
-        for y in 35..38 {
-            img.put_pixel(33, y, image::Rgb([255, 255, 255]));
-        }
         let b = PixelBox { xmin: 20.0, ymin: 10.0, xmax: 60.0, ymax: 110.0 };
-        assert_eq!(colours(&img, &b), Some([220.0, 10.0, 10.0, 10.0, 10.0, 200.0]));
+        let c = colours(&img, &b).unwrap();
+        // Head rows 10-30: all brown. Torso rows 30-60: 3 of 30 white.
+        // Legs rows 65-100 (0.55-0.9 of the height): all blue.
+        assert_eq!(c.stripes[0][bin(brown)], 1.0);
+        assert!((c.stripes[1][bin(white)] - 0.1).abs() < 1e-6 && (c.stripes[1][bin(red)] - 0.9).abs() < 1e-6);
+        assert_eq!(c.stripes[2][bin(blue)], 1.0);
         // Outside the image, or too small: nothing.
         assert_eq!(colours(&img, &PixelBox { xmin: 300.0, ymin: 10.0, xmax: 340.0, ymax: 110.0 }), None);
         assert_eq!(colours(&img, &PixelBox { xmin: 20.0, ymin: 10.0, xmax: 22.0, ymax: 13.0 }), None);

@@ -646,8 +646,9 @@ mod tests {
                 ann.boxes_in(CameraIndex(c))
                     .into_iter()
                     .map(|(k, _)| {
-                        let id = ann.persons[k].person_id as f32 + if scramble { 7.0 } else { 0.0 };
-                        Some([(id * 37.0) % 255.0, (id * 91.0) % 255.0, (id * 53.0) % 255.0, (id * 13.0) % 255.0, 128.0, (id * 71.0) % 255.0])
+                        let id = ann.persons[k].person_id as usize + if scramble { 7 } else { 0 };
+                        let n = mvassoc_assoc::appearance::BINS;
+                        crate::appearance::Colours::from_bins([&[(id * 7) % n], &[(id * 11 + 3) % n], &[(id * 5 + 1) % n]])
                     })
                     .collect()
             })
@@ -680,7 +681,7 @@ mod tests {
         let mut without = engine(&ds, RefitSchedule::default());
         for ann in &frames[..12] {
             let same: crate::appearance::FrameColours =
-                (0..ds.num_cameras()).map(|c| vec![Some([90.0; 6]); ann.boxes_in(CameraIndex(c)).len()]).collect();
+                (0..ds.num_cameras()).map(|c| vec![Some(crate::appearance::Colours::flat([90, 90, 90])); ann.boxes_in(CameraIndex(c)).len()]).collect();
             let b = boxes(&ds, ann);
             assert_eq!(with.step_seen(ann.frame.0, &b, None, Some(&same)).unwrap().identity, without.step(ann.frame.0, &b).unwrap().identity);
         }

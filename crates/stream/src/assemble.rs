@@ -197,7 +197,7 @@ mod tests {
     #[test]
     fn the_colours_serve_read_go_with_their_camera_through_a_checkpoint() {
         let mut a = Assembler::new(3, 500);
-        let red = vec![Some([200.0, 10.0, 10.0, 30.0, 30.0, 30.0])];
+        let red = vec![Some(Colours::flat([200, 10, 10]))];
         assert!(a.offer(CameraFrame { colours: Some(red.clone()), ..cf(2, 4) }, 0).unwrap().is_empty());
         assert!(a.offer(cf(1, 4), 1).unwrap().is_empty());
         // The open frame is checkpointed with its colours.

@@ -106,7 +106,7 @@ pub struct CameraFrame {
     pub conf: Vec<f64>,
     /// The frame's image in the rig's object store, when the camera sent it.
     pub image: Option<ImageRef>,
-    /// Each box's colours in that image (torso and legs,
+    /// Each box's colours in that image (head, torso and legs,
     /// `mvassoc_pipeline::appearance::colours`), when `serve` read it; not
     /// part of the message.
     pub colours: Option<Vec<Option<mvassoc_pipeline::appearance::Colours>>>,

@@ -97,8 +97,9 @@ pub struct FusedServe {
     pub in_flight: usize,
 }
 
-/// The checkpoint's schema version.
-const CHECKPOINT_VERSION: u32 = 1;
+/// The checkpoint's schema version (2: the tracks' colours are stripe
+/// histograms, `mvassoc_assoc::appearance::Colours`).
+const CHECKPOINT_VERSION: u32 = 2;
 /// The key of the checkpoint in the rig's bucket.
 const CHECKPOINT_KEY: &str = "checkpoint";
 /// A frame closed by the clock waits this much past its deadline, so that a
@@ -234,6 +235,18 @@ async fn run(mut cfg: ServeConfig) -> Result<()> {
     let stored = kv.get(CHECKPOINT_KEY).await.map_err(|e| anyhow::anyhow!("reading the checkpoint from {}: {e}", cfg.rig.state_bucket()))?;
     match stored {
         Some(bytes) if !cfg.reset => {
+            // The version first: an older checkpoint's fields need not parse as today's.
+            #[derive(serde::Deserialize)]
+            struct Version {
+                version: u32,
+            }
+            if let Ok(Version { version }) = serde_json::from_slice::<Version>(&bytes) {
+                anyhow::ensure!(
+                    version == CHECKPOINT_VERSION,
+                    "the checkpoint in {} was written by another version of serve (checkpoint format {version}, this one reads {CHECKPOINT_VERSION}); start with --reset to discard it",
+                    cfg.rig.state_bucket()
+                );
+            }
             let c: Checkpoint = serde_json::from_slice(&bytes)
                 .map_err(|e| anyhow::anyhow!("the checkpoint in {} cannot be read ({e}); start with --reset to discard it", cfg.rig.state_bucket()))?;
             anyhow::ensure!(
