@@ -127,6 +127,28 @@ struct Checkpoint {
     fused: Option<String>,
 }
 
+/// The checkpoint stored in `bucket`, if it was written by this version of
+/// `serve` for the same calibration, pairs and options (`fingerprint`).
+fn parse_checkpoint(bytes: &[u8], bucket: &str, fingerprint: &str) -> anyhow::Result<Checkpoint> {
+    // The version first: an older checkpoint's fields need not parse as today's.
+    #[derive(serde::Deserialize)]
+    struct Version {
+        version: u32,
+    }
+    if let Ok(Version { version }) = serde_json::from_slice::<Version>(bytes) {
+        anyhow::ensure!(
+            version == CHECKPOINT_VERSION,
+            "the checkpoint in {bucket} was written by another version of serve (checkpoint format {version}, this one reads {CHECKPOINT_VERSION}); start with --reset to discard it"
+        );
+    }
+    let c: Checkpoint = serde_json::from_slice(bytes).map_err(|e| anyhow::anyhow!("the checkpoint in {bucket} cannot be read ({e}); start with --reset to discard it"))?;
+    anyhow::ensure!(
+        c.fingerprint == fingerprint,
+        "the checkpoint in {bucket} was written with another calibration, camera pairs or options; start with --reset to discard it"
+    );
+    Ok(c)
+}
+
 /// A frame assembled and not yet answered, and its job with the workers.
 struct Queued {
     frame: Assembled,
@@ -235,25 +257,7 @@ async fn run(mut cfg: ServeConfig) -> Result<()> {
     let stored = kv.get(CHECKPOINT_KEY).await.map_err(|e| anyhow::anyhow!("reading the checkpoint from {}: {e}", cfg.rig.state_bucket()))?;
     match stored {
         Some(bytes) if !cfg.reset => {
-            // The version first: an older checkpoint's fields need not parse as today's.
-            #[derive(serde::Deserialize)]
-            struct Version {
-                version: u32,
-            }
-            if let Ok(Version { version }) = serde_json::from_slice::<Version>(&bytes) {
-                anyhow::ensure!(
-                    version == CHECKPOINT_VERSION,
-                    "the checkpoint in {} was written by another version of serve (checkpoint format {version}, this one reads {CHECKPOINT_VERSION}); start with --reset to discard it",
-                    cfg.rig.state_bucket()
-                );
-            }
-            let c: Checkpoint = serde_json::from_slice(&bytes)
-                .map_err(|e| anyhow::anyhow!("the checkpoint in {} cannot be read ({e}); start with --reset to discard it", cfg.rig.state_bucket()))?;
-            anyhow::ensure!(
-                c.version == CHECKPOINT_VERSION && c.fingerprint == fp,
-                "the checkpoint in {} was written with another calibration, camera pairs or options; start with --reset to discard it",
-                cfg.rig.state_bucket()
-            );
+            let c = parse_checkpoint(&bytes, &cfg.rig.state_bucket(), &fp)?;
             engine.restore(c.online)?;
             if let (Some(name), Some((_, states, _))) = (&c.fused, &fused) {
                 let bytes = crate::worker::read_object(states, name)
@@ -860,4 +864,20 @@ async fn shutdown() {
     }
     #[cfg(not(unix))]
     let _ = tokio::signal::ctrl_c().await;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_checkpoint_of_another_format_or_rig_is_refused_with_what_to_do() {
+        // Format 1 kept each track's colours as six RGB values: it is refused
+        // by its version, not by a field that no longer parses.
+        let old = br#"{"version":1,"fingerprint":"f","next_seq":1,"answered":0,"assembler":{},"online":{"tracker":{"tracks":[{"colours":{"0":[1,2,3,4,5,6]}}]}}}"#;
+        let e = parse_checkpoint(old, "mvassoc_rig_state", "f").err().expect("refused").to_string();
+        assert!(e.contains("checkpoint format 1, this one reads 2") && e.contains("--reset"), "{e}");
+        let e = parse_checkpoint(b"{not json", "mvassoc_rig_state", "f").err().expect("refused").to_string();
+        assert!(e.contains("mvassoc_rig_state cannot be read"), "{e}");
+    }
 }
