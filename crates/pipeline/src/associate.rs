@@ -323,8 +323,10 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
         for (u, &l) in labels.iter().enumerate() {
             members[l].push(lay.nodes[u]);
         }
-        let positions: Vec<Option<[f64; 2]>> =
+        let mut positions: Vec<Option<[f64; 2]>> =
             members.iter().map(|m| fused_ground(m.iter().map(|&(k, i)| (&ds.cameras[cameras[k].0], &boxes[k][i])), &model)).collect();
+        crate::frame_graph::attach_fragments(&mut members, &mut positions, |k| &ds.cameras[cameras[k].0], |k, i| boxes[k][i], crate::frame_graph::ATTACH_TOLERANCE);
+        let groups = members.len();
         for (m, x) in members.iter().zip(&positions) {
             let mut persons = m.iter().map(|&(k, i)| &ann.persons[in_view[k][i].0]);
             let Some(first) = persons.next() else { continue };

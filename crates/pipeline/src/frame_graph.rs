@@ -7,7 +7,7 @@
 use mvassoc_assoc::ground::GroundModel;
 use mvassoc_assoc::multiview::respect_pair_answer;
 use mvassoc_assoc::AffinityMatrix;
-use mvassoc_geometry::{Camera, PixelBox};
+use mvassoc_geometry::{Camera, PixelBox, WorldPoint};
 use nalgebra::{Matrix2, Vector2};
 
 /// The lowest score one camera pair may give a box pair in the clustering,
@@ -74,10 +74,88 @@ pub fn fused_ground<'a>(views: impl IntoIterator<Item = (&'a Camera, &'a PixelBo
     (x.x.is_finite() && x.y.is_finite()).then_some([x.x, x.y])
 }
 
+/// How far from a several-view group's projected foot a one-view box's foot
+/// may be to join that group, in units of the box's width (across) and
+/// height (up and down): see [`attach_fragments`]. At 0.5 the projection
+/// falls inside the box's columns and within half its height of its bottom.
+/// Chosen among 0.25, 0.5, 0.75 and 1 on seeds 3-8, measured on seeds 11-16
+/// (BENCHMARKS.md, "Lone boxes joined").
+pub const ATTACH_TOLERANCE: f64 = 0.5;
+
+/// A one-view group whose box stands where a group of several other views
+/// puts its person joins that group (docs/METHOD.md §9.3). The clustering
+/// leaves a box alone when its pair scores fall below the floor in every
+/// pair (a cut box, a foot hidden behind someone, an edge of the image);
+/// the tracker then sees one person as two, and the one-view fragment takes
+/// or gives away an identity. A group's fused ground position projected
+/// into view `k` is where its box should stand there: the fragment joins
+/// when its foot (bottom-centre) is within `tol` box widths across and
+/// `tol` box heights up or down of that projection, the group has no box in
+/// `k`, and the match is unique both ways (one group for the fragment, one
+/// fragment of view `k` for the group); an ambiguous fragment stays alone.
+/// Groups emptied by joining are removed, with their positions.
+pub fn attach_fragments<'a>(
+    members: &mut Vec<Vec<(usize, usize)>>,
+    positions: &mut Vec<Option<[f64; 2]>>,
+    camera: impl Fn(usize) -> &'a Camera,
+    view_box: impl Fn(usize, usize) -> PixelBox,
+    tol: f64,
+) {
+    if tol <= 0.0 {
+        return;
+    }
+    // Each fragment's candidate groups, from the positions before any join.
+    let candidates: Vec<(usize, Vec<usize>)> = (0..members.len())
+        .filter(|&l| members[l].len() == 1)
+        .map(|l| {
+            let (k, i) = members[l][0];
+            let b = view_box(k, i);
+            let (w, h) = (b.xmax - b.xmin, b.ymax - b.ymin);
+            let foot = b.bottom_centre();
+            let hits = (0..members.len())
+                .filter(|&g| members[g].len() >= 2 && members[g].iter().all(|m| m.0 != k))
+                .filter(|&g| {
+                    let Some(x) = positions[g] else { return false };
+                    let Some(p) = camera(k).project(&WorldPoint::new(x[0], x[1], 0.0)) else { return false };
+                    (p.x - foot.x).abs() <= tol * w && (p.y - foot.y).abs() <= tol * h
+                })
+                .collect();
+            (l, hits)
+        })
+        .collect();
+    let joins: Vec<(usize, usize)> = candidates
+        .iter()
+        .filter_map(|(l, hits)| match hits[..] {
+            [g] => Some((*l, g)),
+            _ => None,
+        })
+        .collect();
+    let view_of = |l: usize| members[l][0].0;
+    let unique: Vec<(usize, usize)> = joins
+        .iter()
+        .copied()
+        .filter(|&(l, g)| joins.iter().filter(|&&(l2, g2)| g2 == g && view_of(l2) == view_of(l)).count() == 1)
+        .collect();
+    for &(l, g) in &unique {
+        let m = members[l][0];
+        members[g].push(m);
+        members[l].clear();
+    }
+    let mut l = 0;
+    while l < members.len() {
+        if members[l].is_empty() {
+            members.remove(l);
+            positions.remove(l);
+        } else {
+            l += 1;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mvassoc_geometry::{ImageSize, WorldPoint};
+    use mvassoc_geometry::ImageSize;
     use nalgebra::Matrix3;
 
     /// A person's box of `h` pixels standing on the foot pixel of `w` in `cam`, the foot moved down by `dv` pixels.
@@ -116,5 +194,63 @@ mod tests {
         // No view with a ground point: no position.
         let sky = PixelBox { xmin: 900.0, ymin: -900.0, xmax: 1000.0, ymax: -800.0 };
         assert_eq!(fused_ground([(&a, &sky)], &model), None);
+    }
+
+    #[test]
+    fn a_lone_box_where_a_group_puts_its_person_joins_it_unless_ambiguous() {
+        let k = Matrix3::new(1000.0, 0.0, 960.0, 0.0, 1000.0, 540.0, 0.0, 0.0, 1.0);
+        let size = ImageSize::new(1920, 1080);
+        let centre = WorldPoint::new(0.0, 1500.0, 0.0);
+        let cams = [
+            Camera::look_at(k, WorldPoint::new(0.0, -500.0, 300.0), centre, size).unwrap(),
+            Camera::look_at(k, WorldPoint::new(2000.0, 1500.0, 300.0), centre, size).unwrap(),
+            Camera::look_at(k, WorldPoint::new(-2000.0, 1500.0, 300.0), centre, size).unwrap(),
+        ];
+        let (p, q) = (WorldPoint::new(0.0, 1500.0, 0.0), WorldPoint::new(300.0, 1200.0, 0.0));
+        // Boxes per camera: 0 and 1 see p and q, camera 2 sees boxes built by each case.
+        let seen = |cam: &Camera| vec![box_at(cam, &p, 90.0, 0.0), box_at(cam, &q, 90.0, 0.0)];
+        let run = |third: Vec<PixelBox>, groups: Vec<Vec<(usize, usize)>>| {
+            let boxes = [seen(&cams[0]), seen(&cams[1]), third];
+            let model = GroundModel::default();
+            let mut members = groups;
+            let mut positions: Vec<Option<[f64; 2]>> = members.iter().map(|m| fused_ground(m.iter().map(|&(c, i)| (&cams[c], &boxes[c][i])), &model)).collect();
+            attach_fragments(&mut members, &mut positions, |c| &cams[c], |c, i| boxes[c][i], ATTACH_TOLERANCE);
+            assert_eq!(members.len(), positions.len());
+            members
+        };
+        let two_groups = vec![vec![(0, 0), (1, 0)], vec![(0, 1), (1, 1)]];
+        // Camera 2's box of p, its foot 10 px low: it joins p's group.
+        let mut g = two_groups.clone();
+        g.push(vec![(2, 0)]);
+        assert_eq!(run(vec![box_at(&cams[2], &p, 90.0, 10.0)], g.clone()), vec![vec![(0, 0), (1, 0), (2, 0)], vec![(0, 1), (1, 1)]]);
+        // Its foot 60 px (2/3 of its height) low: no group puts a person there.
+        assert_eq!(run(vec![box_at(&cams[2], &p, 90.0, 60.0)], g.clone()), g);
+        // A group that has a box in camera 2 already takes no other.
+        let mut full = vec![vec![(0, 0), (1, 0), (2, 1)], vec![(0, 1), (1, 1)], vec![(2, 0)]];
+        let third = vec![box_at(&cams[2], &p, 90.0, 0.0), box_at(&cams[2], &p, 90.0, 5.0)];
+        assert_eq!(run(third.clone(), full.clone()), full);
+        // Two lone boxes of camera 2 at p's place: ambiguous, both stay alone.
+        full[0].pop();
+        full.push(vec![(2, 1)]);
+        assert_eq!(run(third, full.clone()), full);
+        // One lone box where two groups' people stand close together (both
+        // within the tolerance): ambiguous, it stays alone.
+        let near = WorldPoint::new(5.0, 1500.0, 0.0);
+        let cams2 = &cams;
+        let boxes = [
+            vec![box_at(&cams2[0], &p, 90.0, 0.0), box_at(&cams2[0], &near, 90.0, 0.0)],
+            vec![box_at(&cams2[1], &p, 90.0, 0.0), box_at(&cams2[1], &near, 90.0, 0.0)],
+            vec![box_at(&cams2[2], &p, 90.0, 0.0)],
+        ];
+        let model = GroundModel::default();
+        let mut members = g;
+        let mut positions: Vec<Option<[f64; 2]>> = members.iter().map(|m| fused_ground(m.iter().map(|&(c, i)| (&cams2[c], &boxes[c][i])), &model)).collect();
+        let before = members.clone();
+        attach_fragments(&mut members, &mut positions, |c| &cams2[c], |c, i| boxes[c][i], ATTACH_TOLERANCE);
+        assert_eq!(members, before);
+        // A tolerance of 0 turns the join off.
+        let mut members = before.clone();
+        attach_fragments(&mut members, &mut positions, |c| &cams2[c], |c, i| boxes[c][i], 0.0);
+        assert_eq!(members, before);
     }
 }

@@ -424,8 +424,10 @@ impl OnlineAssociator {
             members[l].push(nodes[u]);
         }
         let view_box = |k: usize, i: usize| -> &PixelBox { &boxes[k].as_ref().expect("a node's camera is present")[i] };
-        let positions: Vec<Option<[f64; 2]>> =
+        let mut positions: Vec<Option<[f64; 2]>> =
             members.iter().map(|m| fused_ground(m.iter().map(|&(k, i)| (&self.cameras[k], view_box(k, i))), &model)).collect();
+        crate::frame_graph::attach_fragments(&mut members, &mut positions, |k| &self.cameras[k], |k, i| *view_box(k, i), crate::frame_graph::ATTACH_TOLERANCE);
+        let groups = members.len();
         // Colours are per camera of the rig: camera k is the rig's k-th.
         let rig: Vec<CameraIndex> = (0..self.cameras.len()).map(CameraIndex).collect();
         let track_ids = self.state.tracker.step_observed(&crate::associate::observations(&members, &positions, colours.map(|c| (c, rig.as_slice()))));
