@@ -83,7 +83,7 @@ pub fn fused_ground<'a>(views: impl IntoIterator<Item = (&'a Camera, &'a PixelBo
 pub const ATTACH_TOLERANCE: f64 = 0.5;
 
 /// A one-view group whose box stands where a group of several other views
-/// puts its person joins that group (docs/METHOD.md §9.3). The clustering
+/// puts its person joins that group (docs/METHOD.md §9.1). The clustering
 /// leaves a box alone when its pair scores fall below the floor in every
 /// pair (a cut box, a foot hidden behind someone, an edge of the image);
 /// the tracker then sees one person as two, and the one-view fragment takes
