@@ -10,7 +10,7 @@
 //! [`Identities`] and [`AssociationMetrics`].
 
 use crate::method::{Config, Method, PreparedPair};
-use crate::frame_graph::{clustering_edges, fused_ground, robust_edges, FLOOR_IN_MAX_SCORES};
+use crate::frame_graph::{clustering_edges, robust_edges, FLOOR_IN_MAX_SCORES};
 use crate::online::{OnlineAssociator, OnlineOptions, OnlineSettings};
 use crate::run::Prepared;
 use anyhow::Result;
@@ -323,10 +323,7 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
         for (u, &l) in labels.iter().enumerate() {
             members[l].push(lay.nodes[u]);
         }
-        let mut positions: Vec<Option<[f64; 2]>> =
-            members.iter().map(|m| fused_ground(m.iter().map(|&(k, i)| (&ds.cameras[cameras[k].0], &boxes[k][i])), &model)).collect();
-        crate::frame_graph::attach_fragments(&mut members, &mut positions, |k| &ds.cameras[cameras[k].0], |k, i| boxes[k][i], crate::frame_graph::ATTACH_TOLERANCE);
-        let groups = members.len();
+        let positions = crate::frame_graph::ground_groups(&mut members, |k| &ds.cameras[cameras[k].0], |k, i| &boxes[k][i], &model);
         for (m, x) in members.iter().zip(&positions) {
             let mut persons = m.iter().map(|&(k, i)| &ann.persons[in_view[k][i].0]);
             let Some(first) = persons.next() else { continue };
@@ -338,7 +335,7 @@ fn solve_batch(ds: &Dataset, prepared: &Prepared, cameras: &[CameraIndex], pos: 
         }
         let track_ids = tracker.step_observed(&observations(&members, &positions, prepared.colours.as_ref().map(|c| (&c[t], cameras))));
         let mut frame_ids: Vec<Vec<u64>> = boxes.iter().map(|b| vec![0; b.len()]).collect();
-        let mut people = Vec::with_capacity(groups);
+        let mut people = Vec::with_capacity(members.len());
         for (l, m) in members.iter().enumerate() {
             let mut bx = BTreeMap::new();
             for &(k, i) in m {

@@ -98,7 +98,7 @@ pub fn attach_fragments<'a>(
     members: &mut Vec<Vec<(usize, usize)>>,
     positions: &mut Vec<Option<[f64; 2]>>,
     camera: impl Fn(usize) -> &'a Camera,
-    view_box: impl Fn(usize, usize) -> PixelBox,
+    view_box: impl Fn(usize, usize) -> &'a PixelBox,
     tol: f64,
 ) {
     if tol <= 0.0 {
@@ -141,15 +141,25 @@ pub fn attach_fragments<'a>(
         members[g].push(m);
         members[l].clear();
     }
-    let mut l = 0;
-    while l < members.len() {
-        if members[l].is_empty() {
-            members.remove(l);
-            positions.remove(l);
-        } else {
-            l += 1;
-        }
-    }
+    let mut kept = members.iter().map(|m| !m.is_empty()).collect::<Vec<_>>().into_iter();
+    positions.retain(|_| kept.next().unwrap_or(true));
+    members.retain(|m| !m.is_empty());
+}
+
+/// Each group's ground position ([`fused_ground`]) once the lone boxes have
+/// joined the groups that put their person where they stand
+/// ([`attach_fragments`]): what batch and online both give the tracker, so
+/// that they build the same frame. `members`: per group, its boxes as
+/// (camera position, box index).
+pub fn ground_groups<'a>(
+    members: &mut Vec<Vec<(usize, usize)>>,
+    camera: impl Fn(usize) -> &'a Camera + Copy,
+    view_box: impl Fn(usize, usize) -> &'a PixelBox + Copy,
+    model: &GroundModel,
+) -> Vec<Option<[f64; 2]>> {
+    let mut positions: Vec<Option<[f64; 2]>> = members.iter().map(|m| fused_ground(m.iter().map(|&(k, i)| (camera(k), view_box(k, i))), model)).collect();
+    attach_fragments(members, &mut positions, camera, view_box, ATTACH_TOLERANCE);
+    positions
 }
 
 #[cfg(test)]
@@ -214,7 +224,7 @@ mod tests {
             let model = GroundModel::default();
             let mut members = groups;
             let mut positions: Vec<Option<[f64; 2]>> = members.iter().map(|m| fused_ground(m.iter().map(|&(c, i)| (&cams[c], &boxes[c][i])), &model)).collect();
-            attach_fragments(&mut members, &mut positions, |c| &cams[c], |c, i| boxes[c][i], ATTACH_TOLERANCE);
+            attach_fragments(&mut members, &mut positions, |c| &cams[c], |c, i| &boxes[c][i], ATTACH_TOLERANCE);
             assert_eq!(members.len(), positions.len());
             members
         };
@@ -246,11 +256,11 @@ mod tests {
         let mut members = g;
         let mut positions: Vec<Option<[f64; 2]>> = members.iter().map(|m| fused_ground(m.iter().map(|&(c, i)| (&cams2[c], &boxes[c][i])), &model)).collect();
         let before = members.clone();
-        attach_fragments(&mut members, &mut positions, |c| &cams2[c], |c, i| boxes[c][i], ATTACH_TOLERANCE);
+        attach_fragments(&mut members, &mut positions, |c| &cams2[c], |c, i| &boxes[c][i], ATTACH_TOLERANCE);
         assert_eq!(members, before);
         // A tolerance of 0 turns the join off.
         let mut members = before.clone();
-        attach_fragments(&mut members, &mut positions, |c| &cams2[c], |c, i| boxes[c][i], 0.0);
+        attach_fragments(&mut members, &mut positions, |c| &cams2[c], |c, i| &boxes[c][i], 0.0);
         assert_eq!(members, before);
     }
 }

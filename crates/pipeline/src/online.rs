@@ -8,7 +8,7 @@
 //! robust ground model under the pair's current ground transfer
 //! ([`robust_edges`], the batch graph's edges); the boxes are
 //! clustered across the cameras ([`cluster`]); each group's ground position is
-//! fused ([`fused_ground`]) and the ground tracker continues
+//! fused ([`crate::frame_graph::fused_ground`], after [`crate::frame_graph::attach_fragments`]) and the ground tracker continues
 //! the ids ([`GroundTracker`], already online).
 //!
 //! **Refinement online.** Batch refines each pair's ground homography from all
@@ -28,7 +28,7 @@
 //! The whole state ([`OnlineState`]) serialises: the live service checkpoints
 //! it and a restarted service continues exactly where the old one stopped.
 
-use crate::frame_graph::{fused_ground, robust_edges};
+use crate::frame_graph::robust_edges;
 use crate::method::GroundSettings;
 use anyhow::{Context, Result};
 use mvassoc_assoc::global_tracking::{GroundTracker, TrackerOptions};
@@ -424,15 +424,12 @@ impl OnlineAssociator {
             members[l].push(nodes[u]);
         }
         let view_box = |k: usize, i: usize| -> &PixelBox { &boxes[k].as_ref().expect("a node's camera is present")[i] };
-        let mut positions: Vec<Option<[f64; 2]>> =
-            members.iter().map(|m| fused_ground(m.iter().map(|&(k, i)| (&self.cameras[k], view_box(k, i))), &model)).collect();
-        crate::frame_graph::attach_fragments(&mut members, &mut positions, |k| &self.cameras[k], |k, i| *view_box(k, i), crate::frame_graph::ATTACH_TOLERANCE);
-        let groups = members.len();
+        let positions = crate::frame_graph::ground_groups(&mut members, |k| &self.cameras[k], view_box, &model);
         // Colours are per camera of the rig: camera k is the rig's k-th.
         let rig: Vec<CameraIndex> = (0..self.cameras.len()).map(CameraIndex).collect();
         let track_ids = self.state.tracker.step_observed(&crate::associate::observations(&members, &positions, colours.map(|c| (c, rig.as_slice()))));
         let mut ids: Vec<Vec<u64>> = boxes.iter().map(|b| vec![0; b.as_ref().map_or(0, Vec::len)]).collect();
-        let mut people = Vec::with_capacity(groups);
+        let mut people = Vec::with_capacity(members.len());
         for (l, m) in members.iter().enumerate() {
             let mut bx = BTreeMap::new();
             for &(k, i) in m {
